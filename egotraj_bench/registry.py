@@ -1,0 +1,205 @@
+"""One registry pattern for benchmarks and predictors: versioned ids, lazy targets, plugins.
+
+An entry is registered under an id (`Name-v0` for benchmarks, a short lower-case name for
+predictors) with a target: a class or function, or a `"module:attribute"` string that is
+imported only when the entry is first made. Unknown ids raise an error that lists close
+matches; registering an id twice raises unless `replace=True`. Third-party predictors are
+found through the `egotraj_bench.predictors` entry-point group, loaded on first lookup.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import re
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any
+
+from egotraj_bench.errors import DuplicateIdError, UnknownIdError
+
+ENTRY_POINT_GROUP = "egotraj_bench.predictors"
+VERSIONED_ID = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9_.+-]*?)-v(?P<version>\d+)$")
+
+
+def parse_id(entry_id: str) -> tuple[str, int | None]:
+    """Split `Name-v3` into ("Name", 3); ids without a version give (id, None)."""
+    match = VERSIONED_ID.match(entry_id)
+    if match is None:
+        return entry_id, None
+    return match.group("name"), int(match.group("version"))
+
+
+def load_target(target: str | Callable) -> Callable:
+    """Resolve a `"module:attribute"` string (or return a callable unchanged)."""
+    if not isinstance(target, str):
+        return target
+    module_name, _, attribute = target.partition(":")
+    if not attribute:
+        raise ValueError(f"lazy target {target!r} must look like 'package.module:Name'")
+    module = importlib.import_module(module_name)
+    try:
+        return getattr(module, attribute)
+    except AttributeError as exc:
+        raise ImportError(f"{module_name} has no attribute {attribute!r} (target {target!r})") from exc
+
+
+@dataclass
+class Entry:
+    """What a registry knows of one id: target, default keyword arguments and metadata."""
+
+    id: str
+    target: str | Callable
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return parse_id(self.id)[0]
+
+    @property
+    def version(self) -> int | None:
+        return parse_id(self.id)[1]
+
+    def load(self) -> Callable:
+        self.target = load_target(self.target)
+        return self.target
+
+
+class Registry:
+    """A named collection of entries with make/spec/list and did-you-mean errors."""
+
+    def __init__(self, kind: str, *, versioned: bool, loaders: tuple[Callable[[], None], ...] = ()):
+        self.kind = kind
+        self.versioned = versioned
+        self._entries: dict[str, Entry] = {}
+        self._loaders = list(loaders)
+        self._loaded = False
+
+    # ------------------------------------------------------------ register
+    def register(
+        self, entry_id: str, target: str | Callable, *, replace: bool = False,
+        kwargs: dict[str, Any] | None = None, **meta: Any,
+    ) -> Entry:
+        if self.versioned and parse_id(entry_id)[1] is None:
+            raise ValueError(f"{self.kind} id {entry_id!r} needs a version suffix, e.g. '{entry_id}-v0'")
+        if entry_id in self._entries and not replace:
+            raise DuplicateIdError(
+                f"{self.kind} {entry_id!r} is already registered "
+                f"(target {self._entries[entry_id].target!r}); pass replace=True to override it"
+            )
+        entry = Entry(entry_id, target, dict(kwargs or {}), dict(meta))
+        self._entries[entry_id] = entry
+        return entry
+
+    def unregister(self, entry_id: str) -> None:
+        self._entries.pop(entry_id, None)
+
+    def add_loader(self, loader: Callable[[], None]) -> None:
+        """A function that registers entries on first lookup (built-ins, entry points)."""
+        self._loaders.append(loader)
+        self._loaded = False
+
+    def _ensure_loaded(self) -> None:
+        if self._loaded:
+            return
+        self._loaded = True
+        for loader in list(self._loaders):
+            loader()
+
+    # --------------------------------------------------------------- query
+    def spec(self, entry_id: str) -> Entry:
+        self._ensure_loaded()
+        if entry_id in self._entries:
+            return self._entries[entry_id]
+        folded = {key.lower(): key for key in self._entries}
+        if entry_id.lower() in folded:
+            raise UnknownIdError(
+                f"unknown {self.kind} {entry_id!r}; ids are case-sensitive: did you mean {folded[entry_id.lower()]!r}?"
+            )
+        name, version = parse_id(entry_id)
+        same_name = [k for k in self._entries if parse_id(k)[0] == name]
+        if self.versioned and same_name:
+            raise UnknownIdError(
+                f"unknown {self.kind} {entry_id!r}: version v{version} does not exist; "
+                f"available versions: {', '.join(sorted(same_name))}"
+            )
+        close = difflib.get_close_matches(entry_id, list(self._entries), n=3, cutoff=0.5)
+        hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        raise UnknownIdError(
+            f"unknown {self.kind} {entry_id!r}{hint} (run `egotraj-bench list` to see every id)"
+        )
+
+    def make(self, entry_id: str, **kwargs: Any) -> Any:
+        entry = self.spec(entry_id)
+        factory = entry.load()
+        return factory(**{**entry.kwargs, **kwargs})
+
+    def ids(self) -> list[str]:
+        self._ensure_loaded()
+        return list(self._entries)
+
+    def __contains__(self, entry_id: object) -> bool:
+        self._ensure_loaded()
+        return entry_id in self._entries
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.ids())
+
+    def __len__(self) -> int:
+        return len(self.ids())
+
+
+def _load_entry_point_predictors() -> None:
+    """Register predictors that installed packages declare in the entry-point group."""
+    for point in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if point.name in predictor_registry._entries:
+            continue
+        try:
+            predictor_registry.register(point.name, point.value, plugin=point.dist.name if point.dist else None)
+        except Exception as exc:  # a broken plugin must not break the built-ins
+            warnings.warn(f"skipping predictor plugin {point.name!r}: {exc}", stacklevel=2)
+
+
+def _load_builtin_predictors() -> None:
+    importlib.import_module("predictors")
+
+
+def _load_builtin_benchmarks() -> None:
+    importlib.import_module("egotraj_bench.benchmarks")
+
+
+predictor_registry = Registry(
+    "predictor", versioned=False, loaders=(_load_builtin_predictors, _load_entry_point_predictors)
+)
+benchmark_registry = Registry("benchmark", versioned=True, loaders=(_load_builtin_benchmarks,))
+
+
+def register_predictor(name: str, *aliases: str, replace: bool = False, **meta: Any):
+    """Decorator: `@register_predictor("my-model")` on a `Predictor` subclass."""
+
+    def decorate(cls):
+        from predictors.base import Predictor
+
+        if not (isinstance(cls, type) and issubclass(cls, Predictor)):
+            raise TypeError(f"@register_predictor({name!r}) needs a Predictor subclass, got {cls!r}")
+        for entry_id in (name, *aliases):
+            predictor_registry.register(entry_id, cls, replace=replace, **meta)
+        if not getattr(cls, "name", None) or cls.name == "predictor":
+            cls.name = name
+        return cls
+
+    return decorate
+
+
+def make_predictor(name: str, **config: Any):
+    """Build a registered predictor by name with config overrides."""
+    predictor = predictor_registry.make(name, **config)
+    predictor.name = name
+    return predictor
+
+
+def list_predictors() -> list[str]:
+    return sorted(predictor_registry.ids())
