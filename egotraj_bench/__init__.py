@@ -1,0 +1,54 @@
+"""egotraj-bench: evaluate trajectory predictors under realistic ego-view observation noise.
+
+    import egotraj_bench as eb
+    results = eb.evaluate(benchmarks="ETH-UCY-v0", predictors=["cv", "kalman"])
+    eb.leaderboard.write(results, "leaderboard/LEADERBOARD.md")
+
+The predictor base classes live in the top-level `predictors` package and are re-exported
+here lazily (`eb.Predictor`, `eb.Prediction`), so importing the core stays light.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+from egotraj_bench.benchmarks import Benchmark, expand, get, list_benchmarks, load, register_benchmark
+from egotraj_bench.data.l2 import read_l2, write_l2
+from egotraj_bench.data.scenes import Observation, SceneSet
+from egotraj_bench.errors import (
+    DataFormatError,
+    DataNotFoundError,
+    DownloadError,
+    EgoTrajError,
+    PredictionError,
+    UnknownIdError,
+)
+from egotraj_bench.evaluate import evaluate
+from egotraj_bench.registry import list_predictors, make_predictor, register_predictor
+
+_LAZY = {
+    "Predictor": ("predictors.base", "Predictor"),
+    "Prediction": ("predictors.base", "Prediction"),
+    "leaderboard": ("leaderboard", None),
+    "metrics": ("egotraj_bench.metrics", None),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module_name, attribute = _LAZY[name]
+        module = importlib.import_module(module_name)
+        return module if attribute is None else getattr(module, attribute)
+    raise AttributeError(f"module 'egotraj_bench' has no attribute {name!r}")
+
+
+__all__ = [
+    "Benchmark", "DataFormatError", "DataNotFoundError", "DownloadError", "EgoTrajError", "Observation",
+    "Prediction", "PredictionError", "Predictor", "SceneSet", "UnknownIdError", "__version__", "evaluate",
+    "expand", "get", "leaderboard", "list_benchmarks", "list_predictors", "load", "make_predictor", "metrics",
+    "read_l2", "register_benchmark", "register_predictor", "write_l2",
+]

@@ -1,0 +1,173 @@
+"""The registered benchmarks: one uniform way to get a split of any of them as a SceneSet.
+
+Each benchmark id names data + split rule + metric protocol; bump its version when any of
+them changes. Suites (`ETH-UCY-v0`, `T2FPV-ETH-v0`, ...) expand to their folds and are
+reported as the mean of the folds, like the paper's AVG row.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from egotraj_bench import settings
+from egotraj_bench.data import eth_ucy
+from egotraj_bench.data.l2 import read_l2
+from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.errors import DataNotFoundError
+from egotraj_bench.registry import benchmark_registry
+
+SPLITS = ("train", "val", "test")
+FOLD_NAMES = {"eth": "ETH", "hotel": "Hotel", "univ": "Univ", "zara1": "Zara1", "zara2": "Zara2"}
+
+
+@dataclass
+class Benchmark:
+    """A benchmark (or suite): how to load each split and what it is."""
+
+    id: str
+    description: str
+    source: str
+    loader: Callable[[str], SceneSet] | None = None
+    members: tuple[str, ...] = ()
+    suite: str | None = None
+    max_agents: int | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_suite(self) -> bool:
+        return bool(self.members)
+
+    @property
+    def version(self) -> int:
+        return int(self.id.rsplit("-v", 1)[1])
+
+    def load(self, split: str = "test") -> SceneSet:
+        """One split as a SceneSet, with the benchmark id and split in its provenance."""
+        if self.is_suite:
+            raise ValueError(f"{self.id} is a suite of {len(self.members)} benchmarks; load one of {', '.join(self.members)}")
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; splits are {', '.join(SPLITS)}")
+        scenes = self.loader(split)
+        scenes.provenance.update({"benchmark": self.id, "split": split})  # type: ignore[attr-defined]
+        return scenes
+
+    def folds(self) -> list[Benchmark]:
+        """The benchmarks to run: its members for a suite, itself otherwise."""
+        return [get(m, **self.options) for m in self.members] if self.is_suite else [self]
+
+
+def get(benchmark_id: str, **options: Any) -> Benchmark:
+    """The Benchmark registered under an id (options override its defaults, e.g. data_dir)."""
+    return benchmark_registry.make(benchmark_id, **options)
+
+
+def load(benchmark_id: str, split: str = "test", **options: Any) -> SceneSet:
+    return get(benchmark_id, **options).load(split)
+
+
+def list_benchmarks() -> list[str]:
+    return sorted(benchmark_registry.ids())
+
+
+def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str, /, *, replace: bool = False,
+                       **defaults: Any) -> None:
+    """Register a benchmark factory (called with keyword options, returns a Benchmark)."""
+    benchmark_registry.register(benchmark_id, factory, replace=replace, kwargs=defaults)
+
+
+def expand(ids: str | Sequence[str]) -> list[Benchmark]:
+    """Benchmark ids or suites (or "all") to the list of runnable benchmarks, in order, deduplicated."""
+    if isinstance(ids, str):
+        ids = list_benchmarks() if ids == "all" else [ids]
+    seen: dict[str, Benchmark] = {}
+    for benchmark_id in ids:
+        for bench in get(benchmark_id).folds():
+            seen.setdefault(bench.id, bench)
+    return list(seen.values())
+
+
+# ----------------------------------------------------------------------------- loaders
+@lru_cache(maxsize=64)
+def _cached_fold(root: str, fold: str, split: str) -> SceneSet:
+    return eth_ucy.load_fold(root, fold, split)
+
+
+def _eth_ucy_root(data_dir: str | os.PathLike | None) -> Path:
+    return Path(data_dir) if data_dir else settings.source_dir("eth_ucy")
+
+
+def eth_ucy_fold(fold: str, data_dir: str | os.PathLike | None = None) -> Benchmark:
+    name = FOLD_NAMES[fold]
+
+    def loader(split: str) -> SceneSet:
+        scenes = _cached_fold(str(_eth_ucy_root(data_dir)), fold, split)
+        return SceneSet(scenes.all_obs, scenes.all_pred, scenes.seq_start_end, scenes.is_ego,
+                        dict(scenes.strata), dict(scenes.provenance))
+
+    return Benchmark(
+        id=f"ETH-UCY-{name}-v0",
+        description=f"clean ETH-UCY, leave-one-out fold {name} (history = clean past, all valid)",
+        source="eth_ucy", loader=loader, suite="ETH-UCY-v0",
+    )
+
+
+def l2_benchmark(benchmark_id: str, source: str, pattern: str, max_agents: int, description: str,
+                 suite: str | None = None, data_dir: str | os.PathLike | None = None) -> Benchmark:
+    """A benchmark read from L2 npz files named `pattern.format(split=...)` in a folder."""
+
+    def loader(split: str) -> SceneSet:
+        folder = Path(data_dir) if data_dir else settings.source_dir(source)
+        path = folder / pattern.format(split=split)
+        if not path.is_file():
+            raise DataNotFoundError(
+                f"{benchmark_id}: {path} not found. Run `egotraj-bench download {benchmark_id}`, or pass "
+                f"data_dir=<folder with {pattern.format(split='{train,val,test}')}>, or set "
+                f"{settings.DATA_ENV} to a folder whose {source}/ subfolder has them"
+            )
+        scenes = read_l2(path)
+        if scenes.max_agents > max_agents:
+            raise DataNotFoundError(f"{path}: a scene has {scenes.max_agents} agents, above this benchmark's {max_agents}")
+        scenes.provenance["sha256"] = {path.name: scenes.provenance.pop("sha256")}  # type: ignore[attr-defined]
+        return scenes
+
+    return Benchmark(id=benchmark_id, description=description, source=source, loader=loader,
+                     suite=suite, max_agents=max_agents)
+
+
+def suite(benchmark_id: str, members: Sequence[str], description: str, source: str, **options: Any) -> Benchmark:
+    """A suite: its options (e.g. data_dir) are passed on to every member."""
+    return Benchmark(id=benchmark_id, description=description, source=source, members=tuple(members),
+                     options=dict(options))
+
+
+def _register_builtins() -> None:
+    for fold, name in FOLD_NAMES.items():
+        register_benchmark(f"ETH-UCY-{name}-v0", eth_ucy_fold, fold=fold)
+        register_benchmark(
+            f"T2FPV-ETH-{name}-v0", l2_benchmark, benchmark_id=f"T2FPV-ETH-{name}-v0", source="t2fpv",
+            pattern=f"t2fpv_{fold}_{{split}}.npz", max_agents=32, suite="T2FPV-ETH-v0",
+            description=f"T2FPV-ETH fold {name}: real FPV-derived histories (L2 npz, downloaded)",
+        )
+    register_benchmark(
+        "ETH-UCY-v0", suite, benchmark_id="ETH-UCY-v0", source="eth_ucy",
+        members=[f"ETH-UCY-{n}-v0" for n in FOLD_NAMES.values()],
+        description="clean ETH-UCY, average of the five leave-one-out folds",
+    )
+    register_benchmark(
+        "T2FPV-ETH-v0", suite, benchmark_id="T2FPV-ETH-v0", source="t2fpv",
+        members=[f"T2FPV-ETH-{n}-v0" for n in FOLD_NAMES.values()],
+        description="T2FPV-ETH, average of the five folds (the paper's AVG row)",
+    )
+    register_benchmark(
+        "EgoTraj-TBD-v0", l2_benchmark, benchmark_id="EgoTraj-TBD-v0", source="egotraj",
+        pattern="egotraj_tbd_{split}.npz", max_agents=16,
+        description="EgoTraj-TBD: real robot ego-view histories (L2 npz, downloaded)",
+    )
+
+
+_register_builtins()
