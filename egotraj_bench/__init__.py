@@ -14,7 +14,14 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-from egotraj_bench.benchmarks import Benchmark, expand, get, list_benchmarks, load, register_benchmark
+from egotraj_bench.benchmarks import (
+    Benchmark,
+    expand,
+    get,
+    list_benchmarks,
+    load,
+    register_benchmark,
+)
 from egotraj_bench.data.l2 import read_l2, write_l2
 from egotraj_bench.data.scenes import Observation, SceneSet
 from egotraj_bench.errors import (

@@ -36,9 +36,9 @@ from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import DataNotFoundError, EgoTrajError
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
+from leaderboard import records_to_frame
 
 RECORD_SCHEMA = 1
-BASE_COLUMNS = ("predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents")
 
 
 class EvaluationError(EgoTrajError):
@@ -268,7 +268,10 @@ def plan_jobs(
         predictor_registry.spec(name)  # unknown names fail here, before any work
     runnable = []
     for bench in bench_mod.expand(benchmarks):
-        if skip_unavailable and not available(bench.id, split, benchmark_options or {}):
+        missing = data_problem(bench.id, split, benchmark_options or {})
+        if missing is not None and not skip_unavailable:
+            raise missing  # one clear message before any work, not one per job
+        if missing is not None:
             warnings.warn(f"skipping {bench.id}: its data is not here (run `egotraj-bench download {bench.id}`)",
                           stacklevel=2)
             continue
@@ -281,13 +284,14 @@ def plan_jobs(
     ]
 
 
-def available(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None) -> bool:
-    """Whether a benchmark's split can be loaded here (data present, or generated on demand)."""
+def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None
+                 ) -> DataNotFoundError | None:
+    """None when a benchmark's split loads here (data present, or generated on demand)."""
     try:
         bench_mod.get(benchmark_id, **(options or {})).load(split)
-        return True
-    except DataNotFoundError:
-        return False
+    except DataNotFoundError as exc:
+        return exc
+    return None
 
 
 def evaluate(
@@ -350,18 +354,6 @@ def evaluate(
             warnings.warn(f"{job} failed: {msg}", stacklevel=2)
     order = {job.key: i for i, job in enumerate(jobs)}
     records.sort(key=lambda r: order.get(r.get("job_key"), len(order)))
-    return records_to_frame(records)
-
-
-def records_to_frame(records: Sequence[dict[str, Any]]) -> pd.DataFrame:
-    """Flatten records: the base columns, one column per metric, `strata` as a dict column."""
-    rows = []
-    for record in records:
-        row = {column: record.get(column) for column in BASE_COLUMNS}
-        row.update(record.get("metrics", {}))
-        if record.get("strata"):
-            row["strata"] = record["strata"]
-        rows.append(row)
-    frame = pd.DataFrame(rows, columns=None if rows else list(BASE_COLUMNS))
+    frame = records_to_frame(records)
     frame.attrs["records"] = list(records)
     return frame

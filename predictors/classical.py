@@ -70,7 +70,7 @@ class _FanPredictor(Predictor):
         trajectories = (
             anchor[:, None, None, :] + cand_vel[:, :, None, :] * steps[:, None, :, None]
         )
-        return Prediction(trajectories=trajectories.astype(np.float64), scores=scores)
+        return Prediction(trajectories=trajectories.astype(np.float64, copy=False), scores=scores)
 
     def _fan(self, velocity: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """K candidate velocities per agent `[N, K, 2]` and their scores `[N, K]`."""

@@ -333,7 +333,7 @@ def _hub_progress_bars(enabled: bool) -> Iterator[None]:
 
 def downloadable_ids() -> list[str]:
     """Every name `download` accepts, spelled out (fold placeholders expanded)."""
-    folds = [fold.capitalize() for fold in FOLDS]
+    folds = ["ETH" if fold == "eth" else fold.capitalize() for fold in FOLDS]  # as registered
     return [
         *SOURCES,
         "EgoTraj-TBD-v0",

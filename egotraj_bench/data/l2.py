@@ -112,7 +112,7 @@ def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<ar
 
 def _expect(path, key: str, arr: np.ndarray, shape: tuple, kind: str | None) -> None:
     expected = "[" + ", ".join("N" if d is None else str(d) for d in shape) + "]"
-    if arr.ndim != len(shape) or any(d is not None and d != f for d, f in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(d is not None and d != f for d, f in zip(shape, arr.shape, strict=True)):
         raise DataFormatError(path, key, f"expected shape {expected}, found {list(arr.shape)}")
     kinds = {"float": "f", "int": "iu", "bool": "biu"}
     if kind is not None and arr.dtype.kind not in kinds[kind]:

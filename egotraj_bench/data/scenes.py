@@ -210,7 +210,7 @@ def concatenate(parts: list[SceneSet], provenance: Mapping[str, Any] | None = No
     if not parts:
         raise ValueError("nothing to concatenate")
     offsets = np.cumsum([0] + [p.num_agents for p in parts[:-1]])
-    sse = np.concatenate([p.seq_start_end + off for p, off in zip(parts, offsets)]).astype(np.int64)
+    sse = np.concatenate([p.seq_start_end + off for p, off in zip(parts, offsets, strict=True)]).astype(np.int64)
     common = set(parts[0].strata)
     for p in parts[1:]:
         common &= set(p.strata)
