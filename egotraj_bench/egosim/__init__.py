@@ -1,0 +1,1 @@
+"""EgoSim: a synthetic crowd seen from a walking robot, the embedded default benchmark."""

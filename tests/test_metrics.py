@@ -1,0 +1,183 @@
+"""Metrics against hand-computed cases, independent loops, and properties (hypothesis)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from egotraj_bench import metrics as M
+
+
+def straight(n_steps: int = 12, dx: float = 1.0, y: float = 0.0) -> np.ndarray:
+    return np.stack([dx * np.arange(1, n_steps + 1), np.full(n_steps, y)], axis=-1)
+
+
+def test_hand_computed_min_ade_fde_with_scores():
+    truth = straight()[None]  # [1, 12, 2]
+    # candidate 0: offset by 1 m everywhere (ADE 1, FDE 1); candidate 1: exact; candidate 2: 3 m off
+    cands = np.stack([truth[0] + [0, 1], truth[0], truth[0] + [3, 0]])[None]
+    assert M.min_ade(cands, truth).tolist() == [0.0]
+    # K=1 takes the top-scored candidate: scores favour candidate 2 (error 3 m)
+    scores = np.array([[0.5, 0.1, 0.9]])
+    assert M.min_ade(cands, truth, scores, k=1).tolist() == [3.0]
+    # K=2 takes candidates 2 and 0: min is 1 m
+    assert M.min_ade(cands, truth, scores, k=2).tolist() == [1.0]
+    assert M.min_fde(cands, truth, scores, k=2).tolist() == [1.0]
+    # without scores, the first K
+    assert M.min_ade(cands, truth, None, k=1).tolist() == [1.0]
+
+
+def test_fde_is_the_last_step_only():
+    truth = straight()[None]
+    cand = truth.copy()
+    cand[0, -1] += [0, 2.0]
+    ade, fde = M.ade_fde(cand[:, None], truth)
+    assert fde[0, 0] == pytest.approx(2.0)
+    assert ade[0, 0] == pytest.approx(2.0 / 12)
+
+
+def test_joint_metrics_pair_rank_positions_per_scene():
+    # Scene of 2 agents, K = 2. Agent a: rank-0 error 0, rank-1 error 2. Agent b: rank-0 4, rank-1 0.
+    truth = np.zeros((2, 12, 2))
+    cands = np.zeros((2, 2, 12, 2))
+    cands[0, 1] += [2, 0]
+    cands[1, 0] += [4, 0]
+    sse = np.array([[0, 2]])
+    # joint over ranks: rank 0 -> (0 + 4)/2 = 2, rank 1 -> (2 + 0)/2 = 1; JADE = 1
+    assert M.jade(cands, truth, sse).tolist() == [1.0]
+    # per-agent minADE pooled = (0 + 0) / 2 = 0: joint is never below marginal
+    assert M.min_ade(cands, truth).mean() == 0.0
+
+
+def test_official_joint_takes_the_min_after_summing_a_batch():
+    joint = np.array([[1.0, 3.0], [3.0, 1.0], [2.0, 2.0]])
+    # per-scene min: (1 + 1 + 2) / 3
+    assert joint.min(axis=1).mean() == pytest.approx(4 / 3)
+    # one batch: sums [6, 6] -> min 6 -> 6 / 3 = 2
+    assert M.official_joint(joint, batch_size=512) == pytest.approx(2.0)
+    # batches of 2: [4, 4] -> 4, then [2, 2] -> 2; (4 + 2) / 3
+    assert M.official_joint(joint, batch_size=2) == pytest.approx(2.0)
+    assert M.official_joint(joint, batch_size=1) == pytest.approx(4 / 3)
+
+
+def test_miss_and_collisions():
+    truth = np.zeros((2, 12, 2))
+    cands = np.zeros((2, 1, 12, 2))
+    cands[1, 0, -1] = [2.5, 0]
+    assert M.miss(cands, truth).tolist() == [False, True]
+    paths = np.zeros((3, 12, 2))
+    paths[1] += [0.1, 0]  # within 0.2 m of agent 0 at every step
+    paths[2] += [5, 0]
+    sse = np.array([[0, 2], [2, 3]])
+    assert M.collisions(paths, sse).tolist() == [True, True, False]
+    sse_apart = np.array([[0, 1], [1, 3]])  # agents 0 and 1 in different scenes never collide
+    assert M.collisions(paths, sse_apart).tolist() == [False, False, False]
+
+
+def test_history_error_all_steps_and_valid_steps():
+    past = np.zeros((2, 8, 2))
+    noisy = np.zeros((2, 8, 2))
+    noisy[0, :4] = [3, 4]  # 5 m off at 4 of 8 steps
+    valid = np.ones((2, 8), bool)
+    valid[0, :4] = False
+    valid[1] = False
+    assert M.history_error(noisy, past).tolist() == [2.5, 0.0]
+    out = M.history_error(noisy, past, valid)
+    assert out[0] == 0.0 and np.isnan(out[1])
+
+
+def test_accumulator_pools_over_agents_not_scenes_and_merges():
+    rng = np.random.default_rng(0)
+    counts = np.array([1, 3, 2])
+    n = counts.sum()
+    ends = np.cumsum(counts)
+    sse = np.stack([ends - counts, ends], 1)
+    cands, truth = rng.normal(size=(n, 20, 12, 2)), rng.normal(size=(n, 12, 2))
+    scores = rng.normal(size=(n, 20))
+    hist = rng.normal(size=(n, 8, 2))
+    kw = dict(is_ego=np.array([0, 0, 0, 1, 0, 1], bool), history=hist, past=hist, valid=np.ones((n, 8), bool))
+    whole = M.MetricAccumulator()
+    whole.update(cands, scores, truth, sse, **kw)
+    out = whole.compute()
+    per_agent = M.min_ade(cands, truth, scores, k=5)
+    assert out["minADE@5"] == pytest.approx(per_agent.mean())
+    assert out["scene/minADE@5"] == pytest.approx(np.mean([per_agent[0], per_agent[1:4].mean(), per_agent[4:].mean()]))
+    assert out["nonego/minADE@5"] == pytest.approx(per_agent[[0, 1, 2, 4]].mean())
+    assert out["JADE@20"] == pytest.approx(M.jade(cands, truth, sse, scores, 20).mean())
+    assert out["history_error"] == 0.0
+    # the same data in two batches, merged, gives the same numbers
+    first, second = M.MetricAccumulator(), M.MetricAccumulator()
+    first.update(cands[:1], scores[:1], truth[:1], sse[:1], **{k: v[:1] for k, v in kw.items()})
+    second.update(cands[1:], scores[1:], truth[1:], sse[1:] - 1, **{k: v[1:] for k, v in kw.items()})
+    merged = first.merge(second).compute()
+    for key, value in out.items():
+        assert merged[key] == pytest.approx(value, nan_ok=True), key
+
+
+def test_strata_pool_rows_per_label():
+    acc = M.MetricAccumulator((1,))
+    truth = np.zeros((3, 12, 2))
+    cands = np.zeros((3, 1, 12, 2))
+    cands[:, 0] += np.array([[1, 0], [2, 0], [4, 0]])[:, None]
+    hist = np.zeros((3, 8, 2))
+    acc.update(cands, None, truth, np.array([[0, 3]]), is_ego=np.zeros(3, bool), history=hist, past=hist,
+               valid=np.ones((3, 8), bool))
+    strata = acc.compute_strata({"occluded": np.array([True, False, True])})
+    assert strata["occluded=yes"] == {"minADE@1": 2.5, "minFDE@1": 2.5, "num_agents": 2}
+    assert strata["occluded=no"]["minADE@1"] == 2.0
+
+
+# ------------------------------------------------------------------------ properties
+finite = st.floats(-50, 50, allow_nan=False, width=32)
+
+
+@st.composite
+def problems(draw):
+    n = draw(st.integers(1, 5))
+    k = draw(st.integers(1, 6))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, k, 12, 2)) * 3, rng.normal(size=(n, 12, 2)) * 3, rng.normal(size=(n, k))
+
+
+@settings(max_examples=60, deadline=None)
+@given(problems(), st.floats(0, 2 * np.pi), finite, finite)
+def test_invariant_to_common_rotation_and_translation(problem, angle, tx, ty):
+    cands, truth, scores = problem
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    shift = np.array([tx, ty])
+    moved_c, moved_t = cands @ rot.T + shift, truth @ rot.T + shift
+    k = cands.shape[1]
+    np.testing.assert_allclose(M.min_ade(moved_c, moved_t, scores, k), M.min_ade(cands, truth, scores, k), atol=1e-6)
+    np.testing.assert_allclose(M.min_fde(moved_c, moved_t, scores, 1), M.min_fde(cands, truth, scores, 1), atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(problems())
+def test_min_ade_non_increasing_in_k(problem):
+    cands, truth, scores = problem
+    values = [M.min_ade(cands, truth, scores, k) for k in range(1, cands.shape[1] + 1)]
+    for smaller, larger in zip(values, values[1:], strict=False):
+        assert (larger <= smaller + 1e-12).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(problems())
+def test_k1_with_one_candidate_is_ade(problem):
+    cands, truth, _ = problem
+    one = cands[:, :1]
+    ade = np.array([np.mean([np.hypot(*(one[i, 0, t] - truth[i, t])) for t in range(12)]) for i in range(len(truth))])
+    np.testing.assert_allclose(M.min_ade(one, truth, None, 1), ade, rtol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(problems())
+def test_rank_candidates_matches_a_sort_loop(problem):
+    cands, _, scores = problem
+    k = cands.shape[1]
+    ranked = M.rank_candidates(cands, scores, k)
+    for i in range(len(cands)):
+        order = sorted(range(k), key=lambda j: -scores[i, j])
+        np.testing.assert_array_equal(ranked[i], cands[i, order])

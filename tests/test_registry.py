@@ -1,0 +1,87 @@
+"""Registry behaviour: versioned ids, lazy targets, duplicates, did-you-mean, entry points."""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+import pytest
+
+import egotraj_bench as eb
+from egotraj_bench.errors import DuplicateIdError, UnknownIdError
+from egotraj_bench.registry import Registry, parse_id, predictor_registry
+
+
+def test_parse_id():
+    assert parse_id("EgoTraj-TBD-v0") == ("EgoTraj-TBD", 0)
+    assert parse_id("T2FPV-ETH-Hotel-v12") == ("T2FPV-ETH-Hotel", 12)
+    assert parse_id("cv") == ("cv", None)
+
+
+def test_versioned_registry_rejects_ids_without_version():
+    reg = Registry("thing", versioned=True)
+    with pytest.raises(ValueError, match="version suffix"):
+        reg.register("Thing", dict)
+
+
+def test_duplicates_raise_unless_replaced():
+    reg = Registry("thing", versioned=False)
+    reg.register("a", dict)
+    with pytest.raises(DuplicateIdError, match="already registered"):
+        reg.register("a", list)
+    reg.register("a", list, replace=True)
+    assert reg.make("a") == []
+
+
+def test_lazy_targets_import_on_first_make():
+    reg = Registry("thing", versioned=False)
+    reg.register("od", "collections:OrderedDict", kwargs={"a": 1})
+    entry = reg.spec("od")
+    assert entry.target == "collections:OrderedDict"
+    assert reg.make("od", b=2) == {"a": 1, "b": 2}
+    assert entry.target is not str
+
+
+def test_unknown_ids_list_close_matches():
+    with pytest.raises(UnknownIdError, match="did you mean 'ETH-UCY-Hotel-v0'"):
+        eb.get("ETH-UCY-Hotl-v0")
+    with pytest.raises(UnknownIdError, match="version v3 does not exist; available versions: ETH-UCY-Hotel-v0"):
+        eb.get("ETH-UCY-Hotel-v3")
+    with pytest.raises(UnknownIdError, match="case-sensitive"):
+        eb.get("eth-ucy-hotel-v0")
+    with pytest.raises(UnknownIdError, match="kalman"):
+        eb.make_predictor("kalmann")
+
+
+def test_register_predictor_decorator_and_errors():
+    @eb.register_predictor("test-zero", replace=True)
+    class Zero(eb.Predictor):
+        def predict(self, obs, k):
+            import numpy as np
+
+            return eb.Prediction(np.zeros((obs.num_agents, k, 12, 2)))
+
+    try:
+        assert "test-zero" in eb.list_predictors()
+        assert isinstance(eb.make_predictor("test-zero"), Zero)
+        with pytest.raises(DuplicateIdError):
+            eb.register_predictor("test-zero")(Zero)
+        with pytest.raises(TypeError, match="Predictor subclass"):
+            eb.register_predictor("not-a-predictor")(dict)
+    finally:
+        predictor_registry.unregister("test-zero")
+
+
+def test_entry_point_plugins_are_found(monkeypatch):
+    point = metadata.EntryPoint("plugin-cv", "predictors.classical:ConstantVelocity", "egotraj_bench.predictors")
+
+    def fake_entry_points(group=None, **_):
+        return [point] if group == "egotraj_bench.predictors" else []
+
+    monkeypatch.setattr(metadata, "entry_points", fake_entry_points)
+    from egotraj_bench.registry import _load_entry_point_predictors
+
+    try:
+        _load_entry_point_predictors()
+        assert type(eb.make_predictor("plugin-cv")).__name__ == "ConstantVelocity"
+    finally:
+        predictor_registry.unregister("plugin-cv")
