@@ -20,6 +20,7 @@ Python loop.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -70,7 +71,8 @@ class CrowdConfig:
     wall_strength: float = 3.0  # m/s^2
     wall_range: float = 0.2  # m
     group_strength: float = 1.5  # 1/s^2, spring towards the group centroid
-    group_slack: float = 0.45  # m, distance to the centroid (per extra member) felt as no pull
+    group_slack: float = 0.3  # m, distance to the centroid (per extra member) felt as no pull
+    group_repulsion: float = 0.3  # repulsion between members, as a fraction of agent_strength
     noise_std: float = 0.2  # m/s^2, random acceleration per integration step
     detour_lookahead: float = 5.0  # m, obstacles nearer than this on the way are walked around
     detour_margin: float = 0.3  # m, clearance kept when walking around
@@ -236,7 +238,7 @@ def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: float,
     if not has.any():
         return e
     to_centre, d_centre = _unit(rel[rows, k])
-    half_angle = np.arcsin(np.clip(reach[0, k] / np.maximum(d_centre, 1e-9), 0.0, 1.0))
+    half_angle = np.arcsin(np.minimum(reach[0, k] / np.maximum(d_centre, 1e-9), 1.0))
     angle = np.where(lateral[rows, k] > 0, -half_angle, half_angle)  # pass on the open side
     cos, sin = np.cos(angle), np.sin(angle)
     tangent = np.stack([cos * to_centre[:, 0] - sin * to_centre[:, 1],
@@ -304,6 +306,9 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
     weight = cfg.anisotropy + (1.0 - cfg.anisotropy) * 0.5 * (1.0 + cos_phi)
     magnitude = magnitude * weight
     magnitude[np.arange(n), np.arange(n)] = 0.0  # nobody repels themselves
+    same_group = (people.group[:, None] == people.group[None, :]) & (people.group[:, None] >= 0)
+    magnitude[:, :n] = np.where(same_group, cfg.group_repulsion * magnitude[:, :n],
+                                magnitude[:, :n])
     acc += np.einsum("ij,ijk->ik", magnitude, away)
 
     # Obstacles and walls.
@@ -332,17 +337,28 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
     return acc
 
 
-def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, clearance: float,
-              width: float, height: float, wall_clearance: float) -> None:
-    """Hard constraint, in place: centres stay `clearance` outside obstacles, inside the hall."""
-    if obstacles.count and len(pos):
-        dist, normal = obstacles.distance_and_normal(pos)
-        depth = np.maximum(clearance - dist, 0.0)  # [n, K]
-        pos += np.einsum("ij,ijk->ik", depth, normal)
-        inward = np.einsum("ik,ijk->ij", vel, normal)
-        vel -= np.einsum("ij,ijk->ik", np.where(depth > 0, np.minimum(inward, 0.0), 0.0), normal)
-    np.clip(pos[:, 0], wall_clearance, width - wall_clearance, out=pos[:, 0])
-    np.clip(pos[:, 1], wall_clearance, height - wall_clearance, out=pos[:, 1])
+def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, discs: np.ndarray,
+              clearance: float, width: float, height: float, wall_clearance: float) -> None:
+    """Hard constraint, in place: centres stay `clearance` outside obstacles, inside the hall.
+
+    Only rows near an obstacle's bounding disc get the exact geometry, which keeps it cheap.
+    """
+    if len(discs) and len(pos):
+        rel = pos[:, None, :] - discs[None, :, :2]
+        near = np.any(rel[..., 0] ** 2 + rel[..., 1] ** 2
+                      < (discs[None, :, 2] + clearance) ** 2, axis=1)
+        if near.any():
+            p, v = pos[near], vel[near]
+            dist, normal = obstacles.distance_and_normal(p)
+            depth = np.maximum(clearance - dist, 0.0)  # [n, K]
+            p += np.einsum("ij,ijk->ik", depth, normal)
+            inward = np.minimum(np.einsum("ik,ijk->ij", v, normal), 0.0)
+            v -= np.einsum("ij,ijk->ik", np.where(depth > 0, inward, 0.0), normal)
+            pos[near], vel[near] = p, v
+    np.maximum(pos[:, 0], wall_clearance, out=pos[:, 0])
+    np.minimum(pos[:, 0], width - wall_clearance, out=pos[:, 0])
+    np.maximum(pos[:, 1], wall_clearance, out=pos[:, 1])
+    np.minimum(pos[:, 1], height - wall_clearance, out=pos[:, 1])
 
 
 class _Robot:
@@ -356,7 +372,7 @@ class _Robot:
         self.pos = self.waypoints[self.node].copy()
         self._next_node(rng)
         to_target = self.waypoints[self.node] - self.pos
-        self.heading = float(np.arctan2(to_target[1], to_target[0]))
+        self.heading = math.atan2(to_target[1], to_target[0])
         self.speed = 0.0
         self.stop_left = 0.0
 
@@ -368,21 +384,24 @@ class _Robot:
     def step(self, people_pos: np.ndarray, obstacles: Obstacles,
              rng: np.random.Generator) -> None:
         cfg, dt = self.cfg, self.cfg.sim_dt
-        if np.hypot(*(self.waypoints[self.node] - self.pos)) < 0.3:
+        if math.hypot(*(self.waypoints[self.node] - self.pos)) < 0.3:
             self._next_node(rng)
         desired = _steer(self.pos[None, :], self.waypoints[self.node][None, :], self.discs,
                          cfg.robot_radius + cfg.detour_margin, cfg.detour_lookahead)[0]
         # Turn towards the desired direction at a limited rate.
-        error = np.angle(np.exp(1j * (np.arctan2(desired[1], desired[0]) - self.heading)))
-        self.heading += float(np.clip(error, -cfg.robot_turn_rate * dt, cfg.robot_turn_rate * dt))
-        forward = np.array([np.cos(self.heading), np.sin(self.heading)])
+        turn = math.atan2(desired[1], desired[0]) - self.heading
+        error = math.atan2(math.sin(turn), math.cos(turn))  # wrapped to [-pi, pi]
+        max_turn = cfg.robot_turn_rate * dt
+        self.heading = math.remainder(self.heading + min(max(error, -max_turn), max_turn),
+                                      2.0 * math.pi)
+        forward = np.array([math.cos(self.heading), math.sin(self.heading)])
 
         # Random stops, then the free distance ahead in a corridor of the robot's width.
         if self.stop_left > 0.0:
             self.stop_left -= dt
         elif rng.random() < cfg.robot_stop_rate * dt:
             self.stop_left = float(rng.uniform(*cfg.robot_stop_duration))
-        target_speed = 0.0 if self.stop_left > 0.0 else cfg.robot_speed * max(np.cos(error), 0.0)
+        target_speed = 0.0 if self.stop_left > 0.0 else cfg.robot_speed * max(math.cos(error), 0.0)
         if len(people_pos):
             rel = people_pos - self.pos
             ahead = rel @ forward
@@ -391,12 +410,13 @@ class _Robot:
             if in_lane.any():
                 free = float(ahead[in_lane].min())
                 span = cfg.robot_slow_distance - cfg.robot_stop_distance
-                target_speed *= float(np.clip((free - cfg.robot_stop_distance) / span, 0.0, 1.0))
+                target_speed *= min(max((free - cfg.robot_stop_distance) / span, 0.0), 1.0)
         step = cfg.robot_accel * dt
-        self.speed = float(np.clip(target_speed, self.speed - step, self.speed + step))
+        self.speed = min(max(target_speed, self.speed - step), self.speed + step)
         self.pos = self.pos + self.speed * dt * forward
         pos, vel = self.pos[None, :].copy(), np.zeros((1, 2))
-        _push_out(pos, vel, obstacles, cfg.robot_radius, cfg.width, cfg.height, cfg.robot_radius)
+        _push_out(pos, vel, obstacles, self.discs, cfg.robot_radius, cfg.width, cfg.height,
+                  cfg.robot_radius)
         self.pos = pos[0]
 
 
@@ -510,7 +530,8 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
                 vmax = np.minimum(cfg.max_speed_factor * people.v0, cfg.speed_max * 1.2)
                 people.vel = vel_dir * np.minimum(speed, vmax)[:, None]
                 people.pos = people.pos + people.vel * cfg.sim_dt
-                _push_out(people.pos, people.vel, obstacles, 0.1, cfg.width, cfg.height, 0.05)
+                _push_out(people.pos, people.vel, obstacles, discs, 0.1, cfg.width, cfg.height,
+                          0.05)
             robot.step(people.pos, obstacles, rng)
             now += cfg.sim_dt
             if len(people):
@@ -546,7 +567,6 @@ def crowd_stats(rec: CrowdRecording) -> dict[str, float]:
     steps = steps[~np.isnan(steps)]
 
     # Pairwise distances over pairs present together (upper triangle only).
-    i, j = np.triu_indices(pos.shape[1], k=1)
     pair_dist = []
     for t in range(len(pos)):
         who = np.flatnonzero(present[t])
@@ -554,7 +574,6 @@ def crowd_stats(rec: CrowdRecording) -> dict[str, float]:
             a, b = np.triu_indices(len(who), k=1)
             pair_dist.append(np.hypot(*(pos[t, who[a]] - pos[t, who[b]]).T))
     pair = np.concatenate(pair_dist) if pair_dist else np.zeros(0)
-    del i, j
 
     # In-group distances: each person to the other members of the group.
     group_dist = []
