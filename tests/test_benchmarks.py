@@ -31,8 +31,10 @@ RUNNABLE = [b.id for b in eb.expand(ALL_IDS)]
 
 @pytest.mark.parametrize("benchmark_id", RUNNABLE)
 @pytest.mark.parametrize("split", ["train", "val", "test"])
-def test_every_benchmark_loads_every_split(benchmark_id, split, fixture_root, data_root):
+def test_every_benchmark_loads_every_split(benchmark_id, split, fixture_root, request):
     bench = eb.get(benchmark_id)
+    if bench.source not in ("egotraj", "t2fpv"):
+        request.getfixturevalue("data_root")  # needs the real ETH-UCY files: skip without them
     scenes = eb.get(benchmark_id, **options_for(bench, fixture_root)).load(split)
     assert scenes.num_scenes > 0
     assert scenes.all_obs.shape == (scenes.num_agents, 8, 7) and scenes.all_obs.dtype == np.float32

@@ -43,7 +43,7 @@ class CrowdConfig:
 
     # Arrivals: people per second at the target population; the rate rises when the hall is
     # emptier and falls when fuller, which keeps the population near the target.
-    arrival_rate: float = 0.9
+    arrival_rate: float = 1.1
     target_population: int = 14
     max_population: int = 24
     group_size_probs: tuple[float, float, float] = (0.6, 0.3, 0.1)  # arrivals of 1, 2, 3 people
@@ -57,6 +57,7 @@ class CrowdConfig:
 
     # People.
     radius: float = 0.25  # m, body radius
+    min_gap: float = 0.4  # m, centres never get closer than this (bodies touch)
     speed_mean: float = 1.3  # m/s, preferred speed ~ N(mean, std) clipped to [min, max]
     speed_std: float = 0.25
     speed_min: float = 0.6
@@ -214,11 +215,11 @@ def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v / np.maximum(norm, 1e-9)[..., None], norm
 
 
-def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: float,
+def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: np.ndarray,
            lookahead: float) -> np.ndarray:
     """Walking directions [n, 2]: straight to the goal, or tangent past the nearest obstacle.
 
-    The obstacle's disc (inflated by `margin`) blocks when the straight line to the goal passes
+    The obstacle's disc (inflated by the walker's `margin` [n]) blocks when the straight line to the goal passes
     through it, ahead and within `lookahead`; the walker then heads along the tangent on the side
     the line already passes, which is stable as the walker moves sideways.
     """
@@ -228,7 +229,7 @@ def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: float,
     rel = discs[None, :, :2] - pos[:, None, :]  # walker -> obstacle centre [n, K, 2]
     ahead = rel[..., 0] * e[:, None, 0] + rel[..., 1] * e[:, None, 1]
     lateral = e[:, None, 0] * rel[..., 1] - e[:, None, 1] * rel[..., 0]  # > 0: obstacle on left
-    reach = discs[None, :, 2] + margin
+    reach = discs[None, :, 2] + margin[:, None]
     blocking = ((ahead > 0) & (ahead < np.minimum(dist_goal, lookahead)[:, None])
                 & (np.abs(lateral) < reach))
     ahead_blocking = np.where(blocking, ahead, np.inf)
@@ -238,7 +239,7 @@ def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: float,
     if not has.any():
         return e
     to_centre, d_centre = _unit(rel[rows, k])
-    half_angle = np.arcsin(np.minimum(reach[0, k] / np.maximum(d_centre, 1e-9), 1.0))
+    half_angle = np.arcsin(np.minimum(reach[rows, k] / np.maximum(d_centre, 1e-9), 1.0))
     angle = np.where(lateral[rows, k] > 0, -half_angle, half_angle)  # pass on the open side
     cos, sin = np.cos(angle), np.sin(angle)
     tangent = np.stack([cos * to_centre[:, 0] - sin * to_centre[:, 1],
@@ -320,53 +321,67 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
     acc += w_mag @ _WALL_NORMALS
 
     # Groups: a spring towards the centroid of the members present, slack when close.
-    in_group = people.group >= 0
-    if in_group.any():
-        _, inv, counts = np.unique(people.group[in_group], return_inverse=True,
-                                   return_counts=True)
-        gpos = pos[in_group]
-        centroid = np.stack([np.bincount(inv, weights=gpos[:, 0]),
-                             np.bincount(inv, weights=gpos[:, 1])], axis=1) / counts[:, None]
-        to_centroid, d_centroid = _unit(centroid[inv] - gpos)
-        slack = cfg.group_slack * np.maximum(counts[inv] - 1, 1)
+    if np.any(same_group):
+        members = same_group | np.eye(n, dtype=bool)
+        size = members.sum(axis=1)
+        centroid = (members @ pos) / size[:, None]
+        to_centroid, d_centroid = _unit(centroid - pos)
+        slack = cfg.group_slack * np.maximum(size - 1, 1)
         pull = cfg.group_strength * np.maximum(d_centroid - slack, 0.0)
-        pull = np.where(counts[inv] > 1, pull, 0.0)
-        acc[in_group] += pull[:, None] * to_centroid
+        acc += np.where(size > 1, pull, 0.0)[:, None] * to_centroid
 
     acc += rng.normal(0.0, cfg.noise_std, size=(n, 2))
     return acc
 
 
 def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, discs: np.ndarray,
-              clearance: float, width: float, height: float, wall_clearance: float) -> None:
-    """Hard constraint, in place: centres stay `clearance` outside obstacles, inside the hall.
+              clearance: np.ndarray, width: float, height: float,
+              wall_clearance: np.ndarray) -> None:
+    """Hard constraint, in place: centres stay `clearance` [n] outside obstacles, and
+    `wall_clearance` [n] inside the hall.
 
     Only rows near an obstacle's bounding disc get the exact geometry, which keeps it cheap.
     """
     if len(discs) and len(pos):
         rel = pos[:, None, :] - discs[None, :, :2]
         near = np.any(rel[..., 0] ** 2 + rel[..., 1] ** 2
-                      < (discs[None, :, 2] + clearance) ** 2, axis=1)
+                      < (discs[None, :, 2] + clearance[:, None]) ** 2, axis=1)
         if near.any():
             p, v = pos[near], vel[near]
             dist, normal = obstacles.distance_and_normal(p)
-            depth = np.maximum(clearance - dist, 0.0)  # [n, K]
+            depth = np.maximum(clearance[near, None] - dist, 0.0)  # [n, K]
             p += np.einsum("ij,ijk->ik", depth, normal)
             inward = np.minimum(np.einsum("ik,ijk->ij", v, normal), 0.0)
             v -= np.einsum("ij,ijk->ik", np.where(depth > 0, inward, 0.0), normal)
             pos[near], vel[near] = p, v
-    np.maximum(pos[:, 0], wall_clearance, out=pos[:, 0])
-    np.minimum(pos[:, 0], width - wall_clearance, out=pos[:, 0])
-    np.maximum(pos[:, 1], wall_clearance, out=pos[:, 1])
-    np.minimum(pos[:, 1], height - wall_clearance, out=pos[:, 1])
+    np.clip(pos[:, 0], wall_clearance, width - wall_clearance, out=pos[:, 0])
+    np.clip(pos[:, 1], wall_clearance, height - wall_clearance, out=pos[:, 1])
+
+
+def _separate(pos: np.ndarray, min_gap: float) -> None:
+    """Hard constraint, in place: people closer than `min_gap` are pushed apart equally.
+
+    It stands in for the stiff body-contact force of Helbing's model, which would need a much
+    shorter integration step.
+    """
+    if len(pos) < 2:
+        return
+    away, dist = _unit(pos[:, None, :] - pos[None, :, :])
+    overlap = np.maximum(min_gap - dist, 0.0)
+    np.fill_diagonal(overlap, 0.0)
+    if overlap.any():
+        pos += 0.5 * np.einsum("ij,ijk->ik", overlap, away)
 
 
 class _Robot:
-    """The observer: walks waypoint to waypoint, slows for people ahead, now and then stops."""
+    """The observer: walks waypoint to waypoint, slows for people ahead, now and then stops.
 
-    def __init__(self, cfg: CrowdConfig, discs: np.ndarray, rng: np.random.Generator):
+    It shares the people's obstacle look-ahead (`target` goes into `_steer`) but not their
+    forces: it keeps to its path and only changes speed, like a cautious delivery robot.
+    """
+
+    def __init__(self, cfg: CrowdConfig, rng: np.random.Generator):
         self.cfg = cfg
-        self.discs = discs
         self.waypoints = np.asarray(cfg.robot_waypoints, dtype=np.float64)
         self.node = int(rng.integers(len(self.waypoints)))
         self.pos = self.waypoints[self.node].copy()
@@ -381,13 +396,16 @@ class _Robot:
         shift = int(rng.integers(1, len(self.waypoints)))
         self.node = (self.node + shift) % len(self.waypoints)
 
-    def step(self, people_pos: np.ndarray, obstacles: Obstacles,
-             rng: np.random.Generator) -> None:
-        cfg, dt = self.cfg, self.cfg.sim_dt
+    def target(self, rng: np.random.Generator) -> np.ndarray:
+        """The waypoint it walks to, moving on to the next once there."""
         if math.hypot(*(self.waypoints[self.node] - self.pos)) < 0.3:
             self._next_node(rng)
-        desired = _steer(self.pos[None, :], self.waypoints[self.node][None, :], self.discs,
-                         cfg.robot_radius + cfg.detour_margin, cfg.detour_lookahead)[0]
+        return self.waypoints[self.node]
+
+    def velocity(self, desired: np.ndarray, people_pos: np.ndarray,
+                 rng: np.random.Generator) -> np.ndarray:
+        """Turn and change speed for one integration step; returns the new velocity."""
+        cfg, dt = self.cfg, self.cfg.sim_dt
         # Turn towards the desired direction at a limited rate.
         turn = math.atan2(desired[1], desired[0]) - self.heading
         error = math.atan2(math.sin(turn), math.cos(turn))  # wrapped to [-pi, pi]
@@ -413,11 +431,7 @@ class _Robot:
                 target_speed *= min(max((free - cfg.robot_stop_distance) / span, 0.0), 1.0)
         step = cfg.robot_accel * dt
         self.speed = min(max(target_speed, self.speed - step), self.speed + step)
-        self.pos = self.pos + self.speed * dt * forward
-        pos, vel = self.pos[None, :].copy(), np.zeros((1, 2))
-        _push_out(pos, vel, obstacles, self.discs, cfg.robot_radius, cfg.width, cfg.height,
-                  cfg.robot_radius)
-        self.pos = pos[0]
+        return self.speed * forward
 
 
 def _inward_normal(point: np.ndarray, width: float, height: float) -> np.ndarray:
@@ -500,7 +514,7 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
     discs = obstacles.bounding_circles()
     people = _People.empty()
     spawner = _Spawner(cfg)
-    robot = _Robot(cfg, discs, rng)
+    robot = _Robot(cfg, rng)
 
     warmup_records = int(round(cfg.warmup_s / cfg.dt))
     capacity = int(cfg.arrival_rate * (cfg.warmup_s + cfg.n_steps * cfg.dt) * 1.5) + 64
@@ -521,20 +535,30 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
             robot_heading[t] = robot.heading
         for _ in range(cfg.substeps):
             spawner.spawn(people, robot.pos, now, rng)
-            if len(people):
-                desired = _steer(people.pos, people.goal, discs, cfg.radius + cfg.detour_margin,
-                                 cfg.detour_lookahead)
-                acc = _people_acceleration(people, desired, robot.pos, cfg, obstacles, rng)
+            n = len(people)
+            # People and robot (last row) step together from the same state.
+            walkers = np.concatenate([people.pos, robot.pos[None, :]], axis=0)
+            goals = np.concatenate([people.goal, robot.target(rng)[None, :]], axis=0)
+            margin = np.append(np.full(n, cfg.radius), cfg.robot_radius) + cfg.detour_margin
+            desired = _steer(walkers, goals, discs, margin, cfg.detour_lookahead)
+            robot_vel = robot.velocity(desired[n], people.pos, rng)
+            if n:
+                acc = _people_acceleration(people, desired[:n], robot.pos, cfg, obstacles, rng)
                 vel = people.vel + acc * cfg.sim_dt
                 vel_dir, speed = _unit(vel)
                 vmax = np.minimum(cfg.max_speed_factor * people.v0, cfg.speed_max * 1.2)
                 people.vel = vel_dir * np.minimum(speed, vmax)[:, None]
                 people.pos = people.pos + people.vel * cfg.sim_dt
-                _push_out(people.pos, people.vel, obstacles, discs, 0.1, cfg.width, cfg.height,
-                          0.05)
-            robot.step(people.pos, obstacles, rng)
+                _separate(people.pos, cfg.min_gap)
+            walkers = np.concatenate([people.pos, (robot.pos + robot_vel * cfg.sim_dt)[None, :]])
+            velocities = np.concatenate([people.vel, robot_vel[None, :]], axis=0)
+            clearance = np.append(np.full(n, 0.1), cfg.robot_radius)
+            wall_clearance = np.append(np.full(n, 0.05), cfg.robot_radius)
+            _push_out(walkers, velocities, obstacles, discs, clearance, cfg.width, cfg.height,
+                      wall_clearance)
+            people.pos, people.vel, robot.pos = walkers[:n], velocities[:n], walkers[n]
             now += cfg.sim_dt
-            if len(people):
+            if n:
                 arrived = np.hypot(*(people.pos - people.goal).T) < cfg.exit_radius
                 too_old = (now - people.born) > cfg.max_lifetime_s
                 timed_out += int(np.count_nonzero(too_old & ~arrived))

@@ -1,0 +1,162 @@
+"""`TorchPredictor`: the base of every learned predictor that trains with `predictors.training`.
+
+A subclass provides four things: `default_config` (model hyper-parameters), `build(train,
+model_config)` (make `self.model`, an `nn.Module` with `loss(batch) -> (loss, parts)`, and
+any data statistics), `train_batches` (what `loss` eats) and `predict`. Everything else is
+here: budgets resolved into model + training settings, the checkpoint cache, validation
+with `egotraj_bench.metrics`, seeding, and save/load of weights plus statistics.
+
+Config precedence for the model: `default_config`, then the budget's `model` entry, then
+the constructor's keyword arguments (what the user asked for always wins).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from egotraj_bench import metrics
+from egotraj_bench.data.scenes import SceneSet
+from predictors import training
+from predictors.base import Predictor
+
+
+class TorchPredictor(Predictor):
+    """A learned predictor with a torch model; `fit` runs the shared trainer."""
+
+    learned: ClassVar[bool] = True
+    default_config: ClassVar[dict[str, Any]] = {}
+    num_candidates: ClassVar[int] = 20  # candidates validation asks for (minADE@20)
+
+    def __init__(self, **config: Any):
+        unknown = sorted(set(config) - set(self.default_config))
+        if unknown:
+            raise TypeError(f"{type(self).__name__} got unknown config {unknown}; "
+                            f"known: {sorted(self.default_config)}")
+        super().__init__(**config)
+        self.model: torch.nn.Module | None = None
+        self.generator = torch.Generator().manual_seed(0)
+        self.extra: dict[str, Any] = {}  # data statistics saved with the weights
+        self.resolved: dict[str, Any] = {}  # the model config the current model was built with
+        self.training_log: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------- subclass hooks
+    def build(self, train: SceneSet | None, model_config: dict[str, Any]) -> None:
+        """Make `self.model` (and fill `self.extra` from `train`; `train` is None on load)."""
+        raise NotImplementedError
+
+    def train_batches(self, batch_size: int, rng: np.random.Generator, bucket: int = 0) -> Iterator[Any]:
+        """One epoch of training batches for `self.model.loss`."""
+        raise NotImplementedError
+
+    def num_train_scenes(self) -> int:
+        raise NotImplementedError
+
+    def batch_rows(self, batch: Any) -> int:
+        """Real agent rows in a batch (for the rows/s figure of the log)."""
+        return 0
+
+    def validation_predict(self, obs, k: int):
+        """The prediction validation scores; subclasses may pick a cheaper sampler."""
+        return self.predict(obs, k)
+
+    # ------------------------------------------------------------------- config
+    def model_config(self, budget: str | None = None) -> dict[str, Any]:
+        config = dict(self.default_config)
+        if budget is not None:
+            config.update(self.budget_settings(budget).get("model", {}))
+        config.update(self.config)
+        return config
+
+    def budget_settings(self, budget: str) -> dict[str, Any]:
+        if budget not in self.budgets:
+            raise ValueError(f"{type(self).__name__} has no budget {budget!r}; budgets: {', '.join(self.budgets)}")
+        return self.budgets[budget]
+
+    def setup(self, train: SceneSet, budget: str) -> None:
+        """Build a fresh model for this budget (called by the trainer after seeding)."""
+        self.resolved = self.model_config(budget)
+        self.extra = {}
+        self.build(train, self.resolved)
+
+    def steps_per_epoch(self, batch_size: int, cap: int | None) -> int:
+        steps = -(-self.num_train_scenes() // batch_size)
+        return max(1, min(steps, cap) if cap else steps)
+
+    # ---------------------------------------------------------------------- fit
+    def fit(self, train: SceneSet, val: SceneSet | None = None, *, seed: int = 0, budget: str = "cpu",
+            cache_key: str | None = None, checkpoint_dir: str | Path | None = None, progress: bool = True,
+            use_cache: bool = True, on_epoch_end: Callable[[int, dict[str, Any]], None] | None = None,
+            **overrides: Any) -> TorchPredictor:
+        """Train with a named budget; `overrides` change single training settings (e.g. epochs).
+
+        Checkpoints: `checkpoint_dir` if given, else the cache folder of `cache_key` or of the
+        key computed from (name, config, budget, benchmark of `train`, seed). A finished run
+        there is loaded instead of retrained; an unfinished one is resumed.
+        """
+        config = training.TrainConfig.from_budget(self.budget_settings(budget), overrides)
+        payload = training.key_payload(self, budget, config, train.provenance.get("benchmark"), seed)
+        folder: Path | None = Path(checkpoint_dir) if checkpoint_dir is not None else None
+        if folder is None and use_cache and (cache_key is not None or payload["benchmark"] is not None):
+            folder = training.default_checkpoint_dir(payload, cache_key)
+        self.budget = budget
+        self.training_log = training.fit_predictor(
+            self, train, val, config=config, budget=budget, seed=seed, checkpoint_dir=folder,
+            payload=payload, progress=progress, on_epoch_end=on_epoch_end,
+        )
+        self.checkpoint_dir = folder
+        self.seed(seed)
+        return self
+
+    def validate(self, val: SceneSet, seed: int = 0, batch_size: int = 64) -> dict[str, float]:
+        """Pooled minADE/minFDE at K = 1 and K = max on a split, with reseeded sampling noise."""
+        self.seed(seed)
+        k = self.num_candidates
+        ade = {1: [], k: []}
+        fde = {1: [], k: []}
+        for index, obs in val.batches(batch_size):
+            truth = val.subset(index).future
+            pred = self.validation_predict(obs, k)
+            for kk in (1, k):
+                ade[kk].append(metrics.min_ade(pred.trajectories, truth, pred.scores, kk))
+                fde[kk].append(metrics.min_fde(pred.trajectories, truth, pred.scores, kk))
+        out = {}
+        for kk in (1, k):
+            out[f"minADE@{kk}"] = float(np.concatenate(ade[kk]).mean())
+            out[f"minFDE@{kk}"] = float(np.concatenate(fde[kk]).mean())
+        return out
+
+    # ------------------------------------------------------------- persistence
+    def seed(self, seed: int) -> None:
+        super().seed(seed)
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def require_model(self) -> torch.nn.Module:
+        if self.model is None:
+            raise RuntimeError(f"{type(self).__name__} is not trained: call fit() or load() first")
+        return self.model
+
+    def state(self, as_numpy: bool = True) -> dict[str, Any]:
+        model = self.require_model()
+        weights = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+        if as_numpy:
+            weights = {k: v.numpy() for k, v in weights.items()}
+        return {"model_config": dict(self.resolved), "extra": dict(self.extra), "weights": weights,
+                "budget": self.budget}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.resolved = dict(state["model_config"])
+        self.extra = dict(state["extra"])
+        self.budget = state.get("budget", self.budget)
+        self.build(None, self.resolved)
+        weights = {k: torch.as_tensor(np.asarray(v)) if not isinstance(v, torch.Tensor) else v
+                   for k, v in state["weights"].items()}
+        self.require_model().load_state_dict(weights)
+        self.model.eval()
+
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.require_model().parameters())

@@ -1,0 +1,416 @@
+"""The shared trainer of every learned (torch) predictor: one loop, one checkpoint format.
+
+A predictor plugs in through `predictors.torch_base.TorchPredictor`: its model exposes
+`loss(batch) -> (loss tensor, dict of floats)`, the predictor yields training batches and
+implements `predict`. The loop is the official BiFlow recipe (spec section 4): AdamW, a
+linear warmup from 1% of the LR followed by cosine annealing (stepped every iteration),
+global gradient-norm clipping, an optional EMA, validation every epoch with checkpoint
+selection on val minADE@20 (computed with `egotraj_bench.metrics`).
+
+Runs are resumable: after every epoch `last.pt` holds model, optimizer, schedule, EMA and
+every RNG state (torch, numpy, python), written atomically, so a killed run continues from
+its last finished epoch and reaches the same weights as an uninterrupted one. The log is
+kept as `log.csv` and `log.json` beside it. Trained runs are cached under
+`settings.cache_root() / "checkpoints"`, keyed by (predictor name, config, budget and its
+settings, benchmark id, seed), so `evaluate` reuses them.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import random
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from egotraj_bench import settings
+from egotraj_bench.data.scenes import SceneSet
+
+if TYPE_CHECKING:
+    from predictors.torch_base import TorchPredictor
+
+CHECKPOINT_FORMAT = 1  # bump when the checkpoint layout or training semantics change
+LAST = "last.pt"
+BEST = "best.pt"
+META = "meta.json"
+
+
+# ------------------------------------------------------------------------- settings
+@dataclass
+class TrainConfig:
+    """Training settings of one budget; every field is recorded in the checkpoint key."""
+
+    epochs: int = 150
+    batch_size: int = 32  # scenes per step
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    warmup_frac: float = 0.05
+    warmup_start_factor: float = 0.01  # official: LR factor max(0.01, step / warmup)
+    min_lr: float = 1e-6
+    clip_norm: float | None = 1.0
+    ema_decay: float | None = 0.995  # official: kept and saved, never evaluated
+    eval_ema: bool = False  # validate (and select) with the EMA weights instead of the raw ones
+    max_steps_per_epoch: int | None = None  # cap for short schedules
+    bucket: int = 0  # sort scenes by size within pools of this many batches (less padding)
+    val_batch_size: int = 32
+    val_max_scenes: int | None = None  # validate on a fixed random subset of this many scenes
+    val_seed: int = 0  # validation noise is reseeded every epoch, so selection is reproducible
+    select_metric: str = "minADE@20"
+    num_threads: int | None = None  # torch.set_num_threads; None keeps torch's default
+
+    @classmethod
+    def from_budget(cls, budget: dict[str, Any], overrides: dict[str, Any] | None = None) -> TrainConfig:
+        """The training part of a budget (its `model` entry is the predictor's business)."""
+        values = {k: v for k, v in budget.items() if k != "model"}
+        values.update(overrides or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown training settings {unknown}; known: {sorted(known)}")
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class WarmupCosine:
+    """LR at an iteration: linear warmup from `start_factor * lr`, then cosine to `min_lr`."""
+
+    def __init__(self, lr: float, total_steps: int, warmup_frac: float = 0.05,
+                 start_factor: float = 0.01, min_lr: float = 1e-6):
+        self.base = lr
+        self.total = max(1, int(total_steps))
+        self.warmup = max(1, int(warmup_frac * self.total))
+        self.start_factor = start_factor
+        self.min_lr = min_lr
+
+    def __call__(self, step: int) -> float:
+        if step < self.warmup:
+            return self.base * max(self.start_factor, step / self.warmup)
+        progress = min(1.0, (step - self.warmup) / max(1, self.total - self.warmup))
+        return self.min_lr + (self.base - self.min_lr) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+class EMA:
+    """Exponential moving average of a model's floating-point state."""
+
+    def __init__(self, model: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        for key, value in model.state_dict().items():
+            if value.is_floating_point():
+                self.shadow[key].mul_(self.decay).add_(value, alpha=1.0 - self.decay)
+            else:
+                self.shadow[key].copy_(value)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self.shadow
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.shadow = {k: v.clone() for k, v in state.items()}
+
+
+# ------------------------------------------------------------------------- seeding
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed torch, numpy and python; return the generator the trainer shuffles with."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def rng_state(data_rng: np.random.Generator) -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "python": random.getstate(),
+            "numpy": data_rng.bit_generator.state}
+
+
+def restore_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    data_rng.bit_generator.state = state["numpy"]
+
+
+# ---------------------------------------------------------------------- file helpers
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write via a temporary file in the same folder and rename: never a half file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def write_log(rows: list[dict[str, Any]], folder: Path) -> None:
+    """The training log as JSON (exact) and CSV (for a spreadsheet)."""
+    atomic_write_bytes(folder / "log.json", json.dumps(rows, indent=1).encode())
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(c for c in row if c not in columns)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=columns)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(folder / "log.csv", text.getvalue().encode())
+
+
+# ---------------------------------------------------------------------- cache keys
+def key_payload(predictor: TorchPredictor, budget: str, config: TrainConfig, benchmark: str | None,
+                seed: int) -> dict[str, Any]:
+    """Everything that changes the trained weights."""
+    return {"predictor": predictor.name, "class": type(predictor).__qualname__,
+            "config": predictor.get_config(), "budget": budget, "train": config.to_dict(),
+            "model": predictor.model_config(budget), "benchmark": benchmark, "seed": int(seed),
+            "format": CHECKPOINT_FORMAT}
+
+
+def cache_key(payload: dict[str, Any]) -> str:
+    digest = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return f"{payload['benchmark']}/{payload['budget']}-seed{payload['seed']}-{digest}"
+
+
+def checkpoint_root() -> Path:
+    return settings.cache_root() / "checkpoints"
+
+
+def default_checkpoint_dir(payload: dict[str, Any], key: str | None = None) -> Path:
+    return checkpoint_root() / payload["predictor"].replace("/", "_") / (key or cache_key(payload))
+
+
+# --------------------------------------------------------------------------- the loop
+def fit_predictor(
+    predictor: TorchPredictor,
+    train: SceneSet,
+    val: SceneSet | None,
+    *,
+    config: TrainConfig,
+    budget: str,
+    seed: int,
+    checkpoint_dir: Path | None,
+    payload: dict[str, Any],
+    progress: bool = True,
+    on_epoch_end: Callable[[int, dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Train (or resume, or load a finished run) and leave the best weights in the predictor."""
+    if config.num_threads:
+        torch.set_num_threads(int(config.num_threads))
+    if checkpoint_dir is not None:
+        checkpoint_dir = Path(checkpoint_dir)
+        done = _finished_run(checkpoint_dir, payload)
+        if done is not None:
+            predictor.load_state(done["state"])
+            return done["log"]
+
+    data_rng = seed_everything(seed)
+    predictor.setup(train, budget)
+    model = predictor.model
+    steps_per_epoch = predictor.steps_per_epoch(config.batch_size, config.max_steps_per_epoch)
+    total_steps = config.epochs * steps_per_epoch
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    schedule = WarmupCosine(config.lr, total_steps, config.warmup_frac, config.warmup_start_factor, config.min_lr)
+    ema = EMA(model, config.ema_decay) if config.ema_decay else None
+    val_set = _validation_subset(val, config)
+    log: list[dict[str, Any]] = []
+    best = {"metric": math.inf, "epoch": 0}
+    start_epoch, step = 1, 0
+
+    if checkpoint_dir is not None and (checkpoint_dir / LAST).is_file():
+        last = torch.load(checkpoint_dir / LAST, weights_only=False)
+        _check_payload(last["payload"], payload, checkpoint_dir)
+        model.load_state_dict(last["model"])
+        optimizer.load_state_dict(last["optimizer"])
+        if ema is not None and last.get("ema") is not None:
+            ema.load_state_dict(last["ema"])
+        restore_rng_state(last["rng"], data_rng)
+        start_epoch, step = last["epoch"] + 1, last["step"]
+        log, best = last["log"], last["best"]
+    elif checkpoint_dir is not None:
+        checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(checkpoint_dir / META, json.dumps(
+            {"payload": payload, "complete": False}, indent=2, sort_keys=True, default=str).encode())
+
+    bar = tqdm(total=total_steps, initial=step, desc=f"train {predictor.name}", unit="step",
+               disable=not progress, dynamic_ncols=True)
+    try:
+        for epoch in range(start_epoch, config.epochs + 1):
+            row = _train_epoch(predictor, optimizer, schedule, ema, config, data_rng, steps_per_epoch, step, bar)
+            step += row["steps"]
+            row = {"epoch": epoch, **row}
+            if val_set is not None:
+                started = time.perf_counter()
+                with _weights(model, ema if config.eval_ema else None):
+                    row.update({f"val_{k}": v for k, v in predictor.validate(val_set, seed=config.val_seed).items()})
+                row["val_time_s"] = round(time.perf_counter() - started, 3)
+            metric = row.get(f"val_{config.select_metric}", -float(epoch))  # no val: keep the last
+            row["best"] = bool(metric < best["metric"])
+            if row["best"]:
+                best = {"metric": float(metric), "epoch": epoch}
+                if checkpoint_dir is not None:
+                    atomic_torch_save({"epoch": epoch, "metric": float(metric), "state": predictor.state(as_numpy=False)},
+                                      checkpoint_dir / BEST)
+                else:
+                    best["weights"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            log.append(row)
+            bar.set_postfix(loss=f"{row['loss']:.3f}", val=f"{row.get(f'val_{config.select_metric}', float('nan')):.3f}",
+                            best=f"{best['metric']:.3f}@{best['epoch']}")
+            if checkpoint_dir is not None:
+                atomic_torch_save({
+                    "epoch": epoch, "step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                    "ema": ema.state_dict() if ema is not None else None, "rng": rng_state(data_rng),
+                    "log": log, "best": best, "payload": payload,
+                }, checkpoint_dir / LAST)
+                write_log(log, checkpoint_dir)
+            if on_epoch_end is not None:
+                on_epoch_end(epoch, row)
+    finally:
+        bar.close()
+
+    if checkpoint_dir is not None:
+        final = torch.load(checkpoint_dir / BEST, weights_only=False)
+        predictor.load_state(final["state"])
+        atomic_write_bytes(checkpoint_dir / META, json.dumps(
+            {"payload": payload, "complete": True, "best_epoch": best["epoch"], "best_metric": best["metric"]},
+            indent=2, sort_keys=True, default=str).encode())
+    elif "weights" in best:
+        model.load_state_dict(best["weights"])
+    model.eval()
+    return log
+
+
+def _train_epoch(predictor: TorchPredictor, optimizer: torch.optim.Optimizer, schedule: WarmupCosine,
+                 ema: EMA | None, config: TrainConfig, data_rng: np.random.Generator, steps: int,
+                 step: int, bar: tqdm) -> dict[str, Any]:
+    model = predictor.model
+    model.train()
+    totals: dict[str, float] = {}
+    rows = 0
+    count = 0
+    started = time.perf_counter()
+    for batch in itertools.islice(predictor.train_batches(config.batch_size, data_rng, config.bucket), steps):
+        lr = schedule(step + count)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        loss, parts = model.loss(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.clip_norm:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.clip_norm)
+        optimizer.step()
+        if ema is not None:
+            ema.update(model)
+        count += 1
+        rows += predictor.batch_rows(batch)
+        totals["loss"] = totals.get("loss", 0.0) + float(loss.detach())
+        for key, value in parts.items():
+            totals[key] = totals.get(key, 0.0) + float(value)
+        bar.update(1)
+        bar.set_postfix(loss=f"{float(loss.detach()):.3f}", lr=f"{lr:.1e}")
+    elapsed = time.perf_counter() - started
+    model.eval()
+    row: dict[str, Any] = {"steps": count, "lr": schedule(step + max(count - 1, 0))}
+    row.update({k: v / max(count, 1) for k, v in totals.items()})
+    row["train_time_s"] = round(elapsed, 3)
+    row["train_rows_per_s"] = round(rows / max(elapsed, 1e-9), 2)
+    return row
+
+
+class _weights:
+    """Context manager: evaluate with EMA weights when given, restore the raw ones after."""
+
+    def __init__(self, model: torch.nn.Module, ema: EMA | None):
+        self.model, self.ema, self.saved = model, ema, None
+
+    def __enter__(self) -> None:
+        if self.ema is not None:
+            self.saved = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.model.load_state_dict(self.ema.state_dict())
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.saved is not None:
+            self.model.load_state_dict(self.saved)
+
+
+def _validation_subset(val: SceneSet | None, config: TrainConfig) -> SceneSet | None:
+    if val is None or val.num_scenes == 0:
+        return None
+    if config.val_max_scenes is None or val.num_scenes <= config.val_max_scenes:
+        return val
+    chosen = np.sort(np.random.default_rng(config.val_seed).choice(val.num_scenes, config.val_max_scenes,
+                                                                   replace=False))
+    return val.subset(chosen)
+
+
+def _finished_run(folder: Path, payload: dict[str, Any]) -> dict[str, Any] | None:
+    meta_path = folder / META
+    if not meta_path.is_file() or not (folder / BEST).is_file():
+        return None
+    meta = json.loads(meta_path.read_text())
+    if not meta.get("complete"):
+        return None
+    _check_payload(meta["payload"], payload, folder)
+    best = torch.load(folder / BEST, weights_only=False)
+    log = json.loads((folder / "log.json").read_text()) if (folder / "log.json").is_file() else []
+    return {"state": best["state"], "log": log}
+
+
+def _check_payload(stored: dict[str, Any], wanted: dict[str, Any], folder: Path) -> None:
+    a = json.loads(json.dumps(stored, sort_keys=True, default=str))
+    b = json.loads(json.dumps(wanted, sort_keys=True, default=str))
+    if a != b:
+        differing = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise ValueError(f"{folder} holds a run with different settings ({', '.join(differing)}); "
+                         "use another checkpoint_dir or delete it")
+
+
+# ------------------------------------------------------------------------ entry point
+def train(
+    predictor: str | TorchPredictor,
+    benchmark_id: str,
+    *,
+    budget: str = "cpu",
+    seed: int = 0,
+    benchmark_options: dict[str, Any] | None = None,
+    out_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> tuple[TorchPredictor, list[dict[str, Any]]]:
+    """Train a predictor (registry name or instance) on a benchmark's train split, selecting on val.
+
+    Checkpoints go to `out_dir`, or to the shared cache (then `evaluate` reuses them).
+    Returns the trained predictor (best weights) and the per-epoch log.
+    """
+    from egotraj_bench import benchmarks
+    from egotraj_bench.registry import make_predictor
+
+    if isinstance(predictor, str):
+        predictor = make_predictor(predictor)
+    if not getattr(predictor, "learned", False):
+        raise ValueError(f"{predictor.name!r} learns nothing; only learned predictors can be trained")
+    bench = benchmarks.get(benchmark_id, **(benchmark_options or {}))
+    train_set, val_set = bench.load("train"), bench.load("val")
+    predictor.fit(train_set, val_set, seed=seed, budget=budget, checkpoint_dir=out_dir, progress=progress)
+    return predictor, list(predictor.training_log)
