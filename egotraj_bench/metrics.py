@@ -20,6 +20,10 @@ DEFAULT_K = (1, 3, 5, 20)
 MISS_THRESHOLD = 2.0  # metres, on the final step (Argoverse convention)
 COLLISION_RADIUS = 0.2  # metres between two predicted agents at the same step
 OFFICIAL_BATCH = 512  # scenes per batch in the reference evaluation script
+# Bin edges for continuous noise labels (metres) and for step counts (history steps of 8).
+STRATA_BINS = {"loc_error": (0.0, 0.25, 0.5, 1.0, 2.0), "range": (0.0, 3.0, 6.0, 10.0, 15.0)}
+DEFAULT_FLOAT_BINS = (0.0, 0.5, 1.0, 2.0, 5.0)
+COUNT_BINS = (0, 1, 3, 6)
 
 
 # --------------------------------------------------------------------------- selection
@@ -233,12 +237,12 @@ class MetricAccumulator:
         k = k or max(self.k_list)
         out: dict[str, dict[str, float]] = {}
         for name, values in labels.items():
-            values = np.asarray(values)
+            values = bin_labels(name, np.asarray(values))
             if values.shape[0] != len(rows["is_ego"]):
                 raise ValueError(f"stratum {name!r} has {values.shape[0]} rows, the split has {len(rows['is_ego'])}")
             for value in np.unique(values):
                 chosen = values == value
-                out[f"{name}={_label(value)}"] = {
+                out[f"{name}={value}"] = {
                     f"minADE@{k}": _mean(rows[f"minADE@{k}"][chosen]),
                     f"minFDE@{k}": _mean(rows[f"minFDE@{k}"][chosen]),
                     "num_agents": int(chosen.sum()),
@@ -246,10 +250,23 @@ class MetricAccumulator:
         return out
 
 
-def _label(value) -> str:
-    if isinstance(value, (bool, np.bool_)):
-        return "yes" if value else "no"
-    return str(value.item() if hasattr(value, "item") else value)
+def bin_labels(name: str, values: np.ndarray) -> np.ndarray:
+    """Row labels as strings: yes/no for flags, count bins for integers ("0", "1-2", "3-5",
+    "6+"), metre bins for floats ("0.25-0.5m", "2m+"; edges in STRATA_BINS)."""
+    if values.dtype.kind == "b":
+        return np.where(values, "yes", "no")
+    if values.dtype.kind in "iu":
+        return _binned(values, COUNT_BINS, lambda lo, hi: str(lo) if hi == lo + 1 else f"{lo}-{hi - 1}", "{}+")
+    if values.dtype.kind == "f":
+        edges = STRATA_BINS.get(name, DEFAULT_FLOAT_BINS)
+        return _binned(values, edges, lambda lo, hi: f"{lo:g}-{hi:g}m", "{:g}m+")
+    return values.astype(str)
+
+
+def _binned(values: np.ndarray, edges, inner, last: str) -> np.ndarray:
+    names = [inner(lo, hi) for lo, hi in zip(edges[:-1], edges[1:], strict=True)] + [last.format(edges[-1])]
+    index = np.clip(np.searchsorted(np.asarray(edges), values, side="right") - 1, 0, len(edges) - 1)
+    return np.asarray(names, dtype=object)[index].astype(str)
 
 
 def _mean(values: np.ndarray) -> float:

@@ -129,6 +129,13 @@ def test_strata_pool_rows_per_label():
     assert strata["occluded=no"]["minADE@1"] == 2.0
 
 
+def test_strata_bins():
+    assert M.bin_labels("occluded", np.array([0, 1, 2, 3, 5, 6, 8])).tolist() == ["0", "1-2", "1-2", "3-5", "3-5", "6+", "6+"]
+    assert M.bin_labels("loc_error", np.array([0.1, 0.3, 0.99, 1.0, 7.0])).tolist() == [
+        "0-0.25m", "0.25-0.5m", "0.5-1m", "1-2m", "2m+"]
+    assert M.bin_labels("id_switch", np.array([True, False])).tolist() == ["yes", "no"]
+
+
 # ------------------------------------------------------------------------ properties
 finite = st.floats(-50, 50, allow_nan=False, width=32)
 
