@@ -17,7 +17,6 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -34,6 +33,7 @@ from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import DataNotFoundError, EgoTrajError
+from egotraj_bench.fileio import atomic_open
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
 from leaderboard import records_to_frame
@@ -169,16 +169,9 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def write_record(record: dict[str, Any], path: Path) -> None:
     """Atomic write: a reader never sees half a record, a crash leaves the old one or none."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(_jsonable(record), handle, indent=2, sort_keys=True, allow_nan=True)
-            handle.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w", encoding="utf-8") as handle:
+        json.dump(_jsonable(record), handle, indent=2, sort_keys=True, allow_nan=True)
+        handle.write("\n")
 
 
 def read_record(path: Path) -> dict[str, Any] | None:

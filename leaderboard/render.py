@@ -13,13 +13,14 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
+from egotraj_bench.fileio import atomic_write_text
 
 SCHEMA_VERSION = 1
 META_COLUMNS = (
@@ -542,14 +543,4 @@ def write(results: Results, path: str | os.PathLike) -> Path:
     """Write `render(results)` to `path` atomically, so a reader never sees half a file."""
     target = Path(path)
     text = render(results)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    handle, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.chmod(temp_name, 0o644)
-        os.replace(temp_name, target)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
-    return target
+    return atomic_write_text(target, text)

@@ -34,6 +34,7 @@ from tqdm import tqdm
 from egotraj_bench import settings
 from egotraj_bench.data.l2 import sha256_of
 from egotraj_bench.errors import DownloadError, UnknownIdError
+from egotraj_bench.fileio import atomic_open, atomic_write_bytes
 from egotraj_bench.registry import parse_id
 
 SOURCES: dict[str, str] = {
@@ -142,18 +143,16 @@ def download_eth_ucy(
     sums_file = folder / SUMS_NAME
     text = _eth_ucy_sums_text()
     if not sums_file.is_file() or sums_file.read_text("ascii") != text:
-        _write_atomic(sums_file, text.encode("ascii"))
+        atomic_write_bytes(sums_file, text.encode("ascii"))
     return folder
 
 
 def _fetch_url(url: str, final: Path, expected: str, *, timeout: float, hint: str) -> None:
     """Stream `url` into a temp file next to `final`, check sha256, rename; else DownloadError."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".part")
-    try:
-        digest = hashlib.sha256()
+    digest = hashlib.sha256()
+    with atomic_open(final, "wb") as out:
         try:
-            with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout) as response:
+            with urllib.request.urlopen(url, timeout=timeout) as response:
                 for block in iter(lambda: response.read(_CHUNK), b""):
                     digest.update(block)
                     out.write(block)
@@ -170,20 +169,6 @@ def _fetch_url(url: str, final: Path, expected: str, *, timeout: float, hint: st
             raise DownloadError(
                 f"checksum mismatch for {url}: expected sha256 {expected}, got {actual}; {hint}"
             )
-        os.replace(tmp, final)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        with os.fdopen(fd, "wb") as out:
-            out.write(data)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 # ---------------------------------------------------------------------------- Hugging Face hub

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 
 from egotraj_bench.data.scenes import COL_VALID, NUM_COLUMNS, OBS_LEN, SEQ_LEN, SceneSet
 from egotraj_bench.errors import DataFormatError
+from egotraj_bench.fileio import atomic_open
 
 OFFICIAL_KEYS = ("all_obs", "all_pred", "num_peds", "seq_start_end")
 STRATA_PREFIX = "strata_"
@@ -152,7 +152,6 @@ def find_ego_rows(
 def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True) -> Path:
     """Write a SceneSet atomically (temp file + rename); extras add `is_ego` and strata."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {
         "all_obs": np.ascontiguousarray(scenes.all_obs, dtype=np.float32),
         "all_pred": np.ascontiguousarray(scenes.all_pred, dtype=np.float32),
@@ -164,14 +163,8 @@ def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True) 
         for name, values in scenes.strata.items():
             arrays[STRATA_PREFIX + name] = np.asarray(values)
     validate_l2(arrays, path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            _write_npz_deterministic(handle, arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as handle:
+        _write_npz_deterministic(handle, arrays)
     return path
 
 
