@@ -24,6 +24,7 @@ from egotraj_bench.benchmarks import (
 )
 from egotraj_bench.data.l2 import read_l2, write_l2
 from egotraj_bench.data.scenes import Observation, SceneSet
+from egotraj_bench.env import make, make_vec, register_gym_envs
 from egotraj_bench.errors import (
     DataFormatError,
     DataNotFoundError,
@@ -35,7 +36,10 @@ from egotraj_bench.errors import (
 from egotraj_bench.evaluate import evaluate
 from egotraj_bench.registry import list_predictors, make_predictor, register_predictor
 
+register_gym_envs()
+
 _LAZY = {
+    "PredictorPolicy": ("egotraj_bench.policy", "PredictorPolicy"),
     "Predictor": ("predictors.base", "Predictor"),
     "Prediction": ("predictors.base", "Prediction"),
     "leaderboard": ("leaderboard", None),
@@ -55,7 +59,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "Benchmark", "DataFormatError", "DataNotFoundError", "DownloadError", "EgoTrajError", "Observation",
-    "Prediction", "PredictionError", "Predictor", "SceneSet", "UnknownIdError", "__version__", "evaluate",
-    "expand", "get", "leaderboard", "list_benchmarks", "list_predictors", "load", "make_predictor", "metrics",
-    "read_l2", "register_benchmark", "register_predictor", "write_l2",
+    "Prediction", "PredictionError", "Predictor", "PredictorPolicy", "SceneSet", "UnknownIdError", "__version__", "evaluate",
+    "expand", "get", "leaderboard", "list_benchmarks", "list_predictors", "load", "make", "make_predictor", "make_vec", "metrics",
+    "read_l2", "register_benchmark", "register_gym_envs", "register_predictor", "write_l2",
 ]
