@@ -5,13 +5,15 @@ People arrive at the entries, alone or in small groups, walk to an entry on anot
 leave there; a robot walks between waypoints through the crowd. People follow the
 Helbing-Molnar social-force model: a drive towards their preferred velocity, anisotropic
 exponential repulsion from other people and the robot, repulsion from walls and obstacles,
-cohesion within groups and a little noise. A simple look-ahead steers them around obstacles,
-so nobody pushes against a bench for ever. The robot keeps to its path and slows down or stops
-when someone is in its way, so the camera module that later looks through its front camera sees
-a robot-like ego motion.
+cohesion within groups and a little noise. A simple look-ahead steers them around obstacles
+and the robot, so nobody pushes against a bench for ever, and hard constraints keep bodies from
+overlapping (the stiff contact force of the full model would need a far shorter step). The
+robot keeps to its path and slows down or stops when someone is in its way (turning back if
+blocked for long), so the camera module that later looks through its front camera sees a
+robot-like ego motion.
 
-Forces are computed over all present people at once with numpy broadcasting; only time is a
-Python loop.
+Forces are computed over all present people at once with numpy broadcasting; only time (and
+the rare arrival) is a Python loop. The default hall runs in about 3-4 s.
 
     rec = generate_crowd(seed=0)
     rec.positions   # [T, P, 2] metres, NaN where person p is not in the hall
@@ -36,7 +38,7 @@ class CrowdConfig:
     # Space and time.
     width: float = 20.0  # m, hall spans x in [0, width]
     height: float = 14.0  # m, y in [0, height]
-    n_steps: int = 2000  # recorded steps (2000 x 0.4 s = 13.3 min)
+    n_steps: int = 2250  # recorded steps (2250 x 0.4 s = 15 min)
     dt: float = 0.4  # s between recorded steps
     sim_dt: float = 0.1  # s, integration step; dt must be a multiple of it
     warmup_s: float = 40.0  # s simulated before recording, so the hall is already busy
@@ -51,7 +53,7 @@ class CrowdConfig:
         (0.0, 7.0), (20.0, 7.0), (5.0, 0.0), (15.0, 0.0), (5.0, 14.0), (15.0, 14.0),
     )  # points on the walls
     entry_width: float = 2.0  # m, width of each doorway
-    min_route_length: float = 10.0  # m, goal entries closer than this to the start are not used
+    min_route_length: float = 12.0  # m, goal entries closer than this to the start are not used
     exit_radius: float = 0.6  # m, a person leaves once this close to the goal
     max_lifetime_s: float = 150.0  # s, safety net: people still inside after this leave
 
@@ -73,6 +75,7 @@ class CrowdConfig:
     wall_range: float = 0.2  # m
     group_strength: float = 1.5  # 1/s^2, spring towards the group centroid
     group_slack: float = 0.3  # m, distance to the centroid (per extra member) felt as no pull
+    group_max_pull: float = 1.0  # m/s^2, well below the drive, so a group cannot pin itself
     group_repulsion: float = 0.3  # repulsion between members, as a fraction of agent_strength
     noise_std: float = 0.2  # m/s^2, random acceleration per integration step
     detour_lookahead: float = 5.0  # m, obstacles nearer than this on the way are walked around
@@ -100,6 +103,7 @@ class CrowdConfig:
     robot_slow_distance: float = 1.6  # m, starts slowing when someone is this close ahead
     robot_stop_distance: float = 0.6  # m, stands still when someone is this close ahead
     robot_lane_halfwidth: float = 0.6  # m, half width of the corridor it checks ahead
+    robot_patience_s: float = 3.0  # s blocked by people before it gives up and picks a new goal
 
     def __post_init__(self) -> None:
         ratio = self.dt / self.sim_dt
@@ -164,20 +168,23 @@ class Obstacles:
         norm = np.hypot(rel[..., 0], rel[..., 1])
         c_dist = norm - self.circles[None, :, 2]
         c_normal = rel / np.maximum(norm, 1e-9)[..., None]
-        # Rectangles: outside, the nearest point is the clipped point; inside, the nearest edge.
+        # Rectangles: outside, the nearest point is the clipped point; inside (rare, so only
+        # computed when it happens), the nearest edge.
         lo = self.rectangles[None, :, :2]
         hi = self.rectangles[None, :, 2:]
         p = points[:, None, :]
-        out = p - np.clip(p, lo, hi)
-        out_norm = np.hypot(out[..., 0], out[..., 1])
-        edge = np.stack([p[..., 0] - lo[..., 0], hi[..., 0] - p[..., 0],
-                         p[..., 1] - lo[..., 1], hi[..., 1] - p[..., 1]], axis=-1)
-        nearest_edge = np.argmin(edge, axis=-1)
-        edge_normals = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
-        outside = out_norm > 0
-        r_dist = np.where(outside, out_norm, -np.min(edge, axis=-1))
-        r_normal = np.where(outside[..., None], out / np.maximum(out_norm, 1e-9)[..., None],
-                            edge_normals[nearest_edge])
+        out = p - np.minimum(np.maximum(p, lo), hi)
+        r_dist = np.hypot(out[..., 0], out[..., 1])
+        r_normal = out / np.maximum(r_dist, 1e-9)[..., None]
+        inside = r_dist == 0.0
+        if inside.any():
+            i, k = np.nonzero(inside)
+            x, y = points[i, 0], points[i, 1]
+            rect = self.rectangles[k]
+            edge = np.stack([x - rect[:, 0], rect[:, 2] - x, y - rect[:, 1], rect[:, 3] - y], axis=1)
+            nearest = np.argmin(edge, axis=1)
+            r_dist[i, k] = -edge[np.arange(len(i)), nearest]
+            r_normal[i, k] = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])[nearest]
         return (np.concatenate([c_dist, r_dist], axis=1),
                 np.concatenate([c_normal, r_normal], axis=1))
 
@@ -247,12 +254,12 @@ def _steer(pos: np.ndarray, goal: np.ndarray, discs: np.ndarray, margin: np.ndar
     return np.where(has[:, None], tangent, e)
 
 
-_WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-
-
-def _wall_distance(pos: np.ndarray, width: float, height: float) -> np.ndarray:
-    """Distance [n, 4] to the left, right, bottom and top walls (normals: `_WALL_NORMALS`)."""
-    return np.stack([pos[:, 0], width - pos[:, 0], pos[:, 1], height - pos[:, 1]], axis=1)
+def _rows(n: int, person: float, robot: float) -> np.ndarray:
+    """A per-row value [n + 1] for n people and the robot in the last row."""
+    out = np.empty(n + 1)
+    out[:n] = person
+    out[n] = robot
+    return out
 
 
 @dataclass
@@ -289,7 +296,7 @@ class _People:
 
 
 def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.ndarray,
-                         cfg: CrowdConfig, obstacles: Obstacles,
+                         cfg: CrowdConfig, obstacles: Obstacles, discs: np.ndarray,
                          rng: np.random.Generator) -> np.ndarray:
     """Social-force acceleration [n, 2] of every present person at once."""
     pos, vel = people.pos, people.vel
@@ -299,7 +306,7 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
 
     # People and the robot: exponential repulsion, weaker from behind (anisotropy).
     sources = np.concatenate([pos, robot_pos[None, :]], axis=0)
-    source_radius = np.append(np.full(n, cfg.radius), cfg.robot_radius)
+    source_radius = _rows(n, cfg.radius, cfg.robot_radius)
     away, dist = _unit(pos[:, None, :] - sources[None, :, :])  # [n, n + 1, 2], points j -> i
     magnitude = cfg.agent_strength * np.exp((cfg.radius + source_radius[None, :] - dist)
                                             / cfg.agent_range)
@@ -312,13 +319,18 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
                                 magnitude[:, :n])
     acc += np.einsum("ij,ijk->ik", magnitude, away)
 
-    # Obstacles and walls.
-    o_dist, o_normal = obstacles.distance_and_normal(pos)
-    o_mag = cfg.obstacle_strength * np.exp((cfg.radius - o_dist) / cfg.obstacle_range)
-    acc += np.einsum("ij,ijk->ik", o_mag, o_normal)
-    w_dist = _wall_distance(pos, cfg.width, cfg.height)
-    w_mag = cfg.wall_strength * np.exp((cfg.radius - w_dist) / cfg.wall_range)
-    acc += w_mag @ _WALL_NORMALS
+    # Obstacles (only for people near one: further away the force is below 1% of the drive)
+    # and walls.
+    near = _near_discs(pos, discs, source_radius[:n] + 7.0 * cfg.obstacle_range)
+    if near.any():
+        o_dist, o_normal = obstacles.distance_and_normal(pos[near])
+        o_mag = cfg.obstacle_strength * np.exp((cfg.radius - o_dist) / cfg.obstacle_range)
+        acc[near] += np.einsum("ij,ijk->ik", o_mag, o_normal)
+    def wall_push(dist: np.ndarray) -> np.ndarray:
+        return cfg.wall_strength * np.exp((cfg.radius - dist) / cfg.wall_range)
+
+    acc[:, 0] += wall_push(pos[:, 0]) - wall_push(cfg.width - pos[:, 0])
+    acc[:, 1] += wall_push(pos[:, 1]) - wall_push(cfg.height - pos[:, 1])
 
     # Groups: a spring towards the centroid of the members present, slack when close.
     if np.any(same_group):
@@ -327,11 +339,19 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
         centroid = (members @ pos) / size[:, None]
         to_centroid, d_centroid = _unit(centroid - pos)
         slack = cfg.group_slack * np.maximum(size - 1, 1)
-        pull = cfg.group_strength * np.maximum(d_centroid - slack, 0.0)
+        pull = np.minimum(cfg.group_strength * np.maximum(d_centroid - slack, 0.0),
+                          cfg.group_max_pull)
         acc += np.where(size > 1, pull, 0.0)[:, None] * to_centroid
 
     acc += rng.normal(0.0, cfg.noise_std, size=(n, 2))
     return acc
+
+
+def _near_discs(pos: np.ndarray, discs: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Bool [n]: point i is within `reach[i]` of some disc [K, 3] (a cheap pre-filter)."""
+    rel = pos[:, None, :] - discs[None, :, :2]
+    limit = (discs[None, :, 2] + reach[:, None]) ** 2
+    return np.any(rel[..., 0] ** 2 + rel[..., 1] ** 2 < limit, axis=1)
 
 
 def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, discs: np.ndarray,
@@ -342,10 +362,8 @@ def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, discs: np.
 
     Only rows near an obstacle's bounding disc get the exact geometry, which keeps it cheap.
     """
-    if len(discs) and len(pos):
-        rel = pos[:, None, :] - discs[None, :, :2]
-        near = np.any(rel[..., 0] ** 2 + rel[..., 1] ** 2
-                      < (discs[None, :, 2] + clearance[:, None]) ** 2, axis=1)
+    if len(pos):
+        near = _near_discs(pos, discs, clearance)
         if near.any():
             p, v = pos[near], vel[near]
             dist, normal = obstacles.distance_and_normal(p)
@@ -354,8 +372,8 @@ def _push_out(pos: np.ndarray, vel: np.ndarray, obstacles: Obstacles, discs: np.
             inward = np.minimum(np.einsum("ik,ijk->ij", v, normal), 0.0)
             v -= np.einsum("ij,ijk->ik", np.where(depth > 0, inward, 0.0), normal)
             pos[near], vel[near] = p, v
-    np.clip(pos[:, 0], wall_clearance, width - wall_clearance, out=pos[:, 0])
-    np.clip(pos[:, 1], wall_clearance, height - wall_clearance, out=pos[:, 1])
+    pos[:, 0] = np.minimum(np.maximum(pos[:, 0], wall_clearance), width - wall_clearance)
+    pos[:, 1] = np.minimum(np.maximum(pos[:, 1], wall_clearance), height - wall_clearance)
 
 
 def _separate(pos: np.ndarray, min_gap: float) -> None:
@@ -371,6 +389,12 @@ def _separate(pos: np.ndarray, min_gap: float) -> None:
     np.fill_diagonal(overlap, 0.0)
     if overlap.any():
         pos += 0.5 * np.einsum("ij,ijk->ik", overlap, away)
+
+
+def _keep_off(pos: np.ndarray, point: np.ndarray, min_gap: float) -> None:
+    """Hard constraint, in place: people step out of `min_gap` around the robot at `point`."""
+    away, dist = _unit(pos - point)
+    pos += np.maximum(min_gap - dist, 0.0)[:, None] * away
 
 
 class _Robot:
@@ -390,6 +414,7 @@ class _Robot:
         self.heading = math.atan2(to_target[1], to_target[0])
         self.speed = 0.0
         self.stop_left = 0.0
+        self.blocked_for = 0.0
 
     def _next_node(self, rng: np.random.Generator) -> None:
         """Pick a different waypoint at random."""
@@ -397,8 +422,19 @@ class _Robot:
         self.node = (self.node + shift) % len(self.waypoints)
 
     def target(self, rng: np.random.Generator) -> np.ndarray:
-        """The waypoint it walks to, moving on to the next once there."""
-        if math.hypot(*(self.waypoints[self.node] - self.pos)) < 0.3:
+        """The waypoint it walks to: the next one once there, or once blocked for too long.
+
+        Giving up after `robot_patience_s` breaks the deadlock of a person wedged between
+        the robot and an obstacle, each waiting for the other.
+        """
+        if self.blocked_for > self.cfg.robot_patience_s:
+            # Turn back: the waypoint whose bearing is furthest from the blocked heading.
+            rel = self.waypoints - self.pos
+            bearing_cos = (rel @ [math.cos(self.heading), math.sin(self.heading)]
+                           / np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9))
+            self.node = int(np.argmin(bearing_cos))
+            self.blocked_for = 0.0
+        elif math.hypot(*(self.waypoints[self.node] - self.pos)) < 0.3:
             self._next_node(rng)
         return self.waypoints[self.node]
 
@@ -419,7 +455,9 @@ class _Robot:
             self.stop_left -= dt
         elif rng.random() < cfg.robot_stop_rate * dt:
             self.stop_left = float(rng.uniform(*cfg.robot_stop_duration))
-        target_speed = 0.0 if self.stop_left > 0.0 else cfg.robot_speed * max(math.cos(error), 0.0)
+        stopped = self.stop_left > 0.0
+        target_speed = 0.0 if stopped else cfg.robot_speed * max(math.cos(error), 0.0)
+        clear = 1.0
         if len(people_pos):
             rel = people_pos - self.pos
             ahead = rel @ forward
@@ -428,7 +466,9 @@ class _Robot:
             if in_lane.any():
                 free = float(ahead[in_lane].min())
                 span = cfg.robot_slow_distance - cfg.robot_stop_distance
-                target_speed *= min(max((free - cfg.robot_stop_distance) / span, 0.0), 1.0)
+                clear = min(max((free - cfg.robot_stop_distance) / span, 0.0), 1.0)
+        target_speed *= clear
+        self.blocked_for = self.blocked_for + dt if (clear < 0.1 and not stopped) else 0.0
         step = cfg.robot_accel * dt
         self.speed = min(max(target_speed, self.speed - step), self.speed + step)
         return self.speed * forward
@@ -539,21 +579,28 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
             # People and robot (last row) step together from the same state.
             walkers = np.concatenate([people.pos, robot.pos[None, :]], axis=0)
             goals = np.concatenate([people.goal, robot.target(rng)[None, :]], axis=0)
-            margin = np.append(np.full(n, cfg.radius), cfg.robot_radius) + cfg.detour_margin
-            desired = _steer(walkers, goals, discs, margin, cfg.detour_lookahead)
+            margin = _rows(n, cfg.radius, cfg.robot_radius) + cfg.detour_margin
+            # People also plan around the robot, which does not make way for them; the robot's
+            # own row never sees its disc as ahead of it.
+            robot_disc = np.array([[robot.pos[0], robot.pos[1], cfg.robot_radius]])
+            desired = _steer(walkers, goals, np.concatenate([discs, robot_disc]), margin,
+                             cfg.detour_lookahead)
             robot_vel = robot.velocity(desired[n], people.pos, rng)
             if n:
-                acc = _people_acceleration(people, desired[:n], robot.pos, cfg, obstacles, rng)
+                acc = _people_acceleration(people, desired[:n], robot.pos, cfg, obstacles, discs,
+                                           rng)
                 vel = people.vel + acc * cfg.sim_dt
                 vel_dir, speed = _unit(vel)
-                vmax = np.minimum(cfg.max_speed_factor * people.v0, cfg.speed_max * 1.2)
+                vmax = cfg.max_speed_factor * people.v0
                 people.vel = vel_dir * np.minimum(speed, vmax)[:, None]
                 people.pos = people.pos + people.vel * cfg.sim_dt
                 _separate(people.pos, cfg.min_gap)
+                _keep_off(people.pos, robot.pos + robot_vel * cfg.sim_dt,
+                          cfg.min_gap + cfg.robot_radius - cfg.radius)
             walkers = np.concatenate([people.pos, (robot.pos + robot_vel * cfg.sim_dt)[None, :]])
             velocities = np.concatenate([people.vel, robot_vel[None, :]], axis=0)
-            clearance = np.append(np.full(n, 0.1), cfg.robot_radius)
-            wall_clearance = np.append(np.full(n, 0.05), cfg.robot_radius)
+            clearance = _rows(n, 0.1, cfg.robot_radius)
+            wall_clearance = _rows(n, 0.05, cfg.robot_radius)
             _push_out(walkers, velocities, obstacles, discs, clearance, cfg.width, cfg.height,
                       wall_clearance)
             people.pos, people.vel, robot.pos = walkers[:n], velocities[:n], walkers[n]
@@ -561,8 +608,10 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
             if n:
                 arrived = np.hypot(*(people.pos - people.goal).T) < cfg.exit_radius
                 too_old = (now - people.born) > cfg.max_lifetime_s
-                timed_out += int(np.count_nonzero(too_old & ~arrived))
-                people.keep(~(arrived | too_old))
+                leaving = arrived | too_old
+                if leaving.any():
+                    timed_out += int(np.count_nonzero(too_old & ~arrived))
+                    people.keep(~leaving)
 
     # Keep only people seen while recording; renumber groups, dropping groups of one.
     positions = positions[:, : spawner.next_pid]
@@ -571,14 +620,12 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
     positions = positions[:, seen]
     group_id = group_of[seen]
     ids, counts = np.unique(group_id[group_id >= 0], return_counts=True)
-    group_id = np.where(np.isin(group_id, ids[counts >= 2]), group_id, -1)
-    _, dense = np.unique(group_id, return_inverse=True)
-    has_alone = bool(np.any(group_id < 0))
-    group_id = np.where(group_id >= 0, dense.reshape(-1) - int(has_alone), -1).astype(np.int64)
+    kept = ids[counts >= 2]
+    group_id = np.where(np.isin(group_id, kept), np.searchsorted(kept, group_id), -1)
     info = {"timed_out": float(timed_out), "rejected_arrivals": float(spawner.rejected),
             "people_total": float(spawner.next_pid)}
     return CrowdRecording(positions=positions, robot=robot_track, robot_heading=robot_heading,
-                          group_id=group_id, obstacles=obstacles, dt=cfg.dt, config=cfg,
+                          group_id=group_id.astype(np.int64), obstacles=obstacles, dt=cfg.dt, config=cfg,
                           seed=seed, info=info)
 
 
@@ -599,7 +646,7 @@ def crowd_stats(rec: CrowdRecording) -> dict[str, float]:
             pair_dist.append(np.hypot(*(pos[t, who[a]] - pos[t, who[b]]).T))
     pair = np.concatenate(pair_dist) if pair_dist else np.zeros(0)
 
-    # In-group distances: each person to the other members of the group.
+    # In-group distances: every pair of members present together.
     group_dist = []
     for g in np.unique(rec.group_id[rec.group_id >= 0]):
         members = np.flatnonzero(rec.group_id == g)
