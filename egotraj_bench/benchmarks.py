@@ -74,6 +74,11 @@ def list_benchmarks() -> list[str]:
     return sorted(benchmark_registry.ids())
 
 
+def is_suite(benchmark_id: str) -> bool:
+    """Whether an id names a suite, read from its registration (builds nothing, loads no data)."""
+    return "members" in benchmark_registry.spec(benchmark_id).kwargs
+
+
 def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str, /, *, replace: bool = False,
                        **defaults: Any) -> None:
     """Register a benchmark factory (called with keyword options, returns a Benchmark)."""
@@ -171,3 +176,7 @@ def _register_builtins() -> None:
 
 
 _register_builtins()
+
+from egotraj_bench.egosim.benchmarks import register_all as _register_egosim  # noqa: E402
+
+_register_egosim()

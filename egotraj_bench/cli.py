@@ -7,7 +7,6 @@ User errors (unknown ids, missing data, malformed files) print one line starting
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import warnings
 from collections.abc import Sequence
@@ -15,7 +14,7 @@ from pathlib import Path
 
 from egotraj_bench.errors import EgoTrajError
 
-DEFAULT_BENCHMARKS = ["ETH-UCY-v0"]
+DEFAULT_BENCHMARKS = ["EgoSim-Crowd-v0"]
 DEFAULT_PREDICTORS = ["cv", "interp-cv", "kalman"]
 DEFAULT_RESULTS = Path("leaderboard") / "results"
 DEFAULT_LEADERBOARD = Path("leaderboard") / "LEADERBOARD.md"
@@ -29,6 +28,8 @@ examples:
   egotraj-bench leaderboard                       rewrite leaderboard/LEADERBOARD.md
   egotraj-bench check my_split.npz                validate an L2 file
   egotraj-bench check --predictor my-model        run the predictor checks
+  egotraj-bench simulate EgoSim-Crowd-v0 --stats  generate a simulated benchmark, print its noise
+  egotraj-bench show EgoSim-Crowd-v0 --scene 3 --out scene.png
 
 data: ETH-UCY and downloaded files live under $EGOTRAJ_BENCH_DATA (default
 ~/.cache/egotraj-bench/data); generated data and checkpoints under $EGOTRAJ_BENCH_CACHE.
@@ -189,17 +190,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--predictor", metavar="NAME", help="run the shared checks on a registered predictor")
     p.set_defaults(func=cmd_check)
 
-    for module in _EXTENSIONS:
-        try:
-            extension = importlib.import_module(module)
-        except ImportError:
-            continue
-        extension.add_parsers(sub)
+    from egotraj_bench.egosim.cli import add_show_parser, add_simulate_parser
+
+    add_simulate_parser(sub)
+    add_show_parser(sub)
     return parser
-
-
-# Modules that add their own sub-commands through `add_parsers(subparsers)`.
-_EXTENSIONS: list[str] = []
 
 
 def _version() -> str:

@@ -526,19 +526,14 @@ def register_gym_envs() -> list[str]:
     """Register every non-suite benchmark with gymnasium as `egotraj_bench/<id>`.
 
     Safe to call again (e.g. after registering a new benchmark): only missing ids are added.
-    Returns the ids added. Benchmarks are built, not loaded, so no data is needed here.
+    Returns the ids added. Nothing is built or loaded, so no data is needed here.
     """
     added = []
     for benchmark_id in bench_mod.list_benchmarks():
         env_id = gym_id(benchmark_id)
         if env_id in gymnasium.registry:
             continue
-        try:
-            is_suite = bench_mod.get(benchmark_id).is_suite
-        except Exception as exc:  # one broken benchmark factory must not break the import
-            gymnasium.logger.warn(f"not registering {env_id} with gymnasium: {exc}")
-            continue
-        if is_suite:
+        if bench_mod.is_suite(benchmark_id):
             continue
         gymnasium.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
                            kwargs={"benchmark": benchmark_id}, nondeterministic=False)

@@ -81,15 +81,16 @@ class Camera:
         return x_lim, y_lim
 
 
-def camera_axes(heading: np.ndarray, pitch: float) -> np.ndarray:
+def camera_axes(heading: np.ndarray, pitch: float | np.ndarray) -> np.ndarray:
     """World-to-camera rotations [..., 3, 3]: rows are the camera's right, down, forward axes."""
     heading = np.asarray(heading, dtype=np.float64)
+    pitch = np.broadcast_to(np.asarray(pitch, dtype=np.float64), heading.shape)
     ch, sh = np.cos(heading), np.sin(heading)
-    cp, sp = math.cos(pitch), math.sin(pitch)
+    cp, sp = np.cos(pitch), np.sin(pitch)
     zeros = np.zeros_like(heading)
     right = np.stack([sh, -ch, zeros], axis=-1)
-    down = np.stack([-sp * ch, -sp * sh, np.full_like(heading, -cp)], axis=-1)
-    forward = np.stack([cp * ch, cp * sh, np.full_like(heading, -sp)], axis=-1)
+    down = np.stack([-sp * ch, -sp * sh, -cp], axis=-1)
+    forward = np.stack([cp * ch, cp * sh, -sp], axis=-1)
     return np.stack([right, down, forward], axis=-2)
 
 
@@ -107,18 +108,17 @@ def project(points_cam: np.ndarray, camera: Camera) -> np.ndarray:
     flat = points_cam.reshape(-1, 3).astype(np.float64)
     z = flat[:, 2]
     ahead = z > camera.near
-    safe_z = np.where(ahead, z, 1.0)
     x_lim, y_lim = camera.normalised_limits()
-    normalised = np.stack(
-        [np.clip(flat[:, 0] / safe_z, -x_lim, x_lim), np.clip(flat[:, 1] / safe_z, -y_lim, y_lim),
-         np.ones(len(flat))], axis=1,
-    )
     pixels = np.full((len(flat), 2), np.nan)
-    if len(flat):
+    index = np.flatnonzero(ahead)
+    if len(index):
+        normalised = np.stack(
+            [np.clip(flat[index, 0] / z[index], -x_lim, x_lim), np.clip(flat[index, 1] / z[index], -y_lim, y_lim),
+             np.ones(len(index))], axis=1,
+        )
         image, _ = cv2.projectPoints(normalised.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                      camera.matrix, camera.distortion)
-        pixels = image.reshape(-1, 2)
-        pixels[~ahead] = np.nan
+        pixels[index] = image.reshape(-1, 2)
     return pixels.reshape(shape + (2,))
 
 
@@ -134,13 +134,14 @@ def pixels_to_rays(pixels: np.ndarray, camera: Camera) -> np.ndarray:
 
 
 def back_project_to_ground(pixels: np.ndarray, position: np.ndarray, heading: np.ndarray,
-                           camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+                           camera: Camera, pitch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pixels [N, 2] seen from poses [N, 2], [N] to ground points [N, 2] and ray lengths [N].
 
-    NaN where the ray does not come down to the ground (at or above the horizon).
+    `pitch` [N] overrides the camera's pitch per pixel. NaN where the ray does not come down
+    to the ground (at or above the horizon).
     """
     rays_cam = pixels_to_rays(pixels, camera)
-    rotation = camera_axes(heading, camera.pitch)  # [N, 3, 3]
+    rotation = camera_axes(heading, camera.pitch if pitch is None else pitch)  # [N, 3, 3]
     rays = np.einsum("nji,nj->ni", rotation, rays_cam)  # camera-to-world is the transpose
     descending = rays[:, 2] < -1e-9
     scale = np.where(descending, camera.mount_height / np.where(descending, -rays[:, 2], 1.0), np.nan)
@@ -170,21 +171,24 @@ def person_boxes(people: np.ndarray, radius: np.ndarray, height: np.ndarray, pos
                  heading: np.ndarray, camera: Camera) -> ImageBoxes:
     """Project each cylinder's left, right, front and back edges at feet and head level.
 
-    `people` [T, P, 2] (NaN when absent), observer `position` [T, 2] and `heading` [T].
+    `people` [T, P, 2] (NaN when absent), sizes [P] or [T, P], observer `position` [T, 2]
+    and `heading` [T].
     """
     steps, count = people.shape[:2]
+    radius = np.broadcast_to(np.asarray(radius, dtype=np.float64), (steps, count))
+    height = np.broadcast_to(np.asarray(height, dtype=np.float64), (steps, count))
     offset = people - position[:, None, :]
     distance = np.linalg.norm(offset, axis=-1)
     toward = offset / np.where(distance > 1e-9, distance, 1.0)[..., None]  # camera -> person
     lateral = np.stack([-toward[..., 1], toward[..., 0]], axis=-1)
-    r = radius[None, :, None]
+    r = radius[..., None]
     ground = np.stack([people + r * lateral, people - r * lateral, people - r * toward, people + r * toward],
                       axis=2)  # [T, P, 4, 2]
     feet = np.concatenate([ground, np.zeros(ground.shape[:-1] + (1,))], axis=-1)
     head = feet.copy()
-    head[..., 2] = np.broadcast_to(height[None, :, None], head.shape[:-1])
+    head[..., 2] = np.broadcast_to(height[..., None], head.shape[:-1])
     points = np.concatenate([feet, head], axis=2).reshape(steps, count * 8, 3)
-    points_cam = world_to_camera(np.nan_to_num(points), position, heading, camera)
+    points_cam = world_to_camera(points, position, heading, camera)
     present = np.isfinite(people[..., 0])
     ahead = (points_cam[..., 2].reshape(steps, count, 8) > camera.near).all(axis=-1) & present
     pixels = project(points_cam, camera).reshape(steps, count, 8, 2)
@@ -192,8 +196,48 @@ def person_boxes(people: np.ndarray, radius: np.ndarray, height: np.ndarray, pos
         box = np.concatenate([pixels.min(axis=2), pixels.max(axis=2)], axis=-1)
     box[~ahead] = np.nan
     centre_cam = world_to_camera(
-        np.concatenate([np.nan_to_num(people), np.zeros((steps, count, 1))], axis=-1), position, heading, camera
+        np.concatenate([people, np.zeros((steps, count, 1))], axis=-1), position, heading, camera
     )
     bearing = np.arctan2(centre_cam[..., 0], centre_cam[..., 2])
     distance = np.where(present, distance, np.nan)
     return ImageBoxes(box=box, imageable=ahead, distance=distance, bearing=bearing)
+
+
+def obstacle_boxes(circles: np.ndarray, rectangles: np.ndarray, circle_height: float, rectangle_height: float,
+                   position: np.ndarray, heading: np.ndarray, camera: Camera) -> ImageBoxes:
+    """Image boxes [T, M + R] of static pillars (as cylinders) and benches (as prisms).
+
+    `distance` is to the nearest point of each obstacle, so depth ordering against people
+    standing behind a bench is right.
+    """
+    steps = len(heading)
+    pillars = np.broadcast_to(circles[None, :, :2], (steps, len(circles), 2))
+    pillar_boxes = person_boxes(np.ascontiguousarray(pillars), circles[:, 2], np.full(len(circles), circle_height),
+                                position, heading, camera)
+    pillar_distance = pillar_boxes.distance - circles[None, :, 2]
+    xs = rectangles[:, [0, 2, 2, 0]]
+    ys = rectangles[:, [1, 1, 3, 3]]
+    corners = np.stack([xs, ys], axis=-1)  # [R, 4, 2]
+    low = np.concatenate([corners, np.zeros(corners.shape[:-1] + (1,))], axis=-1)
+    high = low.copy()
+    high[..., 2] = rectangle_height
+    points = np.concatenate([low, high], axis=1).reshape(-1, 3)  # [R * 8, 3]
+    points = np.broadcast_to(points[None], (steps,) + points.shape)
+    cam = world_to_camera(points, position, heading, camera)
+    count = len(rectangles)
+    ahead = (cam[..., 2].reshape(steps, count, 8) > camera.near).all(axis=-1)
+    pixels = project(cam, camera).reshape(steps, count, 8, 2)
+    with np.errstate(invalid="ignore"):
+        box = np.concatenate([pixels.min(axis=2), pixels.max(axis=2)], axis=-1)
+    box[~ahead] = np.nan
+    nearest = np.clip(position[:, None, :], rectangles[None, :, :2], rectangles[None, :, 2:])
+    rect_distance = np.linalg.norm(nearest - position[:, None, :], axis=-1)
+    centre = 0.5 * (rectangles[:, :2] + rectangles[:, 2:])
+    centre_cam = world_to_camera(np.concatenate([np.broadcast_to(centre[None], (steps, count, 2)),
+                                                 np.zeros((steps, count, 1))], axis=-1), position, heading, camera)
+    return ImageBoxes(
+        box=np.concatenate([pillar_boxes.box, box], axis=1),
+        imageable=np.concatenate([pillar_boxes.imageable, ahead], axis=1),
+        distance=np.concatenate([pillar_distance, rect_distance], axis=1),
+        bearing=np.concatenate([pillar_boxes.bearing, np.arctan2(centre_cam[..., 0], centre_cam[..., 2])], axis=1),
+    )

@@ -7,7 +7,10 @@ What a real detector (YOLO-like) does that matters downstream:
 - it misses people that are mostly hidden or tiny, with a smooth (logistic) dependence
   on the visible fraction;
 - now and then it fires on background; such boxes look like a person of nominal size
-  somewhere on the ground ahead.
+  somewhere on the ground ahead;
+- it gives each box an appearance embedding (what a re-identification network of a
+  BoT-SORT-like tracker computes): the person's own unit vector plus noise that grows as
+  less of the person is visible, so a half-hidden person looks like anybody.
 All random draws are made for every (step, person) slot at once, so the stream of random
 numbers does not depend on who happens to be visible.
 """
@@ -37,6 +40,9 @@ class DetectorConfig:
     amodal: float = 0.0  # 0: box of the visible part; 1: box of the whole body
     false_positive_rate: float = 0.05  # expected false positives per step
     false_positive_range: tuple[float, float] = (2.0, 12.0)  # metres ahead
+    appearance_dim: int = 16  # length of the appearance embeddings (0: none)
+    appearance_noise: float = 0.4  # embedding noise of a fully visible person
+    appearance_noise_hidden: float = 1.5  # extra embedding noise as the visible fraction drops to 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +53,7 @@ class Detections:
     person: np.ndarray  # [D] int, column of the person in the run; -1 for a false positive
     box: np.ndarray  # [D, 4] x0, y0, x1, y1 px (NaN when the person cannot be imaged)
     visible_area: np.ndarray  # [D] px of the visible body (what a segmentation mask would count)
+    embedding: np.ndarray | None = None  # [D, E] unit appearance vectors (None: no appearance cue)
 
     def __len__(self) -> int:
         return int(self.step.shape[0])
@@ -73,9 +80,17 @@ def pixel_noise_std(box_height: np.ndarray, config: DetectorConfig) -> np.ndarra
     return np.minimum(std, config.max_pixel_noise)
 
 
+def unit(vectors: np.ndarray) -> np.ndarray:
+    return vectors / np.maximum(np.linalg.norm(vectors, axis=-1, keepdims=True), 1e-12)
+
+
 def detect(boxes: ImageBoxes, visibility: Visibility, camera: Camera, position: np.ndarray,
-           heading: np.ndarray, config: DetectorConfig, rng: np.random.Generator) -> Detections:
-    """Detections of every step of one run (observer `position` [T, 2], `heading` [T])."""
+           heading: np.ndarray, config: DetectorConfig, rng: np.random.Generator,
+           appearance: np.ndarray | None = None) -> Detections:
+    """Detections of every step of one run (observer `position` [T, 2], `heading` [T]).
+
+    `appearance` [T, P, E] holds each person's identity vector (None: no embeddings).
+    """
     steps, count = visibility.in_view.shape
     full = boxes.box
     seen = visibility.visible_box
@@ -88,23 +103,34 @@ def detect(boxes: ImageBoxes, visibility: Visibility, camera: Camera, position: 
     noisy = np.concatenate([np.minimum(noisy[..., :2], noisy[..., 2:]), np.maximum(noisy[..., :2], noisy[..., 2:])],
                            axis=-1)
     step_idx, person_idx = np.nonzero(hit)
-    true = Detections(step_idx, person_idx, noisy[step_idx, person_idx], visibility.visible_area[step_idx, person_idx])
-    fake = false_positives(steps, camera, position, heading, config, rng)
+    embedding = None
+    if appearance is not None:
+        dim = appearance.shape[-1]
+        hidden = 1.0 - visibility.visible_fraction[step_idx, person_idx]
+        std = config.appearance_noise + config.appearance_noise_hidden * hidden
+        jitter = rng.standard_normal((steps, count, dim))[step_idx, person_idx] / np.sqrt(dim)
+        embedding = unit(appearance[step_idx, person_idx] + std[:, None] * jitter)
+    true = Detections(step_idx, person_idx, noisy[step_idx, person_idx], visibility.visible_area[step_idx, person_idx],
+                      embedding)
+    dim = None if appearance is None else appearance.shape[-1]
+    fake = false_positives(steps, camera, position, heading, config, rng, dim)
     return merge(true, fake)
 
 
-def perfect_detections(visibility: Visibility, boxes: ImageBoxes | None) -> Detections:
-    """The detector switched off: every person in view, full-body box without noise."""
+def perfect_detections(visibility: Visibility, boxes: ImageBoxes | None,
+                       appearance: np.ndarray | None = None) -> Detections:
+    """The detector switched off: every person in view, full-body box and identity without noise."""
     step_idx, person_idx = np.nonzero(visibility.in_view)
     if boxes is None:
         box = np.full((len(step_idx), 4), np.nan)
     else:
         box = boxes.box[step_idx, person_idx]
-    return Detections(step_idx, person_idx, box, visibility.visible_area[step_idx, person_idx])
+    embedding = None if appearance is None else appearance[step_idx, person_idx]
+    return Detections(step_idx, person_idx, box, visibility.visible_area[step_idx, person_idx], embedding)
 
 
 def false_positives(steps: int, camera: Camera, position: np.ndarray, heading: np.ndarray,
-                    config: DetectorConfig, rng: np.random.Generator) -> Detections:
+                    config: DetectorConfig, rng: np.random.Generator, dim: int | None = None) -> Detections:
     """Boxes of a nominal person at a random ground spot ahead, Poisson many per step."""
     per_step = rng.poisson(config.false_positive_rate, steps) if config.false_positive_rate > 0 else np.zeros(steps, int)
     present = np.isfinite(position[:, 0])
@@ -116,8 +142,9 @@ def false_positives(steps: int, camera: Camera, position: np.ndarray, heading: n
     half = 0.9 * camera.hfov / 2.0
     bearing = rng.uniform(-half, half, total)
     share = rng.uniform(0.3, 1.0, total)
+    embedding = None if dim is None else unit(rng.standard_normal((total, dim)))
     if total == 0:
-        return Detections(step_idx, np.zeros(0, int), np.zeros((0, 4)), np.zeros(0))
+        return Detections(step_idx, np.zeros(0, int), np.zeros((0, 4)), np.zeros(0), embedding)
     angle = heading[step_idx] - bearing  # camera x points right, i.e. clockwise from the heading
     spot = position[step_idx] + distance[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
     fake = person_boxes(spot[:, None, :], np.array([0.25]), np.array([1.7]), position[step_idx],
@@ -125,7 +152,8 @@ def false_positives(steps: int, camera: Camera, position: np.ndarray, heading: n
     box = fake.box[:, 0]
     area = share * (box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1])
     keep = np.isfinite(box).all(axis=1)
-    return Detections(step_idx[keep], np.full(int(keep.sum()), -1), box[keep], area[keep])
+    return Detections(step_idx[keep], np.full(int(keep.sum()), -1), box[keep], area[keep],
+                      None if embedding is None else embedding[keep])
 
 
 def merge(first: Detections, second: Detections) -> Detections:
@@ -137,5 +165,7 @@ def merge(first: Detections, second: Detections) -> Detections:
         person=np.concatenate([first.person, second.person])[order],
         box=np.concatenate([first.box, second.box])[order],
         visible_area=np.concatenate([first.visible_area, second.visible_area])[order],
+        embedding=None if first.embedding is None or second.embedding is None
+        else np.concatenate([first.embedding, second.embedding])[order],
     )
 

@@ -88,9 +88,13 @@ def head_wobble(steps: int, config: ObserverConfig, rng: np.random.Generator) ->
 
 
 def observer_pose(path: np.ndarray, dt: float, config: ObserverConfig,
-                  rng: np.random.Generator | None = None) -> ObserverPose:
-    """The camera pose of an observer walking `path` [T, 2] (NaN where absent)."""
-    heading = heading_from_path(path, dt, config)
+                  rng: np.random.Generator | None = None, heading: np.ndarray | None = None) -> ObserverPose:
+    """The camera pose of an observer walking `path` [T, 2] (NaN where absent).
+
+    `heading` [T], when known (a robot that reports where it faces), replaces the heading
+    derived from the path.
+    """
+    heading = heading_from_path(path, dt, config) if heading is None else np.asarray(heading, dtype=np.float64)
     if rng is not None:
         heading = heading + head_wobble(len(path), config, rng)
     return ObserverPose(position=path.astype(np.float64), heading=heading, present=np.isfinite(path[:, 0]))

@@ -45,26 +45,39 @@ class Visibility:
     occluded: np.ndarray  # [T, P] bool: in view but more hidden than `occluded_threshold`
 
 
-def compute_visibility(boxes: ImageBoxes, width: int, height: int, config: VisibilityConfig) -> Visibility:
-    """Visibility of every person at every step from their full-body boxes."""
-    steps, count = boxes.imageable.shape
+def compute_visibility(boxes: ImageBoxes, width: int, height: int, config: VisibilityConfig,
+                       occluders: ImageBoxes | None = None) -> Visibility:
+    """Visibility of every person at every step from their full-body boxes.
+
+    `occluders` (static obstacles) hide people but are not reported themselves.
+    """
+    count = boxes.imageable.shape[1]
+    if occluders is not None and occluders.box.shape[1]:
+        boxes = ImageBoxes(
+            box=np.concatenate([boxes.box, occluders.box], axis=1),
+            imageable=np.concatenate([boxes.imageable, occluders.imageable], axis=1),
+            distance=np.concatenate([boxes.distance, occluders.distance], axis=1),
+            bearing=np.concatenate([boxes.bearing, occluders.bearing], axis=1),
+        )
+    steps, total = boxes.imageable.shape
     box = boxes.box
     with np.errstate(invalid="ignore"):
         centre_x = 0.5 * (box[..., 0] + box[..., 2])
         overlaps = (box[..., 2] > 0) & (box[..., 0] < width) & (box[..., 3] > 0) & (box[..., 1] < height)
         in_range = boxes.distance <= config.max_range
     candidate = boxes.imageable & overlaps
-    in_view = candidate & in_range & (centre_x >= 0) & (centre_x <= width)
+    in_view = (candidate & in_range & (centre_x >= 0) & (centre_x <= width))[:, :count]
 
-    fraction = np.zeros((steps, count))
-    occluded = np.zeros((steps, count))
-    area = np.zeros((steps, count))
-    visible_box = np.full((steps, count, 4), np.nan)
+    fraction = np.zeros((steps, total))
+    occluded = np.zeros((steps, total))
+    area = np.zeros((steps, total))
+    visible_box = np.full((steps, total, 4), np.nan)
     # Compact each step to its candidates (the only possible occluders and occludees).
     order = np.argsort(~candidate, axis=1, kind="stable")
     width_q = int(candidate.sum(axis=1).max(initial=0))
     if width_q == 0:
-        return _finish(in_view, fraction, occluded, area, visible_box, config)
+        return _finish(in_view, fraction[:, :count], occluded[:, :count], area[:, :count],
+                       visible_box[:, :count], config)
     order = order[:, :width_q]
     taken = np.take_along_axis(candidate, order, axis=1)
     q_box = np.take_along_axis(box, order[..., None], axis=1)
@@ -82,7 +95,8 @@ def compute_visibility(boxes: ImageBoxes, width: int, height: int, config: Visib
         occluded[rows, cols] = np.where(mask, o, 0.0)
         area[rows, cols] = np.where(mask, a, 0.0)
         visible_box[rows, cols] = np.where(mask[..., None], vb, np.nan)
-    return _finish(in_view, fraction, occluded, area, visible_box, config)
+    return _finish(in_view, fraction[:, :count], occluded[:, :count], area[:, :count],
+                   visible_box[:, :count], config)
 
 
 def _finish(in_view, fraction, occluded, area, visible_box, config: VisibilityConfig) -> Visibility:

@@ -1,0 +1,270 @@
+"""The simulated benchmarks: EgoSim-ETH-{fold}-v0, the suite EgoSim-ETH-v0, EgoSim-Crowd-v0.
+
+- `EgoSim-ETH-{ETH,Hotel,Univ,Zara1,Zara2}-v0`: the clean ETH-UCY split files of a
+  leave-one-out fold as continuous tracks (so tracking runs over time), every pedestrian
+  an observer in turn, preset `t2fpv-like`. Train and val keep 15% of each file's observer
+  windows (balanced per location, as T2FPV does), test keeps all of them.
+- `EgoSim-Crowd-v0`: the embedded default. A synthetic crowd (`egosim.crowd`) seen by
+  one robot, preset `tbd-like`, split chronologically 70/10/20 (a window belongs to the
+  part its 20 steps lie in; windows across a boundary are dropped).
+
+Splits are generated on first use and cached as L2 files under
+`cache_root()/egosim/<benchmark-id>/<preset tag>-seed<seed>[-<fractions>]/{train,val,test}.npz`;
+the same seed regenerates the same bytes. Loaders return SceneSets with the sha256 of the
+file they read (`provenance["sha256"] = {"<split>.npz": sha}`) and the suite name.
+
+`register_all()` registers them all (called by `egotraj_bench.benchmarks`). Options of
+every EgoSim benchmark: `seed`, `preset` (name or Preset), `overrides` (dict of
+`section.field` -> value); the ETH ones also take `data_dir`, `train_fraction` and
+`val_fraction`, the crowd `crowd_seed` (default: `seed`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Mapping
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from egotraj_bench import settings
+from egotraj_bench.data.l2 import read_l2, sha256_of, write_l2
+from egotraj_bench.data.scenes import SEQ_LEN, SceneSet, concatenate
+from egotraj_bench.errors import DataNotFoundError
+
+if TYPE_CHECKING:
+    from egotraj_bench.egosim.presets import Preset
+
+# The simulator itself (OpenCV, SciPy) is imported when a benchmark is first generated, so
+# registering these benchmarks costs nothing at `import egotraj_bench`.
+
+SPLITS = ("train", "val", "test")
+FOLDS = {"eth": "ETH", "hotel": "Hotel", "univ": "Univ", "zara1": "Zara1", "zara2": "Zara2"}
+ETH_SUITE = "EgoSim-ETH-v0"
+CROWD_ID = "EgoSim-Crowd-v0"
+ETH_PRESET = "t2fpv-like"
+CROWD_PRESET = "tbd-like"
+DEFAULT_FRACTION = 0.15
+CROWD_SPLIT = (0.7, 0.1, 0.2)
+# EgoTraj-TBD is dense: the crowd of EgoSim-Crowd-v0 keeps about 28 people in the hall
+# (the crowd module's own default is sparser). Changing this changes the data: bump the id.
+CROWD_DENSITY = {"target_population": 28, "max_population": 44, "arrival_rate": 2.3}
+
+
+def eth_id(fold: str) -> str:
+    return f"EgoSim-ETH-{FOLDS[fold]}-v0"
+
+
+def resolve_preset(preset: str | Preset | None, default: str, overrides: Mapping[str, Any] | None) -> Preset:
+    """A preset object from a name (or object), with overrides applied."""
+    from egotraj_bench.egosim.presets import get_preset
+
+    return get_preset(preset if preset is not None else default, **dict(overrides or {}))
+
+
+def cache_folder(benchmark_id: str, preset: Preset, seed: int, extra: str = "") -> Path:
+    """Where a generated benchmark's split files live."""
+    name = f"{preset.tag}-seed{int(seed)}" + (f"-{extra}" if extra else "")
+    return settings.cache_root() / "egosim" / benchmark_id / name
+
+
+def load_cached(folder: Path, split: str, generate: Callable[[], None], provenance: Mapping[str, Any],
+                sources: Mapping[str, str] | None = None) -> SceneSet:
+    """Read `<folder>/<split>.npz`, generating it first when missing or made from other sources.
+
+    `sources` (file -> sha256) are compared with the ones recorded beside the cached file.
+    """
+    path = folder / f"{split}.npz"
+    sidecar = path.with_suffix(".json")
+    stale = sources is not None and sidecar.is_file() and \
+        json.loads(sidecar.read_text()).get("source_sha256") != dict(sources)
+    if not path.is_file() or stale:
+        generate()
+    scenes = read_l2(path)
+    info = dict(provenance)
+    if sidecar.is_file():
+        info["sources"] = json.loads(sidecar.read_text()).get("source_sha256", {})
+    info["sha256"] = {path.name: scenes.provenance.pop("sha256")}  # type: ignore[attr-defined]
+    info["cache_file"] = str(path)
+    scenes.provenance.update(info)  # type: ignore[attr-defined]
+    return scenes
+
+
+def write_sidecar(path: Path, sources: Mapping[str, str], preset: Preset, seed: int) -> None:
+    """What a split was made from: source file checksums, the full preset, the seed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"source_sha256": dict(sources), "preset": preset.to_dict(), "seed": int(seed)}
+    path.write_text(json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
+
+
+# ------------------------------------------------------------------------- ETH-UCY
+def eth_root(data_dir: str | os.PathLike | None) -> Path:
+    return Path(data_dir) if data_dir else settings.source_dir("eth_ucy")
+
+
+def split_files(root: Path, fold: str, split: str) -> list[Path]:
+    """The fold's Social-GAN files of one split, with an error naming the download command."""
+    folder = root / "splits" / fold / split
+    files = sorted(folder.glob("*.txt")) if folder.is_dir() else []
+    if not files:
+        raise DataNotFoundError(
+            f"ETH-UCY files not found at {folder}. Run `egotraj-bench download ETH-UCY-v0`, or pass "
+            f"data_dir=<folder holding splits/<fold>/<split>/*.txt>, or set {settings.DATA_ENV} to a folder "
+            f"holding eth_ucy/"
+        )
+    return files
+
+
+@lru_cache(maxsize=48)
+def _simulated_file(path: str, sha: str, preset: Preset, seed: int, fraction: float) -> SceneSet:
+    """One split file simulated (memoised: folds share their train and val files)."""
+    del sha  # part of the cache key only: a changed file is simulated again
+    from egotraj_bench.egosim.pipeline import simulate_with_index
+    from egotraj_bench.egosim.recording import recording_from_file
+
+    return simulate_with_index(recording_from_file(path), preset, seed, keep_fraction=fraction)[0]
+
+
+def simulate_eth_split(root: Path, fold: str, split: str, preset: Preset, seed: int, fraction: float) -> SceneSet:
+    """A fold's split: each file its own recording, simulated and joined in file order."""
+    parts = []
+    sources = {}
+    for path in split_files(root, fold, split):
+        sha = sha256_of(path)
+        sources[f"splits/{fold}/{split}/{path.name}"] = sha
+        part = _simulated_file(str(path), sha, preset, int(seed), float(fraction))
+        if part.num_scenes:
+            parts.append(part)
+    from egotraj_bench.egosim.writer import empty_scene_set
+
+    joined = concatenate(parts) if parts else empty_scene_set()
+    return SceneSet(joined.all_obs, joined.all_pred, joined.seq_start_end, joined.is_ego, dict(joined.strata),
+                    {"source_sha256": sources})
+
+
+def egosim_eth_fold(fold: str, data_dir: str | os.PathLike | None = None, seed: int = 0,
+                    preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
+                    train_fraction: float = DEFAULT_FRACTION, val_fraction: float = DEFAULT_FRACTION):
+    """Benchmark factory of one EgoSim-ETH fold (see the module docstring)."""
+    from egotraj_bench.benchmarks import Benchmark
+
+    chosen = resolve_preset(preset, ETH_PRESET, overrides)
+    benchmark_id = eth_id(fold)
+    fractions = {"train": float(train_fraction), "val": float(val_fraction), "test": 1.0}
+    extra = "" if (train_fraction, val_fraction) == (DEFAULT_FRACTION, DEFAULT_FRACTION) else \
+        f"frac{train_fraction:g}-{val_fraction:g}"
+    folder = cache_folder(benchmark_id, chosen, seed, extra)
+
+    def loader(split: str) -> SceneSet:
+        def generate() -> None:
+            scenes = simulate_eth_split(eth_root(data_dir), fold, split, chosen, seed, fractions[split])
+            write_sidecar(folder / f"{split}.json", scenes.provenance.get("source_sha256", {}), chosen, seed)
+            write_l2(folder / f"{split}.npz", scenes)
+
+        root = eth_root(data_dir)
+        sources = {f"splits/{fold}/{split}/{f.name}": sha256_of(f) for f in split_files(root, fold, split)}
+        return load_cached(folder, split, generate, _provenance(chosen, seed, ETH_SUITE, fractions[split]), sources)
+
+    return Benchmark(
+        id=benchmark_id,
+        description=f"ETH-UCY fold {FOLDS[fold]} through EgoSim ({chosen.tag}): every pedestrian an observer",
+        source="eth_ucy", loader=loader, suite=ETH_SUITE, max_agents=chosen.scenes.max_agents,
+        options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
+    )
+
+
+# --------------------------------------------------------------------------- crowd
+def split_by_time(index_start: np.ndarray, num_steps: int, fractions: tuple[float, float, float] = CROWD_SPLIT
+                  ) -> dict[str, np.ndarray]:
+    """Scene indices of each split: windows entirely inside the split's stretch of time."""
+    bounds = np.round(np.cumsum((0.0,) + tuple(fractions)) * num_steps).astype(int)
+    out = {}
+    for split, low, high in zip(SPLITS, bounds[:-1], bounds[1:], strict=True):
+        out[split] = np.flatnonzero((index_start >= low) & (index_start + SEQ_LEN <= high))
+    return out
+
+
+def dense_crowd(seed: int) -> Any:
+    """The benchmark's crowd: `generate_crowd` with the density of CROWD_DENSITY."""
+    import dataclasses
+
+    from egotraj_bench.egosim.crowd import CrowdConfig, generate_crowd
+
+    base = CrowdConfig()
+    density = {key: value for key, value in CROWD_DENSITY.items() if hasattr(base, key)}
+    return generate_crowd(seed, dataclasses.replace(base, **density))
+
+
+def egosim_crowd(seed: int = 0, preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
+                 crowd_seed: int | None = None):
+    """Benchmark factory of EgoSim-Crowd-v0 (see the module docstring)."""
+    from egotraj_bench.benchmarks import Benchmark
+
+    chosen = resolve_preset(preset, CROWD_PRESET, overrides)
+    world_seed = int(seed if crowd_seed is None else crowd_seed)
+    extra = "" if crowd_seed is None else f"crowd{world_seed}"
+    folder = cache_folder(CROWD_ID, chosen, seed, extra)
+
+    def generate() -> None:
+        from egotraj_bench.egosim.pipeline import simulate_with_index
+        from egotraj_bench.egosim.recording import recording_from_crowd
+        from egotraj_bench.egosim.writer import empty_scene_set
+
+        recording = recording_from_crowd(dense_crowd(world_seed), f"crowd-{world_seed}")
+        scenes, index = simulate_with_index(recording, chosen, seed)
+        for split, picked in split_by_time(index.start, recording.num_steps).items():
+            write_sidecar(folder / f"{split}.json", {}, chosen, seed)
+            write_l2(folder / f"{split}.npz", scenes.subset(picked) if len(picked) else empty_scene_set())
+
+    def loader(split: str) -> SceneSet:
+        info = _provenance(chosen, seed, None, 1.0)
+        info["crowd_seed"] = world_seed
+        return load_cached(folder, split, generate, info)
+
+    return Benchmark(
+        id=CROWD_ID,
+        description=f"synthetic crowd seen by one robot through EgoSim ({chosen.tag}); no download",
+        source="egosim", loader=loader, max_agents=chosen.scenes.max_agents,
+        options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
+    )
+
+
+def _provenance(preset: Preset, seed: int, suite: str | None, fraction: float) -> dict[str, Any]:
+    info: dict[str, Any] = {"simulator": "egosim", "preset": preset.name, "preset_version": preset.version,
+                            "preset_tag": preset.tag, "seed": int(seed), "keep_fraction": fraction,
+                            "camera": {"hfov_deg": preset.camera.hfov_deg, "max_range": preset.visibility.max_range}}
+    if preset.overrides:
+        info["overrides"] = dict(preset.overrides)
+    if suite:
+        info["suite"] = suite
+    return info
+
+
+# ------------------------------------------------------------------------ register
+def register_all() -> None:
+    """Register every EgoSim benchmark and the suite (safe to call more than once)."""
+    from egotraj_bench.benchmarks import register_benchmark, suite
+
+    for fold in FOLDS:
+        register_benchmark(eth_id(fold), egosim_eth_fold, replace=True, fold=fold)
+    register_benchmark(
+        ETH_SUITE, suite, replace=True, benchmark_id=ETH_SUITE, source="eth_ucy",
+        members=[eth_id(fold) for fold in FOLDS],
+        description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds",
+    )
+    register_benchmark(CROWD_ID, egosim_crowd, replace=True)
+
+
+def generate_all(seed: int = 0, data_dir: str | os.PathLike | None = None) -> dict[str, dict[str, Path]]:
+    """Generate (or find) every split of every EgoSim benchmark; the cache files by id."""
+    out: dict[str, dict[str, Path]] = {}
+    benches = [egosim_eth_fold(fold, data_dir=data_dir, seed=seed) for fold in FOLDS] + [egosim_crowd(seed=seed)]
+    for bench in benches:
+        out[bench.id] = {}
+        for split in SPLITS:
+            scenes = bench.load(split)
+            out[bench.id][split] = Path(scenes.provenance["cache_file"])
+    return out

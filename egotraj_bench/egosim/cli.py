@@ -1,0 +1,195 @@
+"""The `simulate` and `show` sub-commands (wired into `egotraj-bench` by the main CLI).
+
+    egotraj-bench simulate <benchmark-id | file.txt | folder | file.npz> [--preset NAME]
+                           [--seed N] [--set section.field=value ...] [--out DIR] [--stats]
+    egotraj-bench show <benchmark> [--split test] [--scene N] [--result FILE] --out scene.png
+
+`simulate` writes L2 files: an EgoSim benchmark id writes its three splits; another
+benchmark id uses the clean part (`all_pred`) of each split; a Social-GAN `.txt` file or
+a folder of them is simulated as continuous tracks; an L2 `.npz` file uses its clean
+part, each scene a short recording of its own. Handlers return an exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egotraj_bench.data.l2 import read_l2, write_l2
+from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.egosim.presets import PRESETS, Preset, get_preset
+from egotraj_bench.egosim.stats import format_statistics, noise_statistics
+
+SPLITS = ("train", "val", "test")
+
+
+def add_simulate_parser(subparsers: Any) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "simulate", help="simulate ego-view noise on clean trajectories (EgoSim) and write L2 files",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("source", help="an EgoSim/other benchmark id, a Social-GAN .txt file or folder, or an L2 .npz")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                        help="parameter set (default: the benchmark's own; tbd-like for files)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one preset value, e.g. detector.pixel_noise=2.0 (repeatable)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: ./egosim-<name>)")
+    parser.add_argument("--stats", action="store_true", help="print the noise statistics of every file written")
+    parser.set_defaults(func=simulate_command)
+    return parser
+
+
+def add_show_parser(subparsers: Any) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("show", help="draw one scene of a benchmark split as a PNG")
+    parser.add_argument("benchmark", help="benchmark id, or an L2 .npz file")
+    parser.add_argument("--split", default="test", choices=SPLITS)
+    parser.add_argument("--scene", type=int, default=0)
+    parser.add_argument("--result", type=Path, default=None,
+                        help="predictions: .npz with `trajectories` [N, K, 12, 2], or .json with that key")
+    parser.add_argument("--out", type=Path, default=Path("scene.png"))
+    parser.add_argument("--size", type=int, nargs=2, default=(800, 800), metavar=("WIDTH", "HEIGHT"))
+    parser.set_defaults(func=show_command)
+    return parser
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set wants KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def simulate_command(args: argparse.Namespace) -> int:
+    try:
+        overrides = parse_overrides(args.overrides)
+        written = run_simulation(args.source, args.preset, args.seed, overrides, args.out)
+    except (KeyError, TypeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for path, scenes in written:
+        print(f"wrote {path} ({scenes.num_scenes} scenes, {scenes.num_agents} rows)")
+        if args.stats:
+            print(format_statistics(noise_statistics(scenes), title=f"-- {path.name}"))
+    return 0
+
+
+def run_simulation(source: str, preset_name: str | None, seed: int, overrides: dict[str, str],
+                   out: Path | None) -> list[tuple[Path, SceneSet]]:
+    """Simulate `source` (see the module docstring); the files written and their scenes."""
+    from egotraj_bench.egosim.benchmarks import (
+        CROWD_ID,
+        FOLDS,
+        egosim_crowd,
+        egosim_eth_fold,
+        eth_id,
+    )
+
+    path = Path(source)
+    if path.exists():
+        preset = get_preset(preset_name or "tbd-like", **overrides)
+        scenes = simulate_path(path, preset, seed)
+        folder = out or Path(f"egosim-{path.stem}")
+        target = folder / f"{path.stem}.npz"
+        write_l2(target, scenes)
+        return [(target, scenes)]
+    egosim = {eth_id(fold): fold for fold in FOLDS}
+    folder = out or Path(f"egosim-{source}")
+    written = []
+    if source in egosim or source == CROWD_ID:
+        options: dict[str, Any] = {"seed": seed, "preset": preset_name, "overrides": overrides}
+        bench = egosim_crowd(**options) if source == CROWD_ID else egosim_eth_fold(egosim[source], **options)
+        for split in SPLITS:
+            scenes = bench.load(split)
+            target = folder / f"{split}.npz"
+            write_l2(target, scenes)
+            written.append((target, scenes))
+        return written
+    from egotraj_bench.benchmarks import get
+
+    bench = get(source)
+    preset = get_preset(preset_name or "tbd-like", **overrides)
+    for member in bench.folds():
+        for split in SPLITS:
+            scenes = simulate_scenes(member.load(split), f"{member.id}/{split}", preset, seed)
+            target = (folder / member.id if bench.is_suite else folder) / f"{split}.npz"
+            write_l2(target, scenes)
+            written.append((target, scenes))
+    return written
+
+
+def simulate_path(path: Path, preset: Preset, seed: int) -> SceneSet:
+    """A `.txt` file, a folder of them, or the clean part of an L2 `.npz`."""
+    from egotraj_bench.egosim.pipeline import simulate
+    from egotraj_bench.egosim.recording import recording_from_file
+
+    if path.is_dir():
+        files = sorted(path.glob("*.txt"))
+        if not files:
+            raise ValueError(f"{path}: no Social-GAN .txt files here")
+        return simulate([recording_from_file(f) for f in files], preset, seed)
+    if path.suffix == ".npz":
+        return simulate_scenes(read_l2(path), path.stem, preset, seed)
+    if path.suffix == ".txt":
+        return simulate(recording_from_file(path), preset, seed)
+    raise ValueError(f"{path}: expected a .txt file, a folder of them, or an L2 .npz")
+
+
+def simulate_scenes(scenes: SceneSet, name: str, preset: Preset, seed: int) -> SceneSet:
+    """The clean windows of a SceneSet, each scene simulated as a 20-step recording."""
+    from egotraj_bench.egosim.pipeline import simulate
+    from egotraj_bench.egosim.recording import recordings_from_scenes
+
+    return simulate(recordings_from_scenes(scenes, name), preset, seed)
+
+
+def load_for_show(benchmark: str, split: str) -> SceneSet:
+    path = Path(benchmark)
+    if path.suffix == ".npz" and path.is_file():
+        return read_l2(path)
+    from egotraj_bench.benchmarks import get
+    from egotraj_bench.egosim.benchmarks import register_all
+
+    if benchmark.startswith("EgoSim-"):
+        register_all()
+    return get(benchmark).load(split)
+
+
+def load_candidates(path: Path) -> np.ndarray:
+    """Predicted futures from an npz (`trajectories` or `candidates`) or a JSON record."""
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as npz:
+            for key in ("trajectories", "candidates", "predictions"):
+                if key in npz.files:
+                    return np.asarray(npz[key], dtype=np.float64)
+            raise ValueError(f"{path}: no `trajectories` array (found {sorted(npz.files)})")
+    payload = json.loads(path.read_text())
+    if isinstance(payload, dict):
+        payload = payload.get("predictions", payload)
+        if isinstance(payload, dict):
+            payload = payload.get("trajectories")
+    if payload is None:
+        raise ValueError(f"{path}: a result record without predictions; pass an npz or json with `trajectories`")
+    return np.asarray(payload, dtype=np.float64)
+
+
+def show_command(args: argparse.Namespace) -> int:
+    from egotraj_bench.egosim.render import render_scene
+
+    try:
+        scenes = load_for_show(args.benchmark, args.split)
+        candidates = load_candidates(args.result) if args.result is not None else None
+        render_scene(scenes, args.scene, candidates=candidates, out=args.out, size=tuple(args.size))
+    except (IndexError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}")
+    return 0

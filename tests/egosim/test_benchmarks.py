@@ -1,0 +1,119 @@
+"""The EgoSim benchmarks: generated on first use, cached, reproducible, registered."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from egotraj_bench.data.l2 import read_l2, sha256_of
+from egotraj_bench.egosim import benchmarks as egobench
+from egotraj_bench.errors import DataNotFoundError
+
+from .scenarios import fake_crowd
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def eth_ucy_root() -> Path | None:
+    import os
+
+    candidates = [Path(os.environ["EGOTRAJ_BENCH_DATA"]) / "eth_ucy"] if os.environ.get("EGOTRAJ_BENCH_DATA") else []
+    candidates.append(REPO_ROOT.parent / "shared" / "data" / "eth_ucy")
+    for root in candidates:
+        if (root / "splits").is_dir():
+            return root
+    return None
+
+
+@pytest.fixture
+def stand_in_crowd(monkeypatch):
+    """Until the crowd module is the point of a test, a small crowd keeps the test fast."""
+    monkeypatch.setattr(egobench, "dense_crowd", lambda seed: fake_crowd(seed, steps=300, num_people=70))
+
+
+def test_crowd_benchmark_is_generated_cached_and_reproducible(tmp_path, monkeypatch, stand_in_crowd):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    bench = egobench.egosim_crowd(seed=0)
+    splits = {split: bench.load(split) for split in egobench.SPLITS}
+    folder = tmp_path / "cache" / "egosim" / "EgoSim-Crowd-v0" / "tbd-like-v1-seed0"
+    for split, scenes in splits.items():
+        path = folder / f"{split}.npz"
+        assert path.is_file()
+        assert scenes.provenance["sha256"] == {f"{split}.npz": sha256_of(path)}
+        assert scenes.provenance["benchmark"] == "EgoSim-Crowd-v0" and scenes.provenance["split"] == split
+    assert splits["train"].num_scenes > splits["val"].num_scenes
+    assert splits["test"].num_scenes > 0
+    first = {split: (folder / f"{split}.npz").read_bytes() for split in egobench.SPLITS}
+    shutil.rmtree(folder)
+    again = egobench.egosim_crowd(seed=0)
+    for split in egobench.SPLITS:
+        again.load(split)
+        assert (folder / f"{split}.npz").read_bytes() == first[split]
+    other = egobench.egosim_crowd(seed=1).load("test")
+    assert other.provenance["sha256"] != splits["test"].provenance["sha256"]
+
+
+def test_chronological_split_drops_windows_across_boundaries():
+    starts = np.arange(0, 981)
+    parts = egobench.split_by_time(starts, 1000, (0.7, 0.1, 0.2))
+    assert parts["train"].max() + 20 <= 700 and parts["val"].min() >= 700 and parts["val"].max() + 20 <= 800
+    assert parts["test"].min() >= 800 and len(parts["test"]) == 181
+    assert len(set(parts["train"]) & set(parts["test"])) == 0
+
+
+def test_overrides_and_presets_change_the_cache_folder(tmp_path, monkeypatch, stand_in_crowd):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path))
+    bench = egobench.egosim_crowd(seed=2, overrides={"detector.pixel_noise": 4.0})
+    scenes = bench.load("val")
+    assert "+" in Path(scenes.provenance["cache_file"]).parent.name
+    assert scenes.provenance["overrides"] == {"detector.pixel_noise": 4.0}
+
+
+def test_registered_ids_and_suite():
+    import egotraj_bench.benchmarks as core
+
+    egobench.register_all()
+    egobench.register_all()  # idempotent
+    ids = core.list_benchmarks()
+    for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2"):
+        assert f"EgoSim-ETH-{fold}-v0" in ids
+    suite = core.get("EgoSim-ETH-v0")
+    assert suite.is_suite and [b.id for b in suite.folds()][0] == "EgoSim-ETH-ETH-v0"
+    assert core.get("EgoSim-ETH-Zara1-v0").suite == "EgoSim-ETH-v0"
+    assert core.get("EgoSim-Crowd-v0", seed=3).options["seed"] == 3
+
+
+def test_missing_eth_ucy_names_the_download(tmp_path, monkeypatch):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path))
+    bench = egobench.egosim_eth_fold("zara1", data_dir=tmp_path / "nothing")
+    with pytest.raises(DataNotFoundError, match="egotraj-bench download ETH-UCY-v0"):
+        bench.load("test")
+
+
+def test_eth_fold_from_small_copies_of_the_real_files(tmp_path, monkeypatch):
+    root = eth_ucy_root()
+    if root is None:
+        pytest.skip("real ETH-UCY data not found")
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    data = tmp_path / "eth_ucy"
+    for split in egobench.SPLITS:
+        (data / "splits" / "zara1" / split).mkdir(parents=True)
+    # The first frames of a few real files, so tracking runs over real continuous tracks.
+    for split, name in (("train", "crowds_zara02_train.txt"), ("val", "crowds_zara02_val.txt"),
+                        ("test", "crowds_zara01.txt")):
+        lines = (root / "splits" / "zara1" / split / name).read_text().splitlines()
+        frames = sorted({float(line.split()[0]) for line in lines})[:60]
+        keep = [line for line in lines if float(line.split()[0]) in set(frames)]
+        (data / "splits" / "zara1" / split / name).write_text("\n".join(keep) + "\n")
+    bench = egobench.egosim_eth_fold("zara1", data_dir=data, seed=0)
+    test = bench.load("test")
+    train = bench.load("train")
+    assert test.num_scenes > 0 and test.max_agents <= 32
+    assert test.provenance["suite"] == "EgoSim-ETH-v0"
+    assert list(test.provenance["sources"]) == ["splits/zara1/test/crowds_zara01.txt"]
+    full = egobench.egosim_eth_fold("zara1", data_dir=data, seed=0, train_fraction=1.0)
+    assert train.num_scenes < full.load("train").num_scenes  # train keeps 15% of the windows
+    assert read_l2(test.provenance["cache_file"]).num_agents == test.num_agents

@@ -1,0 +1,85 @@
+"""The `simulate` and `show` sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from egotraj_bench.data.l2 import read_l2, write_l2
+from egotraj_bench.egosim.cli import add_show_parser, add_simulate_parser, load_candidates
+from egotraj_bench.egosim.pipeline import simulate
+
+from .scenarios import walkers
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="egotraj-bench")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_simulate_parser(sub)
+    add_show_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def write_table(path, rec) -> None:
+    """A recording as a Social-GAN text file (frame ped x y)."""
+    rows = []
+    for t in range(rec.num_steps):
+        for p in range(rec.num_people):
+            if np.isfinite(rec.positions[t, p, 0]):
+                rows.append(f"{10 * t}\t{p}.0\t{rec.positions[t, p, 0]:.4f}\t{rec.positions[t, p, 1]:.4f}")
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_simulate_a_text_file_with_overrides_and_stats(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    source = tmp_path / "hall.txt"
+    write_table(source, walkers(20, 70, seed=1))
+    out = tmp_path / "out"
+    code = main(["simulate", str(source), "--preset", "t2fpv-like", "--seed", "3", "--set",
+                 "detector.pixel_noise=2", "--out", str(out), "--stats"])
+    assert code == 0
+    scenes = read_l2(out / "hall.npz")
+    assert scenes.num_scenes > 0
+    text = capsys.readouterr().out
+    assert "FPV noisy rate" in text and "history error" in text
+
+
+def test_simulate_the_clean_part_of_an_l2_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    clean = simulate(walkers(20, 60, seed=2), "tbd-like", 0)
+    write_l2(tmp_path / "in.npz", clean)
+    assert main(["simulate", str(tmp_path / "in.npz"), "--out", str(tmp_path / "o")]) == 0
+    assert read_l2(tmp_path / "o" / "in.npz").num_scenes > 0
+
+
+def test_bad_overrides_exit_with_code_2(tmp_path, capsys):
+    source = tmp_path / "hall.txt"
+    write_table(source, walkers(5, 30, seed=1))
+    assert main(["simulate", str(source), "--set", "detector.nothing=1", "--out", str(tmp_path)]) == 2
+    assert "unknown preset key" in capsys.readouterr().err
+
+
+def test_show_writes_a_png_with_candidates(tmp_path, monkeypatch):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    scenes = simulate(walkers(20, 60, seed=2), "tbd-like", 0)
+    write_l2(tmp_path / "split.npz", scenes)
+    np.savez(tmp_path / "pred.npz", trajectories=np.repeat(scenes.future[:, None], 3, axis=1))
+    out = tmp_path / "scene.png"
+    assert main(["show", str(tmp_path / "split.npz"), "--scene", "1", "--result", str(tmp_path / "pred.npz"),
+                 "--out", str(out), "--size", "640", "480"]) == 0
+    from matplotlib.image import imread
+
+    assert imread(out).shape[:2] == (480, 640)
+    assert main(["show", str(tmp_path / "split.npz"), "--scene", "99999", "--out", str(out)]) == 2
+
+
+def test_candidates_from_json(tmp_path):
+    path = tmp_path / "p.json"
+    path.write_text('{"predictions": {"trajectories": [[[[0, 0]]]]}}')
+    assert load_candidates(path).shape == (1, 1, 1, 2)
+    path.write_text('{"metrics": {}}')
+    with pytest.raises(ValueError):
+        load_candidates(path)

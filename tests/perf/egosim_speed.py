@@ -1,0 +1,80 @@
+"""Time the generation of every EgoSim benchmark and print its noise statistics.
+
+    python tests/perf/egosim_speed.py [--seed 0] [--cache DIR] [--only crowd|eth]
+
+Targets: all EgoSim-ETH folds and splits in under 5 minutes on 2 cores, EgoSim-Crowd-v0
+in under 30 s. The cache defaults to a fresh temporary folder, so the timings include
+generation. The ETH-UCY data comes from EGOTRAJ_BENCH_DATA or `shared/data` beside the
+repository.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO_ROOT))
+
+from egotraj_bench.data.scenes import concatenate  # noqa: E402
+from egotraj_bench.egosim import benchmarks as egobench  # noqa: E402
+from egotraj_bench.egosim.stats import noise_statistics  # noqa: E402
+
+
+def data_dir() -> Path | None:
+    if os.environ.get("EGOTRAJ_BENCH_DATA"):
+        return Path(os.environ["EGOTRAJ_BENCH_DATA"]) / "eth_ucy"
+    shared = REPO_ROOT.parent / "shared" / "data" / "eth_ucy"
+    return shared if shared.is_dir() else None
+
+
+def line(name: str, split: str, seconds: float, scenes) -> str:
+    stats = noise_statistics(scenes)
+    every, seen = stats["all"], stats["non_ego"]
+    return (f"{name:22s} {split:5s} {seconds:7.1f}s  scenes {scenes.num_scenes:6d} rows {scenes.num_agents:7d}  "
+            f"noisy {every['noisy_rate']:.3f} / {seen['noisy_rate']:.3f}  "
+            f"err {every['history_error']:.2f} / {seen['history_error']:.2f} m  "
+            f"idsw {seen.get('id_switch_share', float('nan')):.3f}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cache", type=Path, default=None)
+    parser.add_argument("--only", choices=("crowd", "eth"), default=None)
+    args = parser.parse_args()
+    cache = args.cache or Path(tempfile.mkdtemp(prefix="egosim-speed-"))
+    os.environ["EGOTRAJ_BENCH_CACHE"] = str(cache)
+    print(f"cache: {cache}   (statistics: all rows / non-ego rows)")
+    if args.only in (None, "crowd"):
+        start = time.perf_counter()
+        bench = egobench.egosim_crowd(seed=args.seed)
+        parts = [bench.load(split) for split in egobench.SPLITS]
+        elapsed = time.perf_counter() - start
+        print(line(bench.id, "all", elapsed, concatenate(parts)))
+        for split, scenes in zip(egobench.SPLITS, parts, strict=True):
+            print(line(bench.id, split, 0.0, scenes))
+        print(f"EgoSim-Crowd-v0 generated in {elapsed:.1f} s (target < 30 s)")
+    if args.only in (None, "eth"):
+        root = data_dir()
+        if root is None:
+            print("ETH-UCY data not found: set EGOTRAJ_BENCH_DATA; skipping EgoSim-ETH")
+            return 0
+        total = time.perf_counter()
+        for fold in egobench.FOLDS:
+            bench = egobench.egosim_eth_fold(fold, data_dir=root, seed=args.seed)
+            for split in egobench.SPLITS:
+                start = time.perf_counter()
+                scenes = bench.load(split)
+                print(line(bench.id, split, time.perf_counter() - start, scenes), flush=True)
+        elapsed = time.perf_counter() - total
+        print(f"EgoSim-ETH (5 folds x 3 splits) generated in {elapsed:.1f} s (target < 300 s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
