@@ -21,8 +21,31 @@ NUM_COLUMNS = 7
 COL_X, COL_Y, COL_YAW, COL_IMG_X, COL_IMG_Y, COL_VALID, COL_ID = range(NUM_COLUMNS)
 
 
+class _SceneIndex:
+    """Scene counts from `seq_start_end` (rows of a scene are contiguous), shared by both views."""
+
+    seq_start_end: np.ndarray
+
+    @property
+    def num_scenes(self) -> int:
+        return int(self.seq_start_end.shape[0])
+
+    @property
+    def num_peds(self) -> np.ndarray:
+        return self.seq_start_end[:, 1] - self.seq_start_end[:, 0]
+
+    @property
+    def max_agents(self) -> int:
+        return int(self.num_peds.max(initial=0))
+
+    @property
+    def scene_of_row(self) -> np.ndarray:
+        """[N] position (0..S-1) of each row's scene."""
+        return np.repeat(np.arange(self.num_scenes), self.num_peds)
+
+
 @dataclass(frozen=True, eq=False)
-class Observation:
+class Observation(_SceneIndex):
     """What a predictor sees: noisy histories, validity, the ego flag and the scene index.
 
     Rows are agents, scenes are row ranges `seq_start_end[s, 0]:seq_start_end[s, 1]`.
@@ -38,19 +61,6 @@ class Observation:
     @property
     def num_agents(self) -> int:
         return int(self.history.shape[0])
-
-    @property
-    def num_scenes(self) -> int:
-        return int(self.seq_start_end.shape[0])
-
-    @property
-    def num_peds(self) -> np.ndarray:
-        return self.seq_start_end[:, 1] - self.seq_start_end[:, 0]
-
-    @property
-    def scene_of_row(self) -> np.ndarray:
-        """[N] position (0..S-1) of each row's scene within this observation."""
-        return np.repeat(np.arange(self.num_scenes), self.num_peds)
 
     def padded(self, max_agents: int | None = None) -> PaddedScenes:
         """Scenes as dense `[S, A, ...]` arrays with an agent mask (for batched models)."""
@@ -102,7 +112,7 @@ def _rows_of(seq_start_end: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class SceneSet:
+class SceneSet(_SceneIndex):
     """One split of one benchmark: L2 arrays, scene index, ego flags, noise labels, provenance.
 
     `all_obs` [N, 8, 7] is the noisy history, `all_pred` [N, 20, 7] the clean truth (8 past +
@@ -136,18 +146,6 @@ class SceneSet:
     @property
     def num_agents(self) -> int:
         return int(self.all_obs.shape[0])
-
-    @property
-    def num_scenes(self) -> int:
-        return int(self.seq_start_end.shape[0])
-
-    @property
-    def num_peds(self) -> np.ndarray:
-        return self.seq_start_end[:, 1] - self.seq_start_end[:, 0]
-
-    @property
-    def max_agents(self) -> int:
-        return int(self.num_peds.max(initial=0))
 
     def __len__(self) -> int:
         return self.num_scenes
@@ -200,9 +198,6 @@ class SceneSet:
         start, end = self.seq_start_end[scene]
         return slice(int(start), int(end))
 
-    @property
-    def scene_of_row(self) -> np.ndarray:
-        return np.repeat(np.arange(self.num_scenes), self.num_peds)
 
 
 def concatenate(parts: list[SceneSet], provenance: Mapping[str, Any] | None = None) -> SceneSet:
