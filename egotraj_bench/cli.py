@@ -25,6 +25,7 @@ examples:
   egotraj-bench download ETH-UCY-v0               fetch the clean ETH-UCY files (checksummed)
   egotraj-bench evaluate                          classical predictors on the default benchmark
   egotraj-bench evaluate -b ETH-UCY-Hotel-v0 -p cv kalman --seeds 0 1
+  egotraj-bench train biflow EgoSim-ETH-Hotel-v0 --budget cpu
   egotraj-bench leaderboard                       rewrite leaderboard/LEADERBOARD.md
   egotraj-bench check my_split.npz                validate an L2 file
   egotraj-bench check --predictor my-model        run the predictor checks
@@ -105,6 +106,21 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from predictors.training import train
+
+    options = {"data_dir": args.data_dir} if args.data_dir else None
+    predictor, log = train(args.predictor, args.benchmark, budget=args.budget, seed=args.seed,
+                           benchmark_options=options, out_dir=args.out, progress=not args.quiet)
+    if log:
+        best = min(log, key=lambda row: row.get("val_minADE@20", float("inf")))
+        print(f"{args.predictor} on {args.benchmark} ({args.budget} budget, seed {args.seed}): "
+              f"{len(log)} epochs, best val minADE@20 {best.get('val_minADE@20', float('nan')):.3f} "
+              f"at epoch {best.get('epoch')}")
+    print("checkpoint cached; `egotraj-bench evaluate` with the same predictor, budget and seed reuses it")
+    return 0
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     if not args.files and not args.predictor:
         raise EgoTrajError("give an L2 .npz file to validate, or --predictor NAME")
@@ -179,6 +195,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-going", action="store_true", help="warn about failed jobs instead of stopping")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("train", help="train a learned predictor on a benchmark (resumable, cached)",
+                       description="Train with the shared trainer; a killed run continues from its last epoch.")
+    p.add_argument("predictor", help="a learned predictor, e.g. biflow, moflow, vrnn")
+    p.add_argument("benchmark", help="benchmark id whose train/val splits are used")
+    p.add_argument("--budget", default="cpu", help="cpu (minutes on 2 cores) or paper (published schedule)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--data-dir", default=None, help="folder of this benchmark's data")
+    p.add_argument("--out", type=Path, default=None, help="checkpoint folder (default: the shared cache)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
     p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS)

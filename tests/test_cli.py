@@ -59,3 +59,8 @@ def test_help_and_no_command(capsys):
         main(["evaluate", "--help"])
     assert info.value.code == 0
     assert "finished jobs are skipped" in capsys.readouterr().out
+
+
+def test_train_refuses_classical_predictors(capsys):
+    assert main(["train", "cv", "ETH-UCY-Hotel-v0", "--quiet"]) == 2
+    assert "learns nothing" in capsys.readouterr().err
