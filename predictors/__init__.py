@@ -11,6 +11,9 @@ BUILTIN = {
     "interp-cv": ("predictors.classical:InterpolatedConstantVelocity",
                   "linear interpolation of invalid steps, then constant velocity"),
     "kalman": ("predictors.classical:KalmanCV", "constant-velocity Kalman filter that skips invalid steps"),
+    "moflow": ("predictors.moflow:MoFlow", "MoFlow: single-stream flow matching, K learned query slots (torch)"),
+    "biflow": ("predictors.biflow:BiFlow",
+               "BiFlow: dual-stream flow matching with history reconstruction and EgoAnchor (torch)"),
 }
 
 for _name, (_target, _summary) in BUILTIN.items():

@@ -46,6 +46,9 @@ class Predictor:
 
     name: ClassVar[str] = "predictor"
     learned: ClassVar[bool] = False
+    # A scene's prediction does not depend on which other scenes share its batch. Samplers
+    # that draw one noise tensor per batch (the flow models) set this False.
+    batch_invariant: ClassVar[bool] = True
     budgets: ClassVar[dict[str, dict[str, Any]]] = {}
 
     def __init__(self, **config: Any):

@@ -79,7 +79,7 @@ def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
     parts = [model.predict(scenes.observation(np.arange(half)), k),
              model.predict(scenes.observation(np.arange(half, scenes.num_scenes)), k)]
     joined = np.concatenate([np.asarray(p.trajectories) for p in parts])
-    if not model.learned and not np.allclose(joined, outputs[k].trajectories, atol=1e-6):
+    if model.batch_invariant and not np.allclose(joined, outputs[k].trajectories, atol=1e-6):
         problems.append("predictions of a scene depend on which other scenes share its batch")
     try:
         with tempfile.TemporaryDirectory() as folder:

@@ -31,6 +31,7 @@ class TorchPredictor(Predictor):
     learned: ClassVar[bool] = True
     default_config: ClassVar[dict[str, Any]] = {}
     num_candidates: ClassVar[int] = 20  # candidates validation asks for (minADE@20)
+    inference_only: ClassVar[tuple[str, ...]] = ()  # config keys that do not change training
 
     def __init__(self, **config: Any):
         unknown = sorted(set(config) - set(self.default_config))
@@ -71,6 +72,10 @@ class TorchPredictor(Predictor):
             config.update(self.budget_settings(budget).get("model", {}))
         config.update(self.config)
         return config
+
+    def training_config(self) -> dict[str, Any]:
+        """The constructor config without inference-only keys (what the checkpoint key sees)."""
+        return {k: v for k, v in self.get_config().items() if k not in self.inference_only}
 
     def budget_settings(self, budget: str) -> dict[str, Any]:
         if budget not in self.budgets:
@@ -149,7 +154,10 @@ class TorchPredictor(Predictor):
                 "budget": self.budget}
 
     def load_state(self, state: dict[str, Any]) -> None:
-        self.resolved = dict(state["model_config"])
+        """Rebuild the model from saved weights; inference-only settings of this instance win."""
+        self.resolved = {k: self.default_config[k] for k in self.inference_only if k in self.default_config}
+        self.resolved.update(state["model_config"])
+        self.resolved.update({k: v for k, v in self.config.items() if k in self.inference_only})
         self.extra = dict(state["extra"])
         self.budget = state.get("budget", self.budget)
         self.build(None, self.resolved)

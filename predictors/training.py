@@ -182,11 +182,11 @@ def write_log(rows: list[dict[str, Any]], folder: Path) -> None:
 # ---------------------------------------------------------------------- cache keys
 def key_payload(predictor: TorchPredictor, budget: str, config: TrainConfig, benchmark: str | None,
                 seed: int) -> dict[str, Any]:
-    """Everything that changes the trained weights."""
+    """Everything that changes the trained weights (not inference-only settings such as the sampler)."""
+    model = {k: v for k, v in predictor.model_config(budget).items() if k not in predictor.inference_only}
     return {"predictor": predictor.name, "class": type(predictor).__qualname__,
-            "config": predictor.get_config(), "budget": budget, "train": config.to_dict(),
-            "model": predictor.model_config(budget), "benchmark": benchmark, "seed": int(seed),
-            "format": CHECKPOINT_FORMAT}
+            "config": predictor.training_config(), "budget": budget, "train": config.to_dict(),
+            "model": model, "benchmark": benchmark, "seed": int(seed), "format": CHECKPOINT_FORMAT}
 
 
 def cache_key(payload: dict[str, Any]) -> str:
@@ -249,6 +249,8 @@ def fit_predictor(
         restore_rng_state(last["rng"], data_rng)
         start_epoch, step = last["epoch"] + 1, last["step"]
         log, best = last["log"], last["best"]
+        if best["epoch"] == last["epoch"] and _best_epoch(checkpoint_dir) != best["epoch"]:
+            _save_best(predictor, best["epoch"], best["metric"], checkpoint_dir)
     elif checkpoint_dir is not None:
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(checkpoint_dir / META, json.dumps(
@@ -264,26 +266,27 @@ def fit_predictor(
             if val_set is not None:
                 started = time.perf_counter()
                 with _weights(model, ema if config.eval_ema else None):
-                    row.update({f"val_{k}": v for k, v in predictor.validate(val_set, seed=config.val_seed).items()})
+                    scores = predictor.validate(val_set, seed=config.val_seed, batch_size=config.val_batch_size)
+                row.update({f"val_{k}": v for k, v in scores.items()})
                 row["val_time_s"] = round(time.perf_counter() - started, 3)
             metric = row.get(f"val_{config.select_metric}", -float(epoch))  # no val: keep the last
             row["best"] = bool(metric < best["metric"])
             if row["best"]:
                 best = {"metric": float(metric), "epoch": epoch}
-                if checkpoint_dir is not None:
-                    atomic_torch_save({"epoch": epoch, "metric": float(metric), "state": predictor.state(as_numpy=False)},
-                                      checkpoint_dir / BEST)
-                else:
+                if checkpoint_dir is None:
                     best["weights"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
             log.append(row)
             bar.set_postfix(loss=f"{row['loss']:.3f}", val=f"{row.get(f'val_{config.select_metric}', float('nan')):.3f}",
                             best=f"{best['metric']:.3f}@{best['epoch']}")
             if checkpoint_dir is not None:
+                # last.pt first: a kill between the two writes is repaired from it on resume
                 atomic_torch_save({
                     "epoch": epoch, "step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "ema": ema.state_dict() if ema is not None else None, "rng": rng_state(data_rng),
-                    "log": log, "best": best, "payload": payload,
+                    "log": log, "best": {k: v for k, v in best.items() if k != "weights"}, "payload": payload,
                 }, checkpoint_dir / LAST)
+                if row["best"]:
+                    _save_best(predictor, epoch, float(metric), checkpoint_dir)
                 write_log(log, checkpoint_dir)
             if on_epoch_end is not None:
                 on_epoch_end(epoch, row)
@@ -300,6 +303,16 @@ def fit_predictor(
         model.load_state_dict(best["weights"])
     model.eval()
     return log
+
+
+def _save_best(predictor: TorchPredictor, epoch: int, metric: float, folder: Path) -> None:
+    atomic_torch_save({"epoch": epoch, "metric": metric, "state": predictor.state(as_numpy=False)}, folder / BEST)
+
+
+def _best_epoch(folder: Path) -> int | None:
+    if not (folder / BEST).is_file():
+        return None
+    return int(torch.load(folder / BEST, weights_only=False)["epoch"])
 
 
 def _train_epoch(predictor: TorchPredictor, optimizer: torch.optim.Optimizer, schedule: WarmupCosine,

@@ -212,6 +212,19 @@ def scene_slots(seq_start_end: np.ndarray, scenes: np.ndarray, width: int | None
     return np.where(slot < counts[:, None], starts[:, None] + slot, -1).astype(np.int64)
 
 
+def capped_slots(seq_start_end: np.ndarray, scenes: np.ndarray, cap: int, rng: np.random.Generator) -> np.ndarray:
+    """Like `scene_slots`, but a scene with more than `cap` agents keeps a random subset of
+    `cap` of them (in row order): a cheaper training view of big scenes."""
+    starts = seq_start_end[scenes, 0]
+    counts = seq_start_end[scenes, 1] - starts
+    width = int(min(counts.max(initial=1), cap))
+    rows = np.full((len(scenes), width), -1, dtype=np.int64)
+    for i, (start, count) in enumerate(zip(starts, counts, strict=True)):
+        chosen = np.arange(count) if count <= cap else np.sort(rng.choice(count, cap, replace=False))
+        rows[i, :len(chosen)] = start + chosen
+    return rows
+
+
 def gather(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """values[rows] with zeros where rows == -1."""
     out = values[np.maximum(rows, 0)]
@@ -269,8 +282,20 @@ def scene_batches(seq_start_end: np.ndarray, batch_size: int, rng: np.random.Gen
         yield order[start:start + batch_size]
 
 
-def size_sorted_batches(seq_start_end: np.ndarray, batch_size: int) -> list[np.ndarray]:
-    """Deterministic inference batches of scenes of similar size (less padding)."""
+def size_sorted_batches(seq_start_end: np.ndarray, max_scenes: int, max_rows: int | None = None) -> list[np.ndarray]:
+    """Deterministic inference batches of scenes of similar size: at most `max_scenes` scenes
+    and (when given) at most `max_rows` padded agent slots each, so one big scene does not
+    pad a whole batch to its size."""
     counts = seq_start_end[:, 1] - seq_start_end[:, 0]
     order = np.argsort(counts, kind="stable")
-    return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
+    batches: list[np.ndarray] = []
+    current: list[int] = []
+    for scene in order:
+        width = int(counts[scene])  # ascending order: the new scene is the widest
+        if current and (len(current) >= max_scenes or (max_rows and (len(current) + 1) * width > max_rows)):
+            batches.append(np.asarray(current, dtype=np.int64))
+            current = []
+        current.append(int(scene))
+    if current:
+        batches.append(np.asarray(current, dtype=np.int64))
+    return batches

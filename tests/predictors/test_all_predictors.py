@@ -25,6 +25,8 @@ def test_predictor_passes_the_checker(name):
 def test_padding_rows_of_other_scenes_do_not_matter(name):
     """A scene's prediction is the same alone or batched with a larger scene."""
     model = eb.make_predictor(name)
+    if not model.batch_invariant:
+        pytest.skip(f"{name} draws its sampling noise per batch; its own tests fix the noise and check padding")
     scenes = synthetic_scenes(6, seed=5, max_agents=6)
     if model.learned:
         model.fit(scenes, scenes, seed=0, budget="test")

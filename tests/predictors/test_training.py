@@ -1,0 +1,162 @@
+"""The shared trainer: schedule, EMA, resumable checkpoints, the cache and `train()`."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from egotraj_bench import benchmarks, settings  # noqa: E402
+from egotraj_bench.registry import benchmark_registry, predictor_registry  # noqa: E402
+from predictors import training  # noqa: E402
+from predictors.moflow import MoFlow  # noqa: E402
+from tests.predictors.test_flow import TINY, synthetic  # noqa: E402
+
+RUN = {"epochs": 3, "max_steps_per_epoch": 2, "batch_size": 8, "val_max_scenes": 4}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return synthetic(24, 0, max_agents=4), synthetic(6, 1, max_agents=4)
+
+
+def weights(predictor) -> dict[str, np.ndarray]:
+    return {k: v.detach().numpy().copy() for k, v in predictor.model.state_dict().items()}
+
+
+def test_warmup_cosine_matches_the_official_schedule():
+    schedule = training.WarmupCosine(1e-4, total_steps=1000, warmup_frac=0.05, start_factor=0.01, min_lr=1e-6)
+    assert schedule.warmup == 50
+    assert schedule(0) == pytest.approx(1e-6)  # max(0.01, 0 / warmup) * lr
+    assert schedule(25) == pytest.approx(0.5e-4)
+    assert schedule(50) == pytest.approx(1e-4)
+    assert schedule(525) == pytest.approx(1e-6 + (1e-4 - 1e-6) * 0.5)
+    assert schedule(1000) == pytest.approx(1e-6)
+    values = [schedule(s) for s in range(50, 1001)]
+    assert all(a >= b for a, b in zip(values, values[1:], strict=False))
+
+
+def test_ema_tracks_the_weights():
+    model = torch.nn.Linear(2, 1)
+    ema = training.EMA(model, decay=0.9)
+    start = model.weight.detach().clone()
+    with torch.no_grad():
+        model.weight.add_(1.0)
+    ema.update(model)
+    assert torch.allclose(ema.state_dict()["weight"], start + 0.1)
+
+
+def test_unknown_training_setting_is_refused():
+    with pytest.raises(ValueError, match="unknown training settings"):
+        training.TrainConfig.from_budget({"epochs": 1, "model": {}}, {"epoch": 2})
+
+
+def test_killed_run_resumes_from_its_last_epoch_and_matches_an_uninterrupted_one(data, tmp_path):
+    train, val = data
+    full = MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=tmp_path / "full", progress=False, **RUN)
+
+    def kill_after_two(epoch, row):
+        if epoch == 2:
+            raise KeyboardInterrupt
+
+    killed = MoFlow(**TINY)
+    with pytest.raises(KeyboardInterrupt):
+        killed.fit(train, val, seed=1, checkpoint_dir=tmp_path / "run", progress=False, on_epoch_end=kill_after_two, **RUN)
+    last = torch.load(tmp_path / "run" / training.LAST, weights_only=False)
+    assert last["epoch"] == 2
+    assert not json.loads((tmp_path / "run" / training.META).read_text())["complete"]
+    seen = []
+    resumed = MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=tmp_path / "run", progress=False,
+                                 on_epoch_end=lambda epoch, row: seen.append(epoch), **RUN)
+    assert seen == [3]  # only the missing epoch ran
+    assert [row["epoch"] for row in resumed.training_log] == [1, 2, 3]
+    for key, value in weights(full).items():
+        assert np.allclose(value, weights(resumed)[key], atol=1e-6), key
+    assert [r["loss"] for r in resumed.training_log] == pytest.approx([r["loss"] for r in full.training_log], rel=1e-5)
+    assert (tmp_path / "run" / "log.csv").read_text().startswith("epoch,")
+    assert len(json.loads((tmp_path / "run" / "log.json").read_text())) == 3
+
+
+def test_same_folder_with_other_settings_is_refused(data, tmp_path):
+    train, _ = data
+    MoFlow(**TINY).fit(train, None, checkpoint_dir=tmp_path, progress=False, **{**RUN, "epochs": 1})
+    with pytest.raises(ValueError, match="different settings"):
+        MoFlow(**TINY).fit(train, None, checkpoint_dir=tmp_path, progress=False, **{**RUN, "epochs": 2})
+
+
+def test_finished_runs_are_cached_by_benchmark_config_budget_and_seed(data):
+    _, val = data
+    train = synthetic(24, 0, max_agents=4)
+    train.provenance["benchmark"] = "Synthetic-Flow-v0"  # type: ignore[index]
+    first = MoFlow(**TINY).fit(train, val, seed=4, progress=False, **RUN)
+    folder = first.checkpoint_dir
+    assert folder is not None and settings.cache_root() / "checkpoints" in folder.parents
+    assert "Synthetic-Flow-v0" in str(folder) and "seed4" in str(folder)
+    calls = []
+    again = MoFlow(**TINY).fit(train, val, seed=4, progress=False, on_epoch_end=lambda *a: calls.append(a), **RUN)
+    assert calls == [] and again.checkpoint_dir == folder
+    obs = val.observation()
+    first.seed(0)
+    again.seed(0)
+    assert np.array_equal(first.predict(obs, 20).trajectories, again.predict(obs, 20).trajectories)
+    other = MoFlow(**TINY).fit(train, val, seed=5, progress=False, **RUN)
+    assert other.checkpoint_dir != folder
+    # inference-only settings (the sampler) reuse the same checkpoint, and keep their value
+    sampler = MoFlow(**TINY, solver="lin_poly", sampling_steps=20)
+    sampler.fit(train, val, seed=4, progress=False, on_epoch_end=lambda *a: calls.append(a), **RUN)
+    assert calls == [] and sampler.checkpoint_dir == folder
+    assert sampler.resolved["solver"] == "lin_poly" and sampler.grid() == pytest.approx(
+        [i / 1000 for i in range(10)] + [0.01 + 0.99 * (i / 10) ** 5 for i in range(11)])
+
+
+def test_train_entry_point_with_a_registered_benchmark_and_name(data, tmp_path):
+    train, val = data
+
+    def factory() -> benchmarks.Benchmark:
+        return benchmarks.Benchmark(id="Synthetic-Train-v0", description="synthetic", source="test",
+                                    loader=lambda split: train if split == "train" else val)
+
+    benchmarks.register_benchmark("Synthetic-Train-v0", factory, replace=True)
+    predictor_registry.register("moflow-tiny-test", MoFlow, replace=True, kwargs=dict(TINY))
+    try:
+        predictor, log = training.train("moflow-tiny-test", "Synthetic-Train-v0", budget="cpu", seed=0,
+                                        out_dir=tmp_path / "ckpt", progress=False)
+    finally:
+        benchmark_registry.unregister("Synthetic-Train-v0")
+        predictor_registry.unregister("moflow-tiny-test")
+    assert isinstance(predictor, MoFlow) and predictor.budget == "cpu"
+    cpu = MoFlow.budgets["cpu"]
+    assert len(log) == cpu["epochs"] and all(math.isfinite(row["loss"]) for row in log)
+    assert all(row["steps"] <= cpu["max_steps_per_epoch"] for row in log)
+    assert (tmp_path / "ckpt" / training.BEST).is_file()
+    with pytest.raises(ValueError, match="learns nothing"):
+        training.train("cv", "Synthetic-Train-v0")
+
+
+def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
+    train, val = data
+    folder = tmp_path / "run"
+
+    def kill_after_one(epoch, row):
+        if epoch == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        MoFlow(**TINY).fit(train, val, seed=2, checkpoint_dir=folder, progress=False, on_epoch_end=kill_after_one, **RUN)
+    (folder / training.BEST).unlink()  # as if killed right after writing last.pt
+    resumed = MoFlow(**TINY).fit(train, val, seed=2, checkpoint_dir=folder, progress=False, **RUN)
+    best_epoch = json.loads((folder / training.META).read_text())["best_epoch"]
+    assert torch.load(folder / training.BEST, weights_only=False)["epoch"] == best_epoch
+    assert [row["epoch"] for row in resumed.training_log] == [1, 2, 3]
