@@ -36,7 +36,6 @@ from egotraj_bench.errors import DataNotFoundError, EgoTrajError
 from egotraj_bench.fileio import atomic_open
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
-from leaderboard import records_to_frame
 
 RECORD_SCHEMA = 1
 
@@ -347,6 +346,8 @@ def evaluate(
             warnings.warn(f"{job} failed: {msg}", stacklevel=2)
     order = {job.key: i for i, job in enumerate(jobs)}
     records.sort(key=lambda r: order.get(r.get("job_key"), len(order)))
+    from leaderboard import records_to_frame  # lazy: leaderboard imports this package's fileio
+
     frame = records_to_frame(records)
     frame.attrs["records"] = list(records)
     return frame

@@ -315,14 +315,16 @@ def _seed_note(counts: Sequence[int]) -> list[str]:
 
 
 def _notes(frame: pd.DataFrame, means: pd.DataFrame, predictors: Sequence[str]) -> list[str]:
-    """Footnote lines for the cells of `frame`: seeds averaged, scene budgets used."""
+    """Footnote lines for the cells of `frame`: seeds averaged, training budgets used."""
     shown = means[
         means.index.get_level_values("predictor").isin(list(predictors))
         & means.index.get_level_values("benchmark").isin(list(frame["benchmark"]))
     ]
     notes = _seed_note(list(shown["n_seeds"]))
     if "budget" in frame.columns and frame["budget"].notna().any():
-        notes.append("Some runs used a scene budget (a subset of the scenes); see Runs.")
+        budgets = sorted({str(b) for b in frame["budget"].dropna()})
+        notes.append(f"Learned predictors were trained with the {'/'.join(budgets)} budget "
+                     "(cpu = a short schedule for 2 CPU cores, paper = the published one); see Runs.")
     return notes
 
 
