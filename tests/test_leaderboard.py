@@ -255,3 +255,12 @@ def test_bad_input_is_an_error():
                     {**make_record("cv", TBD, 1, 0.1, 0.2), "split": "val"}])
     with pytest.raises(FileNotFoundError):
         load_records("/nonexistent/results")
+
+
+def test_leaderboard_imports_on_its_own():
+    """`import leaderboard` before egotraj_bench must not hit an import cycle."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", "import leaderboard, egotraj_bench"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
