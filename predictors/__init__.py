@@ -14,8 +14,22 @@ BUILTIN = {
     "moflow": ("predictors.moflow:MoFlow", "MoFlow: single-stream flow matching, K learned query slots (torch)"),
     "biflow": ("predictors.biflow:BiFlow",
                "BiFlow: dual-stream flow matching with history reconstruction and EgoAnchor (torch)"),
+    "vrnn": ("predictors.vrnn:VRNN", "VRNN: variational recurrent network, T2FPV baseline (torch)"),
+    "ac-vrnn": ("predictors.ac_vrnn:ACVRNN", "A-VRNN / AC-VRNN: VRNN with graph attention over the scene (torch)"),
+    "sgnet": ("predictors.sgnet:SGNet", "SGNet-CVAE: stepwise goal-driven network with a CVAE (torch)"),
+    "tutr": ("predictors.tutr:TUTR", "TUTR: motion modes from k-means + social transformer (torch)"),
 }
+
+# `<name>+cofe`: the learned predictor behind T2FPV's CoFE history correction. Models whose
+# batches carry the history are trained end-to-end with it (e2e), the flow models get a
+# pretrained, frozen CoFE (pre). Declared here so that listing needs no torch; a test checks
+# this table against `predictors.cofe.cofe_variants`, which reads the classes themselves.
+COFE_MODES = {"vrnn": "e2e", "ac-vrnn": "e2e", "sgnet": "e2e", "tutr": "e2e", "moflow": "pre", "biflow": "pre"}
 
 for _name, (_target, _summary) in BUILTIN.items():
     if _name not in predictor_registry._entries:
         predictor_registry.register(_name, _target, summary=_summary)
+for _base, _mode in COFE_MODES.items():
+    if f"{_base}+cofe" not in predictor_registry._entries:
+        predictor_registry.register(f"{_base}+cofe", "predictors.cofe:CoFE", kwargs={"base": _base, "mode": _mode},
+                                    summary=f"{_base} behind CoFE history correction ({_mode})")

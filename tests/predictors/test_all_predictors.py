@@ -38,3 +38,13 @@ def test_padding_rows_of_other_scenes_do_not_matter(name):
     both_obs = scenes.observation([small, large])
     both = check_prediction(model.predict(both_obs, 3), both_obs, 3, name)
     np.testing.assert_allclose(both.trajectories[: scenes.num_peds[small]], alone.trajectories, atol=1e-5)
+
+
+def test_cofe_table_matches_the_classes():
+    """The static `+cofe` table of predictors/__init__.py is what `cofe_variants` derives."""
+    import predictors
+    from predictors.cofe import cofe_variants
+
+    bases = [name for name in predictors.BUILTIN if "+cofe" not in name]
+    derived = {name: kwargs["mode"] for name, _, kwargs in cofe_variants(names=bases)}
+    assert derived == {f"{base}+cofe": mode for base, mode in predictors.COFE_MODES.items()}

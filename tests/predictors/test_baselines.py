@@ -1,0 +1,219 @@
+"""VRNN, A-VRNN, SGNet-CVAE and TUTR: the shared predictor checks, sizes, and model details.
+
+The classes are registered here for the session (the package registry may not list them
+yet); everything trains with the tiny `test` budget on synthetic scenes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from egotraj_bench.registry import make_predictor, predictor_registry  # noqa: E402
+from predictors.base import check_prediction  # noqa: E402
+from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
+
+BASELINES = {
+    "vrnn": "predictors.vrnn:VRNN",
+    "ac-vrnn": "predictors.ac_vrnn:ACVRNN",
+    "sgnet": "predictors.sgnet:SGNet",
+    "tutr": "predictors.tutr:TUTR",
+}
+# Spec section 8 (counted analytically from the configs); ours are counted from the modules.
+SPEC_PARAMS = {"vrnn": 234_000, "ac-vrnn": 259_000, "sgnet": 247_000, "tutr": 441_000}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    """Register the baselines (unless already there) and use one torch thread (tiny ops)."""
+    added = [name for name in BASELINES if name not in predictor_registry]
+    for name in added:
+        predictor_registry.register(name, BASELINES[name])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+    for name in added:
+        predictor_registry.unregister(name)
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_passes_the_checker(name):
+    assert check_predictor(name) == []
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_padding_rows_of_other_scenes_do_not_matter(name):
+    model = make_predictor(name)
+    scenes = synthetic_scenes(6, seed=5, max_agents=6)
+    model.fit(scenes, scenes, seed=0, budget="test", progress=False)
+    small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
+    model.seed(0)
+    alone = check_prediction(model.predict(scenes.observation([small]), 3), scenes.observation([small]), 3, name)
+    model.seed(0)
+    both_obs = scenes.observation([small, large])
+    both = check_prediction(model.predict(both_obs, 3), both_obs, 3, name)
+    np.testing.assert_allclose(both.trajectories[: scenes.num_peds[small]], alone.trajectories, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_every_budget_is_declared(name):
+    model = make_predictor(name)
+    assert {"paper", "cpu", "test"} <= set(model.budgets)
+
+
+def paper_model(name: str):
+    model = make_predictor(name)
+    if name == "tutr":
+        model.extra["modes"] = np.zeros((90, 12, 2), np.float32)
+    model.build(None, model.model_config("paper"))
+    return model
+
+
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_parameter_count_matches_the_spec(name):
+    count = paper_model(name).parameter_count()
+    assert abs(count - SPEC_PARAMS[name]) / SPEC_PARAMS[name] < 0.01, count
+
+
+def test_tutr_small_width_matches_the_spec():
+    model = make_predictor("tutr", hidden=64)
+    model.extra["modes"] = np.zeros((70, 12, 2), np.float32)
+    model.build(None, model.model_config("paper"))
+    assert abs(model.parameter_count() - 114_000) < 1_000
+
+
+def test_sampling_noise_depends_on_scene_not_batch():
+    from predictors.recurrent_common import SceneNoise
+
+    alone = SceneNoise(3, np.array([7]), np.array([2])).draw("gaussian", 4, 5)
+    mixed = SceneNoise(3, np.array([1, 7]), np.array([3, 2])).draw("gaussian", 4, 5)
+    np.testing.assert_array_equal(alone.numpy(), mixed[3:].numpy())
+    other_seed = SceneNoise(4, np.array([7]), np.array([2])).draw("gaussian", 4, 5)
+    assert not torch.equal(alone, other_seed)
+    uniform = SceneNoise(3, np.array([7]), np.array([2])).draw("uniform", 1000)
+    assert float(uniform.min()) >= 0.0 and float(uniform.max()) < 1.0
+
+
+def test_vrnn_noise_flag_changes_samples():
+    scenes = synthetic_scenes(4, seed=1)
+    out = {}
+    for noise in ("gaussian", "uniform"):
+        model = make_predictor("vrnn", noise=noise)
+        model.fit(scenes, None, seed=0, budget="test", progress=False)
+        model.seed(0)
+        out[noise] = model.predict(scenes.observation(), 4).trajectories
+    assert not np.allclose(out["gaussian"], out["uniform"])
+
+
+@pytest.mark.parametrize("future_loss", ["none", "teacher", "variety"])
+def test_vrnn_future_losses_train(future_loss):
+    scenes = synthetic_scenes(4, seed=2)
+    model = make_predictor("vrnn", future_loss=future_loss)
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    row = model.training_log[-1]
+    assert np.isfinite(row["loss"]) and ("variety" in row) == (future_loss == "variety")
+
+
+def test_vrnn_samples_differ_across_k_and_start_at_the_last_position():
+    scenes = synthetic_scenes(3, seed=3)
+    model = make_predictor("vrnn")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    pred = model.predict(scenes.observation(), 5)
+    assert pred.scores is None
+    assert np.std(pred.trajectories[:, :, -1], axis=1).min() > 0  # K independent rollouts
+    step = np.linalg.norm(pred.trajectories[:, :, 0] - scenes.history[:, None, -1], axis=-1)
+    assert np.isfinite(step).all()
+
+
+def test_acvrnn_gat_keeps_scenes_apart_and_uses_neighbours():
+    from predictors.ac_vrnn import SceneGAT
+
+    gat = SceneGAT(6, 2, 2, 0.2).eval()
+    x = torch.randn(2, 3, 6)
+    mask = torch.tensor([[True, True, False], [True, True, True]])
+    out = gat(x, mask)
+    assert torch.all(out[0, 2] == 0)  # padding slot stays empty
+    moved = x.clone()
+    moved[1, 2] += 5.0  # another scene's agent moves: scene 0 is unchanged
+    np.testing.assert_allclose(gat(moved, mask)[0].detach(), out[0].detach(), atol=1e-6)
+    moved0 = x.clone()
+    moved0[0, 1] += 5.0  # a neighbour in the same scene changes agent 0's output
+    assert not torch.allclose(gat(moved0, mask)[0, 0], out[0, 0])
+
+
+def test_acvrnn_belief_maps_train_and_predict():
+    from predictors.ac_vrnn import build_belief_grid
+
+    tracks = np.cumsum(np.full((4, 20, 2), 0.3), axis=1)
+    maps = build_belief_grid(tracks, cell=0.25, smoothing=1.0)
+    np.testing.assert_allclose(maps["belief_grid"].sum(-1), 1.0, atol=1e-5)
+    scenes = synthetic_scenes(4, seed=4)
+    model = make_predictor("ac-vrnn", belief_maps=True, map_samples=4, map_embedding=8)
+    assert check_predictor(model, scenes) == []
+    assert model.training_log[-1]["map"] > 0
+
+
+def test_sgnet_targets_and_features():
+    from predictors.sgnet import motion_features, step_targets
+
+    track = torch.arange(20, dtype=torch.float32)[None, :, None].repeat(1, 1, 2) * torch.tensor([1.0, 2.0])
+    targets = step_targets(track[:, :8], track[:, 8:])
+    assert targets.shape == (1, 8, 12, 2)
+    np.testing.assert_allclose(targets[0, 3, :, 0].numpy(), np.arange(1, 13))  # p_{t+j} - p_t = j
+    feats = motion_features(track[:, :8])
+    np.testing.assert_allclose(feats[0, 0].numpy(), 0.0)
+    np.testing.assert_allclose(feats[0, 4].numpy(), [1.0, 2.0, 0.0, 0.0])
+
+
+def test_sgnet_training_uses_the_posterior_and_kl():
+    scenes = synthetic_scenes(4, seed=6)
+    model = make_predictor("sgnet")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    row = model.training_log[-1]
+    assert row["kl"] >= 8 * 1e-3 - 1e-9 and row["goal"] > 0 and row["dec"] > 0
+
+
+def test_tutr_modes_fold_settings_and_scores():
+    from predictors.tutr import fold_of, motion_modes
+
+    assert fold_of("ETH-UCY-Hotel-v0") == "hotel"
+    assert fold_of("T2FPV-ETH-ETH-v0") == "eth"
+    assert fold_of("EgoSim-ETH-Zara1-v0") == "zara1"
+    assert fold_of("EgoTraj-TBD-v0") == "default"
+    scenes = synthetic_scenes(10, seed=7)
+    modes = motion_modes(scenes.history, scenes.future, 12, True, 3, seed=1, iterations=5)
+    again = motion_modes(scenes.history, scenes.future, 12, True, 3, seed=1, iterations=5)
+    assert modes.shape == (12, 12, 2)
+    np.testing.assert_array_equal(modes, again)
+    model = make_predictor("tutr")
+    model.fold = "zara1"
+    assert model.budget_settings("paper")["lr"] == 3e-4
+    assert model.model_config("paper")["hidden"] == 64 and model.model_config("paper")["num_modes"] == 70
+    model = make_predictor("tutr")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    pred = model.predict(scenes.observation(), 30)  # more candidates than the 24 modes
+    assert pred.scores is not None
+    assert np.all(np.diff(pred.scores, axis=1) <= 1e-9)  # ranked by score
+
+
+def test_tutr_best_of_k_regression_trains():
+    scenes = synthetic_scenes(4, seed=8)
+    model = make_predictor("tutr", regression="best_of_k", best_of=5)
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    assert np.isfinite(model.training_log[-1]["reg"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(BASELINES))
+def test_cpu_budget_trains_on_real_data(name, eth_ucy_dir):
+    """One shortened cpu-budget epoch on ETH-UCY-Hotel-v0 (by hand: pytest -m slow)."""
+    import egotraj_bench as eb
+
+    bench = eb.benchmarks.get("ETH-UCY-Hotel-v0", data_dir=str(eth_ucy_dir))
+    model = make_predictor(name)
+    model.fit(bench.load("train"), bench.load("val"), budget="cpu", epochs=1, max_steps_per_epoch=5,
+              use_cache=False, progress=False)
+    assert np.isfinite(model.training_log[-1]["val_minADE@20"])

@@ -1,0 +1,204 @@
+"""CoFE: the valid-only merge, clean-history supervision, e2e / pre modes, registration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from egotraj_bench.metrics import MetricAccumulator  # noqa: E402
+from egotraj_bench.registry import Registry, make_predictor, predictor_registry  # noqa: E402
+from predictors.base import Predictor, check_prediction  # noqa: E402
+from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
+
+BASELINES = {
+    "vrnn": "predictors.vrnn:VRNN",
+    "ac-vrnn": "predictors.ac_vrnn:ACVRNN",
+    "sgnet": "predictors.sgnet:SGNet",
+    "tutr": "predictors.tutr:TUTR",
+}
+VARIANTS = {
+    "vrnn+cofe": {"base": "vrnn", "mode": "e2e"},
+    "ac-vrnn+cofe": {"base": "ac-vrnn", "mode": "e2e"},
+    "sgnet+cofe": {"base": "sgnet", "mode": "e2e"},
+    "tutr+cofe": {"base": "tutr", "mode": "e2e"},
+    "tutr+cofe-pre": {"base": "tutr", "mode": "pre"},
+    "sgnet+cofe-pre-raw": {"base": "sgnet", "mode": "pre_raw"},
+}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    added = []
+    for name, target in BASELINES.items():
+        if name not in predictor_registry:
+            predictor_registry.register(name, target)
+            added.append(name)
+    for name, kwargs in VARIANTS.items():
+        if name not in predictor_registry:
+            predictor_registry.register(name, "predictors.cofe:CoFE", kwargs=kwargs)
+            added.append(name)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+    for name in added:
+        predictor_registry.unregister(name)
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_variant_passes_the_checker(name):
+    assert check_predictor(name) == []
+
+
+@pytest.mark.parametrize("name", ["vrnn+cofe", "tutr+cofe-pre"])
+def test_padding_rows_of_other_scenes_do_not_matter(name):
+    model = make_predictor(name)
+    scenes = synthetic_scenes(6, seed=5, max_agents=6)
+    model.fit(scenes, scenes, seed=0, budget="test", progress=False)
+    small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
+    model.seed(0)
+    alone = check_prediction(model.predict(scenes.observation([small]), 3), scenes.observation([small]), 3, name)
+    model.seed(0)
+    both_obs = scenes.observation([small, large])
+    both = check_prediction(model.predict(both_obs, 3), both_obs, 3, name)
+    np.testing.assert_allclose(both.trajectories[: scenes.num_peds[small]], alone.trajectories, atol=1e-5)
+
+
+def test_parameter_count_matches_the_spec():
+    from predictors.cofe import CoFENet
+
+    count = sum(p.numel() for p in CoFENet().parameters())
+    assert abs(count - 278_000) / 278_000 < 0.01, count
+
+
+def test_merge_replaces_only_invalid_steps():
+    scenes = synthetic_scenes(6, seed=1)
+    model = make_predictor("vrnn+cofe")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    obs = scenes.observation()
+    pred = model.predict(obs, 2)
+    valid = obs.valid
+    np.testing.assert_allclose(pred.history[valid], obs.history[valid], atol=1e-6)
+    assert not np.allclose(pred.history[~valid], obs.history[~valid])
+    np.testing.assert_allclose(pred.history[obs.is_ego], obs.history[obs.is_ego], atol=1e-6)
+
+
+def test_history_error_after_correction_is_reported():
+    scenes = synthetic_scenes(6, seed=2)
+    model = make_predictor("sgnet+cofe")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    obs = scenes.observation()
+    pred = check_prediction(model.predict(obs, 3), obs, 3, "sgnet+cofe")
+    acc = MetricAccumulator((1, 3))
+    acc.update(pred.trajectories, pred.scores, scenes.future, scenes.seq_start_end, is_ego=scenes.is_ego,
+               history=scenes.history, past=scenes.past, valid=scenes.valid, predicted_history=pred.history)
+    out = acc.compute()
+    assert np.isfinite(out["pred_history_error"]) and np.isfinite(out["history_error"])
+
+
+@pytest.mark.parametrize("detach", [True, False])
+def test_detach_correction_stops_the_prediction_gradient(detach):
+    from predictors.cofe import CoFEJoint
+
+    scenes = synthetic_scenes(4, seed=3)
+    model = make_predictor("vrnn+cofe", detach_correction=detach)
+    model.setup(scenes, "test")
+    joint = model.model
+    assert isinstance(joint, CoFEJoint)
+    batch = next(iter(model.train_batches(4, np.random.default_rng(0))))
+    u_hat = joint.cofe(batch.history)
+    merged = joint.cofe.merge(batch.history, batch.valid,
+                              joint.cofe.reconstruct(batch.history, u_hat.detach() if detach else u_hat, batch.valid))
+    loss, _ = joint.base.loss(batch.with_history(merged))
+    loss.backward()
+    grads = [p.grad for p in joint.cofe.parameters() if p.grad is not None]
+    assert (len(grads) == 0) == detach
+
+
+def test_supervision_learns_the_clean_past():
+    from predictors.cofe import CoFEModule
+
+    scenes = synthetic_scenes(12, seed=4)
+    module = CoFEModule(hidden=16, mid=8)
+    module.fit(scenes, scenes, seed=0, budget="test", epochs=25, max_steps_per_epoch=3, lr=1e-2,
+               progress=False)
+    log = module.training_log
+    assert log[-1]["cofe"] < log[0]["cofe"]
+    assert min(r["val_history_error"] for r in log) <= log[0]["val_history_error"]
+
+
+def test_save_load_keeps_correction_and_predictions(tmp_path):
+    scenes = synthetic_scenes(5, seed=5)
+    model = make_predictor("tutr+cofe-pre")
+    model.fit(scenes, scenes, seed=0, budget="test", progress=False)
+    model.save(tmp_path / "m")
+    loaded = Predictor.load(tmp_path / "m")
+    obs = scenes.observation()
+    model.seed(0)
+    loaded.seed(0)
+    a, b = model.predict(obs, 4), loaded.predict(obs, 4)
+    np.testing.assert_allclose(a.history, b.history, atol=1e-6)
+    np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-6)
+
+
+def test_config_forwards_unknown_keys_to_the_base():
+    model = make_predictor("vrnn+cofe", hidden=32, latent=8)
+    assert model.config["base_config"] == {"latent": 8}
+    assert model.config["hidden"] == 32  # CoFE's own width
+    assert model.base.config["latent"] == 8
+
+
+def test_e2e_needs_a_history_hook():
+    from predictors.cofe import CoFE
+
+    with pytest.raises(ValueError, match="mode='pre'"):
+        CoFE(base="tests.predictors.test_cofe:NoHook", mode="e2e")
+
+
+def test_cofe_variants_cover_learned_predictors_only():
+    from predictors.cofe import cofe_variants, register_cofe_variants
+
+    registry = Registry("predictor", versioned=False)
+    registry.register("cv", "predictors.classical:ConstantVelocity")
+    registry.register("vrnn", "predictors.vrnn:VRNN")
+    registry.register("nohook", "tests.predictors.test_cofe:NoHook")
+    variants = {name: kwargs for name, _, kwargs in cofe_variants(registry)}
+    assert variants == {"vrnn+cofe": {"base": "vrnn", "mode": "e2e"},
+                        "nohook+cofe": {"base": "nohook", "mode": "pre"}}
+    assert sorted(register_cofe_variants(registry)) == ["nohook+cofe", "vrnn+cofe"]
+    assert register_cofe_variants(registry) == []  # already there
+    assert "vrnn+cofe" in registry
+
+
+def _no_hook_class():
+    from predictors.sgnet import SGNet
+
+    class NoHook(SGNet):
+        """A learned predictor whose batches CoFE may not rewrite."""
+
+        accepts_corrected_history = False
+
+    return NoHook
+
+
+NoHook = _no_hook_class()
+
+
+def test_anchors():
+    from predictors.cofe import CoFENet
+
+    history = torch.zeros(2, 8, 2)
+    history[:, :, 0] = torch.arange(8.0) + 10.0
+    valid = torch.ones(2, 8)
+    valid[0, :3] = 0  # row 0: first valid step is 3
+    u_hat = torch.ones(2, 8, 2)
+    t2fpv = CoFENet(8, 4, 1, anchor="first").reconstruct(history, u_hat, valid)
+    np.testing.assert_allclose(t2fpv[0, :, 0].numpy(), 10.0 + np.arange(1, 9))
+    fixed = CoFENet(8, 4, 1, anchor="first_valid").reconstruct(history, u_hat, valid)
+    np.testing.assert_allclose(fixed[0, 3].numpy(), history[0, 3].numpy())  # passes through X_f
+    np.testing.assert_allclose(fixed[0, :, 0].numpy(), 13.0 + np.arange(8) - 3)
+    np.testing.assert_allclose(fixed[1, :, 0].numpy(), 10.0 + np.arange(8))  # f = 0
+    with pytest.raises(ValueError):
+        CoFENet(anchor="last")
