@@ -237,7 +237,8 @@ class TUTRNet(nn.Module):
         if k > m:  # more candidates than modes: cycle through them again, each cycle ranked lower
             reps = -(-k // m)
             index = index.repeat(1, reps)[:, :k]
-            chosen = torch.cat([chosen * 0.5**r for r in range(reps)], dim=1)[:, :k]
+            # probabilities lie in [0, 1], so cycle r in [-2r, 1-2r] sits strictly below cycle r-1
+            chosen = torch.cat([chosen - 2.0 * r for r in range(reps)], dim=1)[:, :k]
         picked = features.gather(1, index[..., None].expand(-1, -1, features.shape[-1]))
         local = self.regress_modes(picked, x["neighbours"], x["near"])
         world = torch.einsum("nji,nktj->nkti", x["rot"], local) + x["origin"][:, None, None]

@@ -1,7 +1,8 @@
 """VRNN, A-VRNN, SGNet-CVAE and TUTR: the shared predictor checks, sizes, and model details.
 
-The classes are registered here for the session (the package registry may not list them
-yet); everything trains with the tiny `test` budget on synthetic scenes.
+The shared checks (shapes, NaN, determinism, save/load, padding) run for every registered
+predictor in test_all_predictors.py; this file adds what is particular to the baselines.
+Everything trains with the tiny `test` budget on synthetic scenes.
 """
 
 from __future__ import annotations
@@ -11,8 +12,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from egotraj_bench.registry import make_predictor, predictor_registry  # noqa: E402
-from predictors.base import check_prediction  # noqa: E402
+from egotraj_bench.registry import make_predictor  # noqa: E402
 from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
 
 BASELINES = {
@@ -26,36 +26,12 @@ SPEC_PARAMS = {"vrnn": 234_000, "ac-vrnn": 259_000, "sgnet": 247_000, "tutr": 44
 
 
 @pytest.fixture(scope="module", autouse=True)
-def registered():
-    """Register the baselines (unless already there) and use one torch thread (tiny ops)."""
-    added = [name for name in BASELINES if name not in predictor_registry]
-    for name in added:
-        predictor_registry.register(name, BASELINES[name])
+def one_thread():
+    """One torch thread: the test models are tiny, threads only add overhead."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-    for name in added:
-        predictor_registry.unregister(name)
-
-
-@pytest.mark.parametrize("name", list(BASELINES))
-def test_passes_the_checker(name):
-    assert check_predictor(name) == []
-
-
-@pytest.mark.parametrize("name", list(BASELINES))
-def test_padding_rows_of_other_scenes_do_not_matter(name):
-    model = make_predictor(name)
-    scenes = synthetic_scenes(6, seed=5, max_agents=6)
-    model.fit(scenes, scenes, seed=0, budget="test", progress=False)
-    small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
-    model.seed(0)
-    alone = check_prediction(model.predict(scenes.observation([small]), 3), scenes.observation([small]), 3, name)
-    model.seed(0)
-    both_obs = scenes.observation([small, large])
-    both = check_prediction(model.predict(both_obs, 3), both_obs, 3, name)
-    np.testing.assert_allclose(both.trajectories[: scenes.num_peds[small]], alone.trajectories, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", list(BASELINES))

@@ -12,17 +12,9 @@ from egotraj_bench.registry import Registry, make_predictor, predictor_registry 
 from predictors.base import Predictor, check_prediction  # noqa: E402
 from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
 
-BASELINES = {
-    "vrnn": "predictors.vrnn:VRNN",
-    "ac-vrnn": "predictors.ac_vrnn:ACVRNN",
-    "sgnet": "predictors.sgnet:SGNet",
-    "tutr": "predictors.tutr:TUTR",
-}
+# Variants beyond the registered `<name>+cofe` entries (which the shared predictor tests
+# cover): CoFE pretrained and frozen in front of a model that could train end to end.
 VARIANTS = {
-    "vrnn+cofe": {"base": "vrnn", "mode": "e2e"},
-    "ac-vrnn+cofe": {"base": "ac-vrnn", "mode": "e2e"},
-    "sgnet+cofe": {"base": "sgnet", "mode": "e2e"},
-    "tutr+cofe": {"base": "tutr", "mode": "e2e"},
     "tutr+cofe-pre": {"base": "tutr", "mode": "pre"},
     "sgnet+cofe-pre-raw": {"base": "sgnet", "mode": "pre_raw"},
 }
@@ -30,20 +22,13 @@ VARIANTS = {
 
 @pytest.fixture(scope="module", autouse=True)
 def registered():
-    added = []
-    for name, target in BASELINES.items():
-        if name not in predictor_registry:
-            predictor_registry.register(name, target)
-            added.append(name)
     for name, kwargs in VARIANTS.items():
-        if name not in predictor_registry:
-            predictor_registry.register(name, "predictors.cofe:CoFE", kwargs=kwargs)
-            added.append(name)
+        predictor_registry.register(name, "predictors.cofe:CoFE", kwargs=kwargs, replace=True)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-    for name in added:
+    for name in VARIANTS:
         predictor_registry.unregister(name)
 
 
@@ -52,7 +37,7 @@ def test_variant_passes_the_checker(name):
     assert check_predictor(name) == []
 
 
-@pytest.mark.parametrize("name", ["vrnn+cofe", "tutr+cofe-pre"])
+@pytest.mark.parametrize("name", ["tutr+cofe-pre"])
 def test_padding_rows_of_other_scenes_do_not_matter(name):
     model = make_predictor(name)
     scenes = synthetic_scenes(6, seed=5, max_agents=6)
