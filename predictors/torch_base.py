@@ -104,7 +104,8 @@ class TorchPredictor(Predictor):
         there is loaded instead of retrained; an unfinished one is resumed.
         """
         config = training.TrainConfig.from_budget(self.budget_settings(budget), overrides)
-        payload = training.key_payload(self, budget, config, train.provenance.get("benchmark"), seed)
+        payload = training.key_payload(self, budget, config, train.provenance.get("benchmark"), seed,
+                                       data=train.provenance.get("sha256"))
         folder: Path | None = Path(checkpoint_dir) if checkpoint_dir is not None else None
         if folder is None and use_cache and (cache_key is not None or payload["benchmark"] is not None):
             folder = training.default_checkpoint_dir(payload, cache_key)

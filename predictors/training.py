@@ -181,12 +181,13 @@ def write_log(rows: list[dict[str, Any]], folder: Path) -> None:
 
 # ---------------------------------------------------------------------- cache keys
 def key_payload(predictor: TorchPredictor, budget: str, config: TrainConfig, benchmark: str | None,
-                seed: int) -> dict[str, Any]:
-    """Everything that changes the trained weights (not inference-only settings such as the sampler)."""
+                seed: int, data: Any = None) -> dict[str, Any]:
+    """Everything that changes the trained weights (not inference-only settings such as the sampler),
+    the training data's checksums included, so changed data never reuses an old checkpoint."""
     model = {k: v for k, v in predictor.model_config(budget).items() if k not in predictor.inference_only}
     return {"predictor": predictor.name, "class": type(predictor).__qualname__,
             "config": predictor.training_config(), "budget": budget, "train": config.to_dict(),
-            "model": model, "benchmark": benchmark, "seed": int(seed), "format": CHECKPOINT_FORMAT}
+            "model": model, "benchmark": benchmark, "seed": int(seed), "data": data, "format": CHECKPOINT_FORMAT}
 
 
 def cache_key(payload: dict[str, Any]) -> str:

@@ -160,3 +160,16 @@ def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
     best_epoch = json.loads((folder / training.META).read_text())["best_epoch"]
     assert torch.load(folder / training.BEST, weights_only=False)["epoch"] == best_epoch
     assert [row["epoch"] for row in resumed.training_log] == [1, 2, 3]
+
+
+def test_cache_key_changes_with_the_training_data():
+    """A benchmark whose files changed (same id) must not reuse a checkpoint of the old data."""
+    from predictors import training
+    from predictors.moflow import MoFlow
+
+    model = MoFlow()
+    config = training.TrainConfig.from_budget(model.budget_settings("test"))
+    old = training.key_payload(model, "test", config, "B-v0", 0, data={"train.npz": "aaa"})
+    new = training.key_payload(model, "test", config, "B-v0", 0, data={"train.npz": "bbb"})
+    assert training.cache_key(old) != training.cache_key(new)
+    assert training.cache_key(old) == training.cache_key(dict(old))
