@@ -2,8 +2,8 @@
 
 Runs a predictor on small synthetic scenes with padding-sized differences, invalid steps
 and ego rows, and reports problems as readable lines (empty list = all good): output shape
-and finiteness for several K, determinism after `seed`, independence from scene batching,
-and save/load identity.
+and finiteness for several K, determinism after `seed`, independence from scene batching and
+from padding beside a larger scene (for `batch_invariant` predictors), and save/load identity.
 """
 
 from __future__ import annotations
@@ -81,6 +81,14 @@ def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
     joined = np.concatenate([np.asarray(p.trajectories) for p in parts])
     if model.batch_invariant and not np.allclose(joined, outputs[k].trajectories, atol=1e-6):
         problems.append("predictions of a scene depend on which other scenes share its batch")
+    if model.batch_invariant:
+        small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
+        model.seed(0)
+        alone = np.asarray(model.predict(scenes.observation([small]), k).trajectories)
+        model.seed(0)
+        padded = np.asarray(model.predict(scenes.observation([small, large]), k).trajectories)
+        if not np.allclose(padded[: scenes.num_peds[small]], alone, atol=1e-5):
+            problems.append("a scene's predictions change when it is padded beside a larger scene")
     try:
         with tempfile.TemporaryDirectory() as folder:
             model.save(folder)

@@ -37,20 +37,6 @@ def test_variant_passes_the_checker(name):
     assert check_predictor(name) == []
 
 
-@pytest.mark.parametrize("name", ["tutr+cofe-pre"])
-def test_padding_rows_of_other_scenes_do_not_matter(name):
-    model = make_predictor(name)
-    scenes = synthetic_scenes(6, seed=5, max_agents=6)
-    model.fit(scenes, scenes, seed=0, budget="test", progress=False)
-    small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
-    model.seed(0)
-    alone = check_prediction(model.predict(scenes.observation([small]), 3), scenes.observation([small]), 3, name)
-    model.seed(0)
-    both_obs = scenes.observation([small, large])
-    both = check_prediction(model.predict(both_obs, 3), both_obs, 3, name)
-    np.testing.assert_allclose(both.trajectories[: scenes.num_peds[small]], alone.trajectories, atol=1e-5)
-
-
 def test_parameter_count_matches_the_spec():
     from predictors.cofe import CoFENet
 
