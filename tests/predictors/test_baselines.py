@@ -25,15 +25,6 @@ BASELINES = {
 SPEC_PARAMS = {"vrnn": 234_000, "ac-vrnn": 259_000, "sgnet": 247_000, "tutr": 441_000}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the test models are tiny, threads only add overhead."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("name", list(BASELINES))
 def test_every_budget_is_declared(name):
     model = make_predictor(name)

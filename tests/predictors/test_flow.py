@@ -62,15 +62,6 @@ def future_step(model, batch, noise, t=0.3):
         return model.future(ctx, noise, torch.full((batch.past.shape[0],), t))
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny models are op-overhead bound: extra threads only add synchronisation stalls."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def data() -> tuple[SceneSet, SceneSet]:
     return synthetic(40, 0), synthetic(12, 1)

@@ -19,14 +19,6 @@ from tests.predictors.test_flow import TINY, synthetic  # noqa: E402
 RUN = {"epochs": 3, "max_steps_per_epoch": 2, "batch_size": 8, "val_max_scenes": 4}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def data():
     return synthetic(24, 0, max_agents=4), synthetic(6, 1, max_agents=4)
