@@ -33,3 +33,10 @@ for _base, _mode in COFE_MODES.items():
     if f"{_base}+cofe" not in predictor_registry._entries:
         predictor_registry.register(f"{_base}+cofe", "predictors.cofe:CoFE", kwargs={"base": _base, "mode": _mode},
                                     summary=f"{_base} behind CoFE history correction ({_mode})")
+# `<name>+cofe-fv`: the same, with CoFE's reconstruction anchored at the first *valid* history
+# step rather than at the first (possibly extrapolated) point as T2FPV does; end-to-end only.
+for _base, _mode in COFE_MODES.items():
+    if _mode == "e2e" and f"{_base}+cofe-fv" not in predictor_registry._entries:
+        predictor_registry.register(f"{_base}+cofe-fv", "predictors.cofe:CoFE",
+                                    kwargs={"base": _base, "mode": _mode, "anchor": "first_valid"},
+                                    summary=f"{_base} behind CoFE anchored at the first valid step (e2e)")
