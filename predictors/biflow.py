@@ -135,6 +135,11 @@ class BiFlowNet(FlowNet):
     def sample_both(self, batch: transform.FlowBatch, grid: list[float], y_noise: torch.Tensor,
                     x_noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """Integrate both ODEs on the same time grid (the official sampler, encoder cached)."""
+        chunk = self.scene_chunk(batch)
+        if batch.shape[0] > chunk:
+            parts = [self.sample_both(batch.scenes(i, i + chunk), grid, y_noise[i:i + chunk], x_noise[i:i + chunk])
+                     for i in range(0, batch.shape[0], chunk)]
+            return {key: torch.cat([p[key] for p in parts]) for key in parts[0]}
         ctx = self.context(batch, history=True)
         b = y_noise.shape[0]
         y, x = y_noise, x_noise

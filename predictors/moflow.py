@@ -44,6 +44,12 @@ SOLVERS = ("euler", "lin_poly")
 
 
 # ------------------------------------------------------------------ building blocks
+# Decoder tokens (scenes x K x agents) per sampling pass. Measured on 2 cores at the paper
+# width: passes of ~1-2k tokens keep the FFN activations in cache and sample ~20-30% more
+# rows/s than one pass over a 64-scene batch (tests/perf/flow_speed.py prints both).
+SAMPLE_CHUNK_TOKENS = 1280
+
+
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     """Inverted dropout with a mask from 16 random bits per element (keep probability
     1 - p to within 2e-5): on CPU this is about twice as fast as `F.dropout`, whose
@@ -212,11 +218,11 @@ class DecoderBlock(nn.Module):
     def forward(self, q: torch.Tensor, temb: torch.Tensor, film: torch.Tensor | None,
                 agent_mask: torch.Tensor) -> torch.Tensor:
         shift, scale = self.time_mod(F.silu(temb))[:, None, None].chunk(2, dim=-1)
-        q = q * (1 + scale) + shift
+        q = torch.addcmul(shift, q, 1 + scale)  # q (1 + scale) + shift in one pass
         q = self.k_layer(q, 1)
         if film is not None:
             shift, scale = film.chunk(2, dim=-1)
-            q = q * (1 + scale) + shift
+            q = torch.addcmul(shift, q, 1 + scale)
         return self.a_layer(q, 2, agent_mask)
 
 
@@ -404,14 +410,24 @@ class FlowNet(nn.Module):
                drop: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
 
+    def scene_chunk(self, batch: transform.FlowBatch) -> int:
+        """Scenes per sampling pass: about SAMPLE_CHUNK_TOKENS decoder tokens (K x agents each)."""
+        return max(1, SAMPLE_CHUNK_TOKENS // (self.num_queries * batch.shape[1]))
+
     @torch.no_grad()
     def sample_future(self, batch: transform.FlowBatch, grid: list[float], noise: torch.Tensor,
                       recompute_context: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """Integrate the future ODE from `noise`; returns the final state and the last logits.
 
         `recompute_context=True` re-encodes the history at every step, as the official code
-        does; the result is the same (tested), only slower.
+        does; the result is the same (tested), only slower. Large batches run in chunks of
+        scenes (scenes are independent), which keeps each pass's activations in cache.
         """
+        chunk = self.scene_chunk(batch)
+        if batch.shape[0] > chunk:
+            parts = [self.sample_future(batch.scenes(i, i + chunk), grid, noise[i:i + chunk], recompute_context)
+                     for i in range(0, batch.shape[0], chunk)]
+            return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
         ctx = self.context(batch)
         b = noise.shape[0]
         state = noise

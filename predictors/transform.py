@@ -191,6 +191,14 @@ class FlowBatch:
     def num_real_agents(self) -> int:
         return int((self.rows >= 0).sum())
 
+    def scenes(self, start: int, stop: int) -> FlowBatch:
+        """The sub-batch of scenes [start, stop) (views, no copies)."""
+        def part(x: Any) -> Any:
+            return None if x is None else x[start:stop]
+
+        return FlowBatch(part(self.past), part(self.valid), part(self.agent_mask), self.rows[start:stop],
+                         part(self.future), part(self.hist_target))
+
     def as_tensors(self) -> FlowBatch:
         import torch
 

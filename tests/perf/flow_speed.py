@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+import predictors.moflow as moflow
 from predictors import transform
 from predictors.biflow import BiFlow
 from predictors.moflow import MoFlow, time_grid
@@ -86,6 +87,8 @@ def samplers(model: torch.nn.Module, batch: transform.FlowBatch, steps: int) -> 
     b, a = batch.shape
     y = torch.randn(b, 1, a, 24)
     out = {"ours (future only, encoder cached)": lambda: model.sample_future(batch, grid, y)}
+    if b > model.scene_chunk(batch):
+        out["ours, one pass (no scene chunks)"] = lambda: one_pass(model, batch, grid, y)
     if hasattr(model, "sample_both"):
         x = torch.randn(b, 1, a, 16)
 
@@ -101,6 +104,16 @@ def samplers(model: torch.nn.Module, batch: transform.FlowBatch, steps: int) -> 
     return out
 
 
+def one_pass(model: torch.nn.Module, batch: transform.FlowBatch, grid: list[float], y: torch.Tensor) -> object:
+    """Our sampler without splitting the batch into scene chunks (what chunking buys)."""
+    saved = moflow.SAMPLE_CHUNK_TOKENS
+    moflow.SAMPLE_CHUNK_TOKENS = 1 << 30
+    try:
+        return model.sample_future(batch, grid, y)
+    finally:
+        moflow.SAMPLE_CHUNK_TOKENS = saved
+
+
 def training_step(model: torch.nn.Module, batch: transform.FlowBatch) -> Callable[[], None]:
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
 
@@ -114,7 +127,7 @@ def training_step(model: torch.nn.Module, batch: transform.FlowBatch) -> Callabl
     return step
 
 
-def report(cls: type, args: argparse.Namespace) -> None:
+def report(cls: type, args: argparse.Namespace, matmul: float) -> None:
     """Parameters, sampling and training speed of one model."""
     model = paper_model(cls)
     parameter_table(cls.__name__, model)
@@ -128,14 +141,16 @@ def report(cls: type, args: argparse.Namespace) -> None:
                 rows = scenes * args.agents
                 print(f"    batch {scenes:>2} {label:<48} {scenes / seconds:8.1f} scenes/s "
                       f"{rows / seconds:8.1f} rows/s {flops / seconds / 1e9:6.1f} GFLOP/s "
-                      f"({flops / rows / 1e9:.3f} GFLOP/row)")
+                      f"({flops / rows / 1e9:.3f} GFLOP/row; {flops / seconds / 1e9 / matmul:4.0%} of matmul, "
+                      f"{rows / seconds / OFFICIAL_SAMPLING_ROWS_PER_S:.1f}x official)")
     model.train()
     step = training_step(model, batch_of(32, args.agents))
     flops = flops_of(step)
     seconds = best_time(step, args.repeats)
     rows = 32 * args.agents
     print(f"  training (batch 32 scenes, dropout 0.1): {rows / seconds:.1f} rows/s, "
-          f"{flops / seconds / 1e9:.1f} GFLOP/s ({flops / rows / 1e9:.3f} GFLOP/row)")
+          f"{flops / seconds / 1e9:.1f} GFLOP/s ({flops / rows / 1e9:.3f} GFLOP/row; "
+          f"{rows / seconds / OFFICIAL_TRAINING_ROWS_PER_S:.1f}x official)")
 
 
 def main() -> None:
@@ -152,7 +167,7 @@ def main() -> None:
     print(f"large float32 matmul (2048^3): {mm_before:.1f} GFLOP/s")
 
     for cls in (BiFlow, MoFlow):
-        report(cls, args)
+        report(cls, args, mm_before)
 
     mm_after = matmul_gflops(args.repeats)
     print(f"\nlarge float32 matmul again: {mm_after:.1f} GFLOP/s (before: {mm_before:.1f})")

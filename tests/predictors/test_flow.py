@@ -256,6 +256,27 @@ def test_cached_encoder_gives_the_official_recomputed_result(cls):
     assert torch.allclose(cached, official, atol=1e-6) and torch.allclose(logits, logits2, atol=1e-6)
 
 
+@pytest.mark.parametrize("cls", CLASSES)
+def test_sampling_in_scene_chunks_equals_one_pass(cls, monkeypatch):
+    """Big batches are sampled a few scenes at a time; each scene's result must not change."""
+    import predictors.moflow as moflow
+
+    model = untrained(cls).model
+    batch = random_batch(5, 4, [4, 3, 1, 4, 2], seed=3)
+    y_noise, x_noise = torch.randn(5, 1, 4, 24), torch.randn(5, 1, 4, 16)
+    grid = time_grid("euler", 3)
+    whole = model.sample_future(batch, grid, y_noise)
+    both = model.sample_both(batch, grid, y_noise, x_noise) if cls is BiFlow else None
+    monkeypatch.setattr(moflow, "SAMPLE_CHUNK_TOKENS", 2 * model.num_queries * 4)  # 2 scenes per pass
+    assert model.scene_chunk(batch) == 2
+    chunked = model.sample_future(batch, grid, y_noise)
+    for a, b in zip(whole, chunked, strict=True):
+        assert a.shape == b.shape and torch.allclose(a, b, atol=1e-5)
+    if both is not None:
+        chunked_both = model.sample_both(batch, grid, y_noise, x_noise)
+        assert all(torch.allclose(both[key], chunked_both[key], atol=1e-5) for key in both)
+
+
 def test_history_stream_does_not_change_the_future_and_returns_world_history(data):
     _, val = data
     predictor = untrained(BiFlow)
