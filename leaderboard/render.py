@@ -24,7 +24,7 @@ from egotraj_bench.fileio import atomic_write_text
 
 SCHEMA_VERSION = 1
 META_COLUMNS = (
-    "predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents",
+    "predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents", "elapsed_s",
 )
 EXTRA_COLUMNS = ("strata", "provenance")
 VERSION_SUFFIX = re.compile(r"-v\d+$")

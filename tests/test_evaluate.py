@@ -64,6 +64,8 @@ def test_records_hold_provenance_and_reruns_skip(tbd_options, tmp_path):
                         results_dir=results, progress=False)
     assert {f: f.stat().st_mtime_ns for f in files} == stamps  # nothing recomputed
     assert again["minADE@20"].tolist() == frame["minADE@20"].tolist()
+    assert again["elapsed_s"].tolist() == frame["elapsed_s"].tolist()  # the first run's wall time, kept
+    assert set(frame["elapsed_s"]) == {json.loads(f.read_text())["elapsed_s"] for f in files}
 
 
 def test_an_interrupted_run_keeps_finished_jobs(tbd_options, tmp_path, temporary_predictor):

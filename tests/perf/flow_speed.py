@@ -69,9 +69,13 @@ def flops_of(fn: Callable[[], object]) -> float:
     return float(counter.get_total_flops())
 
 
-def matmul_gflops(repeats: int, size: int = 2048) -> float:
+def matmul_gflops(repeats: int, size: int = 2048, warmup_s: float = 2.0) -> float:
+    """Best rate of a large float32 matmul, after `warmup_s` of matmuls (cold cores clock lower)."""
     a, b = torch.randn(size, size), torch.randn(size, size)
-    seconds = best_time(lambda: a @ b, repeats)
+    started = time.perf_counter()
+    while time.perf_counter() - started < warmup_s:
+        a @ b
+    seconds = best_time(lambda: a @ b, max(repeats, 5))
     return 2 * size**3 / seconds / 1e9
 
 
@@ -127,8 +131,9 @@ def training_step(model: torch.nn.Module, batch: transform.FlowBatch) -> Callabl
     return step
 
 
-def report(cls: type, args: argparse.Namespace, matmul: float) -> None:
-    """Parameters, sampling and training speed of one model."""
+def report(cls: type, args: argparse.Namespace, matmul: float) -> dict[str, float]:
+    """Parameters, sampling and training speed of one model; returns the headline figures."""
+    headline = {}
     model = paper_model(cls)
     parameter_table(cls.__name__, model)
     print(f"  sampling ({args.steps}-step Euler):")
@@ -143,6 +148,8 @@ def report(cls: type, args: argparse.Namespace, matmul: float) -> None:
                       f"{rows / seconds:8.1f} rows/s {flops / seconds / 1e9:6.1f} GFLOP/s "
                       f"({flops / rows / 1e9:.3f} GFLOP/row; {flops / seconds / 1e9 / matmul:4.0%} of matmul, "
                       f"{rows / seconds / OFFICIAL_SAMPLING_ROWS_PER_S:.1f}x official)")
+                if scenes == 64 and label.startswith("ours ("):
+                    headline.update(sampling_rows=rows / seconds, sampling_gflops=flops / seconds / 1e9)
     model.train()
     step = training_step(model, batch_of(32, args.agents))
     flops = flops_of(step)
@@ -151,6 +158,8 @@ def report(cls: type, args: argparse.Namespace, matmul: float) -> None:
     print(f"  training (batch 32 scenes, dropout 0.1): {rows / seconds:.1f} rows/s, "
           f"{flops / seconds / 1e9:.1f} GFLOP/s ({flops / rows / 1e9:.3f} GFLOP/row; "
           f"{rows / seconds / OFFICIAL_TRAINING_ROWS_PER_S:.1f}x official)")
+    headline["training_rows"] = rows / seconds
+    return headline
 
 
 def main() -> None:
@@ -166,13 +175,19 @@ def main() -> None:
     mm_before = matmul_gflops(args.repeats)
     print(f"large float32 matmul (2048^3): {mm_before:.1f} GFLOP/s")
 
-    for cls in (BiFlow, MoFlow):
-        report(cls, args, mm_before)
+    headlines = {cls.__name__: report(cls, args, mm_before) for cls in (BiFlow, MoFlow)}
 
     mm_after = matmul_gflops(args.repeats)
+    matmul = max(mm_before, mm_after)
     print(f"\nlarge float32 matmul again: {mm_after:.1f} GFLOP/s (before: {mm_before:.1f})")
     print(f"official reference (spec estimate): sampling ~{OFFICIAL_SAMPLING_ROWS_PER_S:.0f} rows/s, "
           f"training ~{OFFICIAL_TRAINING_ROWS_PER_S:.0f} rows/s")
+    print(f"\ntargets (10-step sampling at batch 64 >= 50% of the matmul rate, here the better of the two, "
+          f"{matmul:.0f} GFLOP/s, and >= 3x official; training >= 2x official):")
+    for name, h in headlines.items():
+        print(f"  {name:<7} sampling {h['sampling_gflops']:6.1f} GFLOP/s = {h['sampling_gflops'] / matmul:4.0%} of matmul, "
+              f"{h['sampling_rows'] / OFFICIAL_SAMPLING_ROWS_PER_S:.1f}x official; "
+              f"training {h['training_rows'] / OFFICIAL_TRAINING_ROWS_PER_S:.1f}x official")
 
     print("\nwhere BiFlow's 10-step sampling time goes (batch 64):")
     model = paper_model(BiFlow)

@@ -80,7 +80,8 @@ def main() -> None:
                             benchmark_options=options, progress=False)
     shown = [c for c in ["predictor", *COLUMNS, "elapsed_s"] if c in frame.columns]
     if args.markdown:
-        print(frame[shown].to_markdown(index=False, floatfmt=".3f"))
+        table = frame[shown].astype(object).where(frame[shown].notna(), None)
+        print(table.to_markdown(index=False, floatfmt=".3f", missingval=""))
     else:
         print(frame[shown].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print(f"total {time.perf_counter() - started:.0f} s")
