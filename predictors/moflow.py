@@ -44,9 +44,10 @@ SOLVERS = ("euler", "lin_poly")
 
 
 # ------------------------------------------------------------------ building blocks
-# Decoder tokens (scenes x K x agents) per sampling pass. Measured on 2 cores at the paper
-# width: passes of ~1-2k tokens keep the FFN activations in cache and sample ~20-30% more
-# rows/s than one pass over a 64-scene batch (tests/perf/flow_speed.py prints both).
+# Decoder tokens (scenes x K x agents) per sampling pass: passes of ~1-2k tokens keep the FFN
+# activations in cache and bound the memory of big batches. At the paper width and batch 64,
+# BiFlow measured +19% rows/s over one pass on one busy core, +4% on 2 idle cores
+# (tests/perf/flow_speed.py prints both).
 SAMPLE_CHUNK_TOKENS = 1280
 
 
