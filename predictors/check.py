@@ -8,7 +8,9 @@ from padding beside a larger scene (for `batch_invariant` predictors), and save/
 
 from __future__ import annotations
 
+import os
 import tempfile
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +43,16 @@ def synthetic_scenes(num_scenes: int = 12, seed: int = 0, max_agents: int = 5) -
     valid[is_ego] = True
     all_obs[:, :, COL_VALID] = valid
     return SceneSet(all_obs, all_pred, sse, is_ego, provenance={"benchmark": "synthetic"})
+
+
+def round_trip_predictions(model: Predictor, obs: Any, k: int, folder: str | os.PathLike,
+                           seed: int = 0) -> tuple[Any, Any]:
+    """Predictions of `model` and of its saved-and-loaded copy, both seeded alike."""
+    model.save(folder)
+    loaded = Predictor.load(folder)
+    model.seed(seed)
+    loaded.seed(seed)
+    return model.predict(obs, k), loaded.predict(obs, k)
 
 
 def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
@@ -91,11 +103,7 @@ def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
             problems.append("a scene's predictions change when it is padded beside a larger scene")
     try:
         with tempfile.TemporaryDirectory() as folder:
-            model.save(folder)
-            loaded = Predictor.load(folder)
-        model.seed(0)
-        loaded.seed(0)
-        first, second = model.predict(obs, k), loaded.predict(obs, k)
+            first, second = round_trip_predictions(model, obs, k, folder)
         if not np.allclose(np.asarray(first.trajectories), np.asarray(second.trajectories), atol=1e-6):
             problems.append("save/load changes the predictions")
     except Exception as exc:

@@ -9,8 +9,8 @@ torch = pytest.importorskip("torch")
 
 from egotraj_bench.metrics import MetricAccumulator  # noqa: E402
 from egotraj_bench.registry import Registry, make_predictor, predictor_registry  # noqa: E402
-from predictors.base import Predictor, check_prediction  # noqa: E402
-from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
+from predictors.base import check_prediction  # noqa: E402
+from predictors.check import check_predictor, round_trip_predictions, synthetic_scenes  # noqa: E402
 
 # Variants beyond the registered `<name>+cofe` entries (which the shared predictor tests
 # cover): CoFE pretrained and frozen in front of a model that could train end to end.
@@ -104,12 +104,7 @@ def test_save_load_keeps_correction_and_predictions(tmp_path):
     scenes = synthetic_scenes(5, seed=5)
     model = make_predictor("tutr+cofe-pre")
     model.fit(scenes, scenes, seed=0, budget="test", progress=False)
-    model.save(tmp_path / "m")
-    loaded = Predictor.load(tmp_path / "m")
-    obs = scenes.observation()
-    model.seed(0)
-    loaded.seed(0)
-    a, b = model.predict(obs, 4), loaded.predict(obs, 4)
+    a, b = round_trip_predictions(model, scenes.observation(), 4, tmp_path / "m")
     np.testing.assert_allclose(a.history, b.history, atol=1e-6)
     np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-6)
 

@@ -13,8 +13,9 @@ torch = pytest.importorskip("torch")
 
 from egotraj_bench.data.scenes import SceneSet  # noqa: E402
 from predictors import transform  # noqa: E402
-from predictors.base import Predictor, check_prediction  # noqa: E402
+from predictors.base import check_prediction  # noqa: E402
 from predictors.biflow import BiFlow  # noqa: E402
+from predictors.check import round_trip_predictions  # noqa: E402
 from predictors.moflow import MoFlow, TransformerLayer, dropout, time_grid, wta_loss  # noqa: E402
 from tests.fixtures import official_arrays  # noqa: E402
 
@@ -323,12 +324,7 @@ def test_tiny_training_lowers_the_loss_and_round_trips(cls, data, tmp_path):
     losses = [row["loss"] for row in predictor.training_log]
     assert np.mean(losses[-2:]) < np.mean(losses[:2])
     assert predictor.budget == "cpu" and predictor.resolved["d_model"] == 16
-    predictor.save(tmp_path / "saved")
-    loaded = Predictor.load(tmp_path / "saved")
-    obs = val.observation()
-    predictor.seed(3)
-    loaded.seed(3)
-    a, b = predictor.predict(obs, 20), loaded.predict(obs, 20)
+    a, b = round_trip_predictions(predictor, val.observation(), 20, tmp_path / "saved", seed=3)
     assert np.array_equal(a.trajectories, b.trajectories) and np.array_equal(a.scores, b.scores)
 
 
