@@ -16,7 +16,8 @@ from egotraj_bench.errors import EgoTrajError
 
 DEFAULT_BENCHMARKS = ["EgoSim-Crowd-v0"]
 DEFAULT_PREDICTORS = ["cv", "interp-cv", "kalman"]
-DEFAULT_RESULTS = Path("leaderboard") / "results"
+DEFAULT_RESULTS = Path("results")
+COMMITTED_RESULTS = Path("leaderboard") / "results"
 DEFAULT_LEADERBOARD = Path("leaderboard") / "LEADERBOARD.md"
 
 EPILOG = """\
@@ -69,19 +70,34 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import leaderboard
-    from egotraj_bench.evaluate import evaluate
+    from egotraj_bench.evaluate import EvaluationError, JobFailedWarning, evaluate, plan_frame
+    from egotraj_bench.jobs import plan_jobs
 
     options = {"data_dir": args.data_dir} if args.data_dir else None
-    with warnings.catch_warnings():
+    selection = dict(
+        benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
+        predictors=args.predictors if args.predictors != ["all"] else "all",
+        seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
+        benchmark_options=options, stratify=args.stratify,
+    )
+    if args.dry_run:
+        print(_plan_text(plan_frame(plan_jobs(**selection), args.results_dir, args.force)))
+        return 0
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        results = evaluate(
-            benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
-            predictors=args.predictors if args.predictors != ["all"] else "all",
-            seeds=args.seeds, k_list=args.k, results_dir=args.results_dir, split=args.split,
-            budget=args.budget, benchmark_options=options, stratify=args.stratify,
-            executor=args.executor, force=args.force, on_error="skip" if args.keep_going else "raise",
-            progress=not args.quiet,
-        )
+        warnings.simplefilter("ignore", JobFailedWarning)  # listed below, once
+        try:
+            results = evaluate(**selection, results_dir=args.results_dir, executor=args.executor,
+                               force=args.force, on_error="skip" if args.keep_going else "raise",
+                               timeout=args.timeout, progress=not args.quiet)
+        except EvaluationError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
+                  file=sys.stderr)
+            return 1
+        finally:
+            for warning in dict.fromkeys(str(w.message) for w in caught):
+                print(f"warning: {warning}", file=sys.stderr)
     if results.empty:
         print("no results: no benchmark had data here (see `egotraj-bench list` and `download`)")
         return 1
@@ -89,8 +105,34 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.leaderboard:
         path = leaderboard.write(results, args.leaderboard)
         print(f"\nleaderboard written to {path}")
-    if args.results_dir:
-        print(f"result records in {args.results_dir}")
+    print(f"result records in {args.results_dir}")
+    failed = results.attrs.get("failures") or {}
+    if failed:
+        print(f"{len(failed)} job(s) failed (tracebacks in {args.results_dir / 'failed'}):", file=sys.stderr)
+        for job, message in failed.items():
+            print(f"  {job}: {message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _plan_text(plan) -> str:
+    from tabulate import tabulate
+
+    run = plan[plan["status"] == "run"]
+    known = run["estimate_s"].dropna()
+    shown = plan.assign(estimate_s=[("-" if v is None or v != v else f"{v:.0f} s") for v in plan["estimate_s"]])
+    unknown = len(run) - len(known)
+    total = f"about {known.sum():.0f} s for {len(known)} job(s) with earlier records" if len(known) else "no estimate"
+    return (tabulate(shown, headers="keys", tablefmt="github", showindex=False)
+            + f"\n\n{len(plan)} job(s) planned: {len(run)} to run, {len(plan) - len(run)} skipped; "
+            + f"{total}" + (f"; {unknown} job(s) without an earlier record to estimate from" if unknown else ""))
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from egotraj_bench.records import migrate_folder
+
+    moved = migrate_folder(args.results_dir)
+    print(f"{len(moved)} record(s) upgraded to the current schema in {args.results_dir}")
     return 0
 
 
@@ -185,14 +227,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
     p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
-                   help=f"where result records go (default: {DEFAULT_RESULTS})")
+                   help=f"where result records go (default: ./{DEFAULT_RESULTS}; the committed records are "
+                        f"in {COMMITTED_RESULTS})")
     p.add_argument("--leaderboard", type=Path, default=None, metavar="PATH",
                    help="also write the markdown leaderboard here")
     p.add_argument("--data-dir", default=None, help="folder of this benchmark's data (overrides the data root)")
     p.add_argument("--executor", default="sequential", choices=("sequential", "process"))
     p.add_argument("--stratify", action="store_true", help="also report metrics per noise label")
     p.add_argument("--force", action="store_true", help="rerun jobs that already have a record")
-    p.add_argument("--keep-going", action="store_true", help="warn about failed jobs instead of stopping")
+    p.add_argument("--keep-going", action="store_true",
+                   help="run every other job when one fails, report the failures at the end")
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help="stop any job that runs longer than this (it runs in a child process)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the planned jobs (run or skip, estimated time) and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
@@ -208,9 +256,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
-    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS)
+    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
     p.add_argument("--out", type=Path, default=DEFAULT_LEADERBOARD)
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
+                       description="Rewrite schema-1 records in the current schema and layout (numbers kept).")
+    p.add_argument("results_dir", type=Path)
+    p.set_defaults(func=cmd_migrate)
 
     p = sub.add_parser("check", help="validate an L2 npz file or a predictor")
     p.add_argument("files", nargs="*", metavar="FILE.npz")

@@ -1,27 +1,23 @@
 """Evaluation: every (predictor, benchmark, seed) job into one JSON result record.
 
-A record holds the metrics and everything needed to trust them: package version, git
-revision, benchmark version, data checksums, seed, predictor config and training budget.
-Records are written atomically as each job finishes, so a killed run keeps every finished
-job, and a rerun skips jobs whose record already exists (same job key). Jobs run through an
-`Executor`; `sequential` and a local `process` pool are built in, and another engine (Ray,
-Slurm) plugs in by implementing `Executor.map`.
+`evaluate` plans the jobs (`egotraj_bench.jobs`: identity and key), skips those whose record
+exists with the same key, runs the rest through an executor (`egotraj_bench.executors`:
+each failure isolated to its job) and writes each record atomically as its job ends
+(`egotraj_bench.records`: schema and layout). A killed run keeps every finished job; a rerun
+skips them; a job with other settings writes a new record beside the old one.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import multiprocessing
 import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
@@ -32,54 +28,35 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
-from egotraj_bench.errors import DataNotFoundError, EgoTrajError
-from egotraj_bench.fileio import atomic_open
+from egotraj_bench.errors import EgoTrajError
+from egotraj_bench.executors import Executor, JobFailure, get_executor
+from egotraj_bench.fileio import atomic_write_text
+from egotraj_bench.jobs import Job, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
-from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
+from egotraj_bench.records import (
+    RECORD_SCHEMA,
+    RecordError,
+    read_record,
+    records_to_frame,
+    write_record,
+)
+from egotraj_bench.registry import make_predictor
 
-RECORD_SCHEMA = 1
+
+class JobFailedWarning(UserWarning):
+    """A job failed and the run went on (`on_error="skip"`); `frame.attrs["failures"]` lists all."""
 
 
 class EvaluationError(EgoTrajError):
     """Some jobs failed; the finished ones are saved. `failures` maps job to message."""
 
-    def __init__(self, failures: dict[str, str]):
+    def __init__(self, failures: dict[str, str], not_run: int = 0):
         self.failures = failures
+        self.not_run = not_run
         lines = "\n".join(f"  {job}: {msg}" for job, msg in failures.items())
-        super().__init__(f"{len(failures)} evaluation job(s) failed (finished jobs are saved):\n{lines}")
-
-
-@dataclass(frozen=True)
-class Job:
-    """One unit of work: one predictor on one benchmark split with one seed."""
-
-    predictor: str
-    benchmark: str
-    seed: int = 0
-    split: str = "test"
-    k_list: tuple[int, ...] = DEFAULT_K
-    budget: str | None = "cpu"
-    predictor_config: dict[str, Any] = field(default_factory=dict)
-    benchmark_options: dict[str, Any] = field(default_factory=dict)
-    stratify: bool = False
-    batch_size: int = 256
-
-    @property
-    def key(self) -> str:
-        """Hash of every input that changes the numbers (not of batch size or options paths)."""
-        payload = {
-            "predictor": self.predictor, "benchmark": self.benchmark, "seed": self.seed,
-            "split": self.split, "k_list": list(self.k_list), "budget": self.budget,
-            "config": self.predictor_config, "stratify": self.stratify,
-        }
-        return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-    def record_path(self, results_dir: Path) -> Path:
-        safe = self.predictor.replace("/", "_")
-        return results_dir / self.benchmark / safe / f"{self.split}-seed{self.seed}.json"
-
-    def __str__(self) -> str:
-        return f"{self.predictor} on {self.benchmark}/{self.split} seed {self.seed}"
+        rest = f"; {not_run} job(s) not started, rerun to continue" if not_run else ""
+        super().__init__(f"{len(failures)} evaluation job(s) failed (finished jobs are saved{rest}; "
+                         f"--keep-going runs the others):\n{lines}")
 
 
 # --------------------------------------------------------------------------- provenance
@@ -115,15 +92,22 @@ def run_job(job: Job) -> dict[str, Any]:
     """Fit (if learned), predict the split batch by batch, and return the result record."""
     from predictors.base import check_prediction
 
+    if not job.identity:
+        job = resolve(job)
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
     test = benchmark.load(job.split)
+    if test.num_scenes == 0:
+        raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
     predictor = make_predictor(job.predictor, **job.predictor_config)
-    data_sha = dict(test.provenance.get("sha256", {}))
+    used = {job.split: dict(test.provenance.get("sha256", {}))}
     if predictor.learned:
         train, val = benchmark.load("train"), benchmark.load("val")
-        data_sha.update(train.provenance.get("sha256", {}))
-        data_sha.update(val.provenance.get("sha256", {}))
+        used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
+    if used != job.identity["data_sha256"]:
+        raise EgoTrajError(f"the data of {job.benchmark} changed since the run was planned "
+                           f"(planned {job.identity['data_sha256']}, found {used}); rerun to plan again")
+    if predictor.learned:
         predictor = predictor.fit(train, val, seed=job.seed, budget=job.budget or "cpu") or predictor
     predictor.seed(job.seed)
     accumulator = MetricAccumulator(job.k_list)
@@ -136,9 +120,11 @@ def run_job(job: Job) -> dict[str, Any]:
             is_ego=truth.is_ego, history=truth.history, past=truth.past, valid=truth.valid,
             predicted_history=prediction.history,
         )
+    data_sha = {name: sha for split in used.values() for name, sha in split.items()}
     record: dict[str, Any] = {
         "schema": RECORD_SCHEMA,
         "job_key": job.key,
+        "job": job.identity,
         "predictor": job.predictor,
         "benchmark": job.benchmark,
         "suite": benchmark.suite,
@@ -146,6 +132,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "seed": job.seed,
         "budget": job.budget if predictor.learned else None,
         "k_list": list(job.k_list),
+        "stratify": job.stratify,
         "num_scenes": test.num_scenes,
         "num_agents": test.num_agents,
         "metrics": accumulator.compute(),
@@ -154,7 +141,9 @@ def run_job(job: Job) -> dict[str, Any]:
             "package_version": package_version(),
             "git_revision": git_revision(),
             "benchmark_version": benchmark.version,
+            "benchmark_options": job.identity["benchmark_options"],
             "data_sha256": data_sha,
+            "code_sha256": job.identity["code_sha256"],
             "ego_source": test.provenance.get("ego_source"),
             "environment": environment(),
         },
@@ -166,129 +155,97 @@ def run_job(job: Job) -> dict[str, Any]:
     return record
 
 
-def write_record(record: dict[str, Any], path: Path) -> None:
-    """Atomic write: a reader never sees half a record, a crash leaves the old one or none."""
-    with atomic_open(path, "w", encoding="utf-8") as handle:
-        json.dump(_jsonable(record), handle, indent=2, sort_keys=True, allow_nan=True)
-        handle.write("\n")
-
-
-def read_record(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value
-
-
-# ---------------------------------------------------------------------------- executors
-class Executor:
-    """Runs jobs and yields (job, record or exception) as each finishes."""
-
-    def map(self, fn: Callable[[Job], dict], jobs: Sequence[Job]) -> Iterator[tuple[Job, dict | BaseException]]:
-        raise NotImplementedError
-
-
-class SequentialExecutor(Executor):
-    def map(self, fn, jobs):
-        for job in jobs:
-            try:
-                yield job, fn(job)
-            except EgoTrajError as exc:
-                yield job, exc
-
-
-class ProcessExecutor(Executor):
-    """A local process pool (fork on Linux, so predictors registered in the caller are seen)."""
-
-    def __init__(self, workers: int | None = None):
-        self.workers = workers or max(1, (os.cpu_count() or 1))
-
-    def map(self, fn, jobs):
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method)) as pool:
-            futures = {pool.submit(fn, job): job for job in jobs}
-            for future in as_completed(futures):
-                try:
-                    yield futures[future], future.result()
-                except EgoTrajError as exc:
-                    yield futures[future], exc
-
-
-EXECUTORS: dict[str, Callable[[], Executor]] = {"sequential": SequentialExecutor, "process": ProcessExecutor}
-
-
-def get_executor(executor: str | Executor) -> Executor:
-    if isinstance(executor, Executor):
-        return executor
-    if executor not in EXECUTORS:
-        raise ValueError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)} or pass an Executor")
-    return EXECUTORS[executor]()
-
-
 # ------------------------------------------------------------------------------ evaluate
-def plan_jobs(
-    benchmarks: str | Sequence[str] = "all",
-    predictors: str | Sequence[str] = "all",
-    seeds: Iterable[int] = (0,),
-    *,
-    split: str = "test",
-    k_list: Sequence[int] = DEFAULT_K,
-    budget: str | None = "cpu",
-    predictor_config: dict[str, dict[str, Any]] | None = None,
-    benchmark_options: dict[str, Any] | None = None,
-    stratify: bool = False,
-    batch_size: int = 256,
-    skip_unavailable: bool | None = None,
-) -> list[Job]:
-    """The job list; with benchmarks="all", benchmarks whose data is absent are skipped."""
-    if skip_unavailable is None:
-        skip_unavailable = benchmarks == "all"
-    names = list_predictors() if predictors == "all" else ([predictors] if isinstance(predictors, str) else list(predictors))
-    for name in names:
-        predictor_registry.spec(name)  # unknown names fail here, before any work
-    runnable = []
-    for bench in bench_mod.expand(benchmarks):
-        missing = data_problem(bench.id, split, benchmark_options or {})
-        if missing is not None and not skip_unavailable:
-            raise missing  # one clear message before any work, not one per job
-        if missing is not None:
-            warnings.warn(f"skipping {bench.id}: its data is not here (run `egotraj-bench download {bench.id}`)",
-                          stacklevel=2)
-            continue
-        runnable.append(bench.id)
-    config = predictor_config or {}
-    return [
-        Job(name, bench_id, int(seed), split, tuple(sorted(set(k_list))), budget, dict(config.get(name, {})),
-            dict(benchmark_options or {}), stratify, batch_size)
-        for bench_id in runnable for name in names for seed in seeds
-    ]
-
-
-def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None
-                 ) -> DataNotFoundError | None:
-    """None when a benchmark's split loads here (data present, or generated on demand)."""
+def check_writable(folder: Path) -> None:
+    """Fail before any work when records could not be saved in `folder`."""
+    if folder.exists() and not folder.is_dir():
+        raise EgoTrajError(f"results folder {folder} is a file; choose a folder with --results-dir")
     try:
-        bench_mod.get(benchmark_id, **(options or {})).load(split)
-    except DataNotFoundError as exc:
-        return exc
-    return None
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise EgoTrajError(f"results folder {folder} is not writable ({exc.strerror or exc}); "
+                           "choose another with --results-dir") from exc
+
+
+def existing_record(job: Job, folder: Path) -> dict[str, Any] | None:
+    """The record of exactly this job (same key), or None. A file at the job's path that
+    is unreadable or holds another key is an error: it is never silently replaced."""
+    path = job.record_path(folder)
+    if not path.exists():
+        return None
+    try:
+        record = read_record(path)
+    except RecordError as exc:
+        raise RecordError(f"{exc}; delete the file or rerun with --force to replace it") from exc
+    if record["job_key"] != job.key:
+        raise RecordError(f"{path} holds job key {record['job_key']}, not {job.key}; "
+                          "delete the file or rerun with --force to replace it")
+    return record
+
+
+def other_records(job: Job, folder: Path) -> list[Path]:
+    """Records of the same predictor, benchmark, split and seed with another job key."""
+    own = job.record_path(folder).name
+    pattern = f"{job.split}-seed{job.seed}-*.json"
+    return sorted(p for p in (folder / job.benchmark / job.predictor).glob(pattern) if p.name != own)
+
+
+def estimate_seconds(job: Job, folder: Path | None) -> float | None:
+    """Time of earlier records of the same predictor and benchmark (any settings), or None."""
+    if folder is None:
+        return None
+    times = []
+    for path in (folder / job.benchmark / job.predictor).glob("*.json"):
+        try:
+            value = json.loads(path.read_text()).get("elapsed_s")
+        except (OSError, ValueError):
+            continue
+        if isinstance(value, (int, float)):
+            times.append(float(value))
+    return float(np.median(times)) if times else None
+
+
+def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None, force: bool = False) -> pd.DataFrame:
+    """What a run would do: one row per job with its key, status (run/skip) and estimate."""
+    folder = Path(results_dir) if results_dir is not None else None
+    rows = []
+    for job in jobs:
+        done = folder is not None and not force and job.record_path(folder).exists()
+        rows.append({"predictor": job.predictor, "benchmark": job.benchmark, "split": job.split,
+                     "seed": job.seed, "budget": job.budget, "key": job.key,
+                     "status": "skip (record exists)" if done else "run",
+                     "estimate_s": None if done else estimate_seconds(job, folder)})
+    return pd.DataFrame(rows, columns=["predictor", "benchmark", "split", "seed", "budget", "key", "status",
+                                       "estimate_s"])
+
+
+def _cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
+    """Cheap jobs first: classical before learned, then by earlier elapsed time."""
+    def cost(job: Job) -> tuple[int, float]:
+        estimate = estimate_seconds(job, folder)
+        return int(job.learned), estimate if estimate is not None else float("inf")
+
+    return sorted(jobs, key=cost)
+
+
+def _write_failure(failure: JobFailure, folder: Path) -> Path:
+    job = failure.job
+    text = (f"job: {job}\nkey: {job.key}\nkind: {failure.kind}\nmessage: {failure.message}\n"
+            f"when: {datetime.now(timezone.utc).strftime('%Y-%m-%dT%H:%M:%SZ')}\n"
+            f"identity: {json.dumps(job.identity, sort_keys=True)}\n\n{failure.traceback}")
+    return atomic_write_text(job.failure_path(folder), text)
+
+
+def _say(message: str, verbose: bool) -> None:
+    if verbose:
+        tqdm.write(message, file=sys.stderr)
 
 
 def evaluate(
-    benchmarks: str | Sequence[str] = "all",
-    predictors: str | Sequence[str] = "all",
+    benchmarks: Any = "all",
+    predictors: Any = "all",
     seeds: Iterable[int] = (0,),
     *,
     k_list: Sequence[int] = DEFAULT_K,
@@ -301,53 +258,84 @@ def evaluate(
     executor: str | Executor = "sequential",
     force: bool = False,
     on_error: str = "raise",
+    timeout: float | None = None,
     batch_size: int = 256,
     progress: bool = True,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
-    With `results_dir`, each finished job's record is saved there at once and jobs with a
-    record of the same job key are skipped (`force=True` reruns them). `on_error="raise"`
-    raises `EvaluationError` after the other jobs finish; `"skip"` warns and goes on.
+    `benchmarks` / `predictors`: ids, a suite id, or "all" (also the builtin `all`). With
+    `results_dir`, each finished job's record is saved there at once and jobs whose record
+    has the same job key are skipped (`force=True` reruns and replaces them); without it
+    nothing is saved. A failing job fails alone, its traceback saved under
+    `<results_dir>/failed/`: `on_error="raise"` stops after the first failure (finished
+    jobs stay saved) and raises `EvaluationError`; `"skip"` runs every other job and
+    warns at the end. `timeout` (seconds) stops a job that runs longer.
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
+    if timeout is not None and not timeout > 0:
+        raise EgoTrajError(f"timeout must be a positive number of seconds, got {timeout!r}")
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
                      stratify=stratify, batch_size=batch_size)
     folder = Path(results_dir) if results_dir is not None else None
+    if folder is None:
+        warnings.warn("evaluate() without results_dir saves nothing; pass results_dir to keep the records "
+                      "and skip finished jobs on rerun", stacklevel=2)
+    else:
+        check_writable(folder)
     records: list[dict[str, Any]] = []
     todo: list[Job] = []
+    beside = 0
     for job in jobs:
-        existing = read_record(job.record_path(folder)) if folder is not None and not force else None
-        if existing is not None and existing.get("job_key") == job.key:
+        existing = existing_record(job, folder) if folder is not None and not force else None
+        if existing is not None:
             records.append(existing)
-        else:
-            todo.append(job)
-    failures: dict[str, str] = {}
+            continue
+        todo.append(job)
+        beside += bool(folder is not None and other_records(job, folder))
+    if records:
+        _say(f"{len(records)} job(s) skipped: their records exist (same job key; --force reruns them)", progress)
+    if beside:
+        _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
+             "them, none is replaced", progress)
+    todo = _cost_order(todo, folder)
+    failures: dict[str, JobFailure] = {}
+    finished = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
+    outcomes = get_executor(executor, timeout=timeout).map(run_job, todo)
     try:
-        for job, outcome in get_executor(executor).map(run_job, todo):
+        for job, outcome in outcomes:
             bar.update(1)
-            if isinstance(outcome, BaseException):
-                failures[str(job)] = str(outcome)
+            finished += 1
+            if isinstance(outcome, JobFailure):
+                failures[str(job)] = outcome
+                where = f" (traceback in {_write_failure(outcome, folder)})" if folder is not None else ""
+                _say(f"failed: {job}: {outcome.message}{where}", progress)
+                if on_error == "raise":
+                    break
                 continue
             if folder is not None:
-                write_record(outcome, job.record_path(folder))
+                write_record(outcome, job.record_path(folder), overwrite=force)
+                job.failure_path(folder).unlink(missing_ok=True)
             records.append(outcome)
-            bar.set_postfix_str(f"{job.predictor}/{job.benchmark} minADE@{max(job.k_list)}="
-                                f"{outcome['metrics'].get(f'minADE@{max(job.k_list)}', float('nan')):.3f}")
+            k = max(job.k_list)
+            value = outcome["metrics"].get(f"minADE@{k}")
+            bar.set_postfix_str(f"{job.predictor}/{job.benchmark} minADE@{k}="
+                                f"{value if value is None else round(value, 3)}")
     finally:
+        outcomes.close()
         bar.close()
     if failures:
+        messages = {name: failure.message for name, failure in failures.items()}
         if on_error == "raise":
-            raise EvaluationError(failures)
-        for job, msg in failures.items():
-            warnings.warn(f"{job} failed: {msg}", stacklevel=2)
+            raise EvaluationError(messages, not_run=len(todo) - finished)
+        for name, message in messages.items():
+            warnings.warn(f"{name} failed: {message}", JobFailedWarning, stacklevel=2)
     order = {job.key: i for i, job in enumerate(jobs)}
     records.sort(key=lambda r: order.get(r.get("job_key"), len(order)))
-    from leaderboard import records_to_frame  # lazy: leaderboard imports this package's fileio
-
     frame = records_to_frame(records)
     frame.attrs["records"] = list(records)
+    frame.attrs["failures"] = {name: failure.message for name, failure in failures.items()}
     return frame

@@ -1,6 +1,6 @@
 """Markdown leaderboard tables from result records (one JSON file per predictor/benchmark/seed).
 
-Records live at `<results_dir>/<benchmark>/<predictor>/seed<seed>.json`. Every table first
+Records are read through `egotraj_bench.records` (layout and schema there). Every table first
 averages a (predictor, benchmark) cell over its seeds; a suite (e.g. `ETH-UCY-v0`) is shown
 as its folds followed by an AVG row, the plain mean over folds, given only where every fold
 has a value. The best cell of a row (lowest minADE, ties broken by minFDE, compared at the two
@@ -9,7 +9,6 @@ decimals shown) is bold and the second best underlined; cells that tie share the
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -21,12 +20,8 @@ from typing import Any
 import pandas as pd
 
 from egotraj_bench.fileio import atomic_write_text
+from egotraj_bench.records import load_records, records_to_frame
 
-SCHEMA_VERSION = 1
-META_COLUMNS = (
-    "predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents", "elapsed_s",
-)
-EXTRA_COLUMNS = ("strata", "provenance")
 VERSION_SUFFIX = re.compile(r"-v\d+$")
 MISSING = "–"
 DEFAULT_TITLE = "EgoTraj-Bench leaderboard"
@@ -43,83 +38,8 @@ Pair = tuple[float, float]
 # ---------------------------------------------------------------------------- loading
 
 
-def _record_problem(record: Any) -> str | None:
-    """What is wrong with one record (None if nothing), so errors can name the cause."""
-    if not isinstance(record, dict):
-        return f"expected a JSON object, got {type(record).__name__}"
-    schema = record.get("schema", SCHEMA_VERSION)
-    if schema != SCHEMA_VERSION:
-        return f"schema {schema!r} is not supported (this version reads schema {SCHEMA_VERSION})"
-    for key, kind in (("predictor", str), ("benchmark", str), ("seed", int), ("metrics", dict)):
-        if key not in record:
-            return f"missing key '{key}'"
-        value = record[key]
-        if not isinstance(value, kind) or isinstance(value, bool):
-            return f"key '{key}' should be {kind.__name__}, got {type(value).__name__} {value!r}"
-    for key in ("predictor", "benchmark"):
-        if not record[key]:
-            return f"key '{key}' is empty"
-    suite = record.get("suite")
-    if suite is not None and not isinstance(suite, str):
-        return f"key 'suite' should be a string or null, got {type(suite).__name__}"
-    for key in EXTRA_COLUMNS:
-        value = record.get(key)
-        if value is not None and not isinstance(value, dict):
-            return f"key '{key}' should be an object or null, got {type(value).__name__}"
-    for name, stratum in (record.get("strata") or {}).items():
-        if not isinstance(stratum, dict):
-            return f"stratum '{name}' should be an object, got {type(stratum).__name__}"
-    return None
-
-
-def _read_record(path: Path) -> dict:
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text ({exc})") from exc
-    problem = _record_problem(record)
-    if problem is not None:
-        raise ValueError(f"{path}: {problem}")
-    return record
-
-
-def load_records(results_dir: str | os.PathLike) -> list[dict]:
-    """Every `*.json` record under `results_dir` (recursively, in path order).
-
-    A malformed file raises ValueError naming it, rather than being skipped: a missing run
-    should never look like a finished one.
-    """
-    root = Path(results_dir)
-    if not root.is_dir():
-        raise FileNotFoundError(f"results folder {root} does not exist")
-    return [_read_record(path) for path in sorted(root.rglob("*.json"))]
-
-
-def records_to_frame(records: Sequence[dict]) -> pd.DataFrame:
-    """One row per record: the meta columns, one column per metric, then `strata`/`provenance`."""
-    rows = []
-    metric_keys: dict[str, None] = {}
-    for index, record in enumerate(records):
-        problem = _record_problem(record)
-        if problem is not None:
-            raise ValueError(f"record {index}: {problem}")
-        row = {column: record.get(column) for column in META_COLUMNS}
-        for key, value in record["metrics"].items():
-            if key in row or key in EXTRA_COLUMNS:
-                continue
-            row[key] = value
-            metric_keys[key] = None
-        row["strata"] = record.get("strata") or {}
-        row["provenance"] = record.get("provenance") or {}
-        rows.append(row)
-    columns = [*META_COLUMNS, *metric_keys, *EXTRA_COLUMNS]
-    return pd.DataFrame(rows, columns=columns)
-
-
 def load_results(results_dir: str | os.PathLike) -> pd.DataFrame:
-    """`load_records` then `records_to_frame`: the tabular form every table accepts."""
+    """Every record under a results folder as a frame (the form every table accepts)."""
     return records_to_frame(load_records(results_dir))
 
 

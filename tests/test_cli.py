@@ -64,3 +64,87 @@ def test_help_and_no_command(capsys):
 def test_train_refuses_classical_predictors(capsys):
     assert main(["train", "cv", "ETH-UCY-Hotel-v0", "--quiet"]) == 2
     assert "learns nothing" in capsys.readouterr().err
+
+
+def test_evaluate_writes_to_results_in_the_working_folder_by_default(tmp_path, monkeypatch, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "--data-dir", str(data), "--quiet"]) == 0
+    assert len(list((tmp_path / "results").rglob("*.json"))) == 1
+    assert main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "--data-dir", str(data)]) == 0
+    assert "1 job(s) skipped: their records exist" in capsys.readouterr().err
+
+
+def test_dry_run_lists_the_plan_and_runs_nothing(tmp_path, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    results = tmp_path / "r"
+    args = ["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "kalman", "--data-dir", str(data),
+            "--results-dir", str(results), "--quiet"]
+    assert main([*args, "-p", "cv", "--quiet"]) == 0  # one earlier record: cv
+    capsys.readouterr()
+    assert main([*args, "--seeds", "0", "1", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "4 job(s) planned: 3 to run, 1 skipped" in out
+    assert "skip (record exists)" in out and "1 job(s) with earlier records" in out
+    assert len(list(results.rglob("*.json"))) == 1
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--seeds", "-1"], "error: seeds must be whole numbers >= 0, got -1"),
+    (["--k", "-3"], "error: K values must be whole numbers >= 1, got -3"),
+    (["--timeout", "0"], "error: timeout must be a positive number of seconds"),
+])
+def test_bad_settings_are_one_line_errors(tmp_path, capsys, extra, message):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "--data-dir", str(data),
+                 "--results-dir", str(tmp_path / "r"), "--quiet", *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(message) and len(err.strip().splitlines()) == 1
+
+
+def test_egosim_crowd_with_a_data_dir_is_a_clear_error(capsys):
+    assert main(["evaluate", "-b", "EgoSim-Crowd-v0", "--data-dir", "X", "--dry-run"]) == 2
+    assert capsys.readouterr().err.startswith("error: EgoSim-Crowd-v0 takes no option data_dir")
+
+
+def test_a_file_as_results_folder_is_refused_before_work(tmp_path, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    (tmp_path / "file").write_text("")
+    assert main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "--data-dir", str(data),
+                 "--results-dir", str(tmp_path / "file"), "--quiet"]) == 2
+    assert "is a file; choose a folder with --results-dir" in capsys.readouterr().err
+
+
+def test_keep_going_reports_failures_and_exits_1(tmp_path, capsys):
+    import egotraj_bench as eb
+    from egotraj_bench.registry import predictor_registry
+
+    class Broken(eb.Predictor):
+        def predict(self, obs, k):
+            raise RuntimeError("broken model")
+
+    predictor_registry.register("broken", Broken)
+    try:
+        data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+        code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "broken", "cv", "--data-dir", str(data),
+                     "--results-dir", str(tmp_path / "r"), "--keep-going", "--quiet"])
+        captured = capsys.readouterr()
+        assert code == 1 and "| Benchmark" in captured.out
+        assert "broken on EgoTraj-TBD-v0/test seed 0: RuntimeError: broken model" in captured.err
+        code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "broken", "cv", "--data-dir", str(data),
+                     "--results-dir", str(tmp_path / "r2"), "--quiet"])
+        assert code == 1 and "tracebacks in" in capsys.readouterr().err
+    finally:
+        predictor_registry.unregister("broken")
+
+
+def test_migrate_records_upgrades_a_folder(tmp_path, capsys):
+    import json
+
+    old = {"schema": 1, "predictor": "cv", "benchmark": "B-v0", "split": "test", "seed": 0,
+           "metrics": {"minADE@20": 0.5}, "provenance": {}}
+    (tmp_path / "B-v0" / "cv").mkdir(parents=True)
+    (tmp_path / "B-v0" / "cv" / "test-seed0.json").write_text(json.dumps(old))
+    assert main(["migrate-records", str(tmp_path)]) == 0
+    assert "1 record(s) upgraded" in capsys.readouterr().out
+    assert main(["leaderboard", "--results-dir", str(tmp_path), "--out", str(tmp_path / "L.md")]) == 0

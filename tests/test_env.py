@@ -22,7 +22,7 @@ from egotraj_bench.env import (
     register_gym_envs,
 )
 from egotraj_bench.errors import PredictionError
-from egotraj_bench.evaluate import data_problem
+from egotraj_bench.jobs import data_problem
 from egotraj_bench.policy import PredictorPolicy, rank_scores
 from tests.fixtures import write_t2fpv, write_tbd
 

@@ -1,15 +1,21 @@
-"""evaluate(): records with provenance, resume, interruption, executors, bad predictors."""
+"""evaluate(): records with provenance, resume, interruption, executors, bad predictors,
+job identity (no stale reuse, no overwrite) and per-job fault isolation."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
 
 import egotraj_bench as eb
 from egotraj_bench import metrics as M
-from egotraj_bench.evaluate import EvaluationError, Job, run_job
+from egotraj_bench.evaluate import EvaluationError, run_job
+from egotraj_bench.jobs import Job, PlanError, resolve
+from egotraj_bench.records import RecordError, read_record
 from egotraj_bench.registry import predictor_registry
 from tests.fixtures import write_tbd
 
@@ -35,7 +41,8 @@ def temporary_predictor():
 
 
 def test_metrics_match_a_direct_computation(tbd_options):
-    frame = eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, batch_size=7)
+    with pytest.warns(UserWarning, match="saves nothing"):
+        frame = eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, batch_size=7)
     scenes = eb.load(TBD, "test", **tbd_options)
     pred = eb.make_predictor("cv").predict(scenes.observation(), 20)
     row = frame.iloc[0]
@@ -81,7 +88,7 @@ def test_an_interrupted_run_keeps_finished_jobs(tbd_options, tmp_path, temporary
     assert not list(results.rglob("*.tmp"))
 
 
-def test_bad_predictions_are_stopped_with_name_and_scene(tbd_options, tmp_path, temporary_predictor):
+def test_bad_predictions_fail_their_own_job_and_the_others_are_saved(tbd_options, tmp_path, temporary_predictor):
     class NaNs(eb.Predictor):
         def predict(self, obs, k):
             out = np.zeros((obs.num_agents, k, 12, 2))
@@ -92,28 +99,89 @@ def test_bad_predictions_are_stopped_with_name_and_scene(tbd_options, tmp_path, 
         def predict(self, obs, k):
             return eb.Prediction(np.zeros((obs.num_agents, k, 8, 2)))
 
+    class Raises(eb.Predictor):
+        def predict(self, obs, k):
+            raise RuntimeError("boom inside predict")
+
     temporary_predictor("nans", NaNs)
     temporary_predictor("wrong-shape", WrongShape)
-    with pytest.raises(EvaluationError) as info:
-        eb.evaluate(TBD, ["nans", "wrong-shape", "cv"], benchmark_options=tbd_options, batch_size=10,
-                    results_dir=tmp_path / "r", progress=False)
-    text = str(info.value)
+    temporary_predictor("raises", Raises)
+    results = tmp_path / "r"
+    with pytest.warns(UserWarning, match="failed"):
+        frame = eb.evaluate(TBD, ["nans", "wrong-shape", "raises", "cv"], benchmark_options=tbd_options,
+                            batch_size=10, results_dir=results, on_error="skip", progress=False)
+    failures = frame.attrs["failures"]
+    assert len(failures) == 3 and frame["predictor"].tolist() == ["cv"]
+    text = "\n".join(failures.values())
     assert "'nans' returned NaN/inf trajectories" in text and "of scene 9" in text
     assert "'wrong-shape' returned trajectories of shape" in text
-    assert len(list((tmp_path / "r").rglob("*.json"))) == 1  # cv finished and was saved
+    assert "RuntimeError: boom inside predict" in text
+    assert [p.parent.name for p in results.rglob("*.json")] == ["cv"]
+    logs = {p.parent.name: p.read_text() for p in (results / "failed").rglob("*.log")}
+    assert set(logs) == {"nans", "wrong-shape", "raises"}
+    assert "Traceback" in logs["raises"] and "boom inside predict" in logs["raises"]
+
+
+def test_without_keep_going_the_run_stops_after_saving_what_finished(tbd_options, tmp_path, temporary_predictor):
+    broken = [True]
+
+    class Raises(eb.Predictor):
+        def predict(self, obs, k):
+            if broken[0]:
+                raise ValueError("bad value")
+            return eb.make_predictor("cv").predict(obs, k)
+
+    temporary_predictor("raises", Raises)
+    results = tmp_path / "r"
+    with pytest.raises(EvaluationError, match="bad value") as info:
+        eb.evaluate(TBD, ["cv", "raises", "kalman"], benchmark_options=tbd_options, results_dir=results,
+                    progress=False)
+    assert info.value.not_run == 1 and "1 job(s) not started" in str(info.value)
+    assert [p.parent.name for p in results.rglob("*.json")] == ["cv"]
+    # the failed job's log goes once it succeeds; a rerun skips cv and runs the rest
+    broken[0] = False
+    frame = eb.evaluate(TBD, ["cv", "raises", "kalman"], benchmark_options=tbd_options, results_dir=results,
+                        progress=False)
+    assert len(frame) == 3 and not list((results / "failed").rglob("*.log"))
+
+
+def test_a_killed_worker_fails_alone_after_one_retry(tbd_options, tmp_path, temporary_predictor):
+    marker = tmp_path / "attempts"
+
+    class Killed(eb.Predictor):
+        def predict(self, obs, k):
+            with open(marker, "a") as handle:
+                handle.write("x")
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    temporary_predictor("killed", Killed)
+    results = tmp_path / "r"
+    frame = eb.evaluate(TBD, ["cv", "killed", "kalman"], benchmark_options=tbd_options, results_dir=results,
+                        executor="process", on_error="skip", progress=False)
+    assert sorted(frame["predictor"]) == ["cv", "kalman"]
+    assert marker.read_text() == "xx"  # tried twice
+    assert "SIGKILL" in frame.attrs["failures"][f"killed on {TBD}/test seed 0"]
+    assert len(list(results.rglob("*.json"))) == 2
+
+
+def test_a_hanging_job_is_stopped_by_the_timeout(tbd_options, tmp_path, temporary_predictor):
+    class Hangs(eb.Predictor):
+        def predict(self, obs, k):
+            time.sleep(600)
+
+    temporary_predictor("hangs", Hangs)
+    started = time.monotonic()
+    frame = eb.evaluate(TBD, ["hangs", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        timeout=3, on_error="skip", progress=False)
+    assert time.monotonic() - started < 60
+    assert frame["predictor"].tolist() == ["cv"]
+    assert "timed out after 3 s" in frame.attrs["failures"][f"hangs on {TBD}/test seed 0"]
 
 
 def test_process_executor_gives_the_same_numbers(tbd_options):
     seq = eb.evaluate(TBD, ["cv", "kalman"], benchmark_options=tbd_options, progress=False)
     par = eb.evaluate(TBD, ["cv", "kalman"], benchmark_options=tbd_options, executor="process", progress=False)
     assert par["minADE@20"].tolist() == seq["minADE@20"].tolist()
-
-
-def test_job_key_changes_with_inputs_that_change_numbers():
-    base = Job("cv", TBD)
-    assert Job("cv", TBD, batch_size=3).key == base.key
-    assert Job("cv", TBD, seed=1).key != base.key
-    assert Job("cv", TBD, predictor_config={"window": 3}).key != base.key
 
 
 def test_unknown_or_missing_inputs_fail_before_any_work(tmp_path):
@@ -128,3 +196,157 @@ def test_run_job_on_clean_eth_ucy(data_root):
     assert record["num_scenes"] == 301 and record["num_agents"] == 1053
     assert record["metrics"]["history_error"] == 0.0
     assert record["metrics"]["minADE@20"] < record["metrics"]["minADE@1"]
+
+
+# ------------------------------------------------------------------ identity and records
+def test_other_data_in_another_folder_is_a_new_job_with_its_own_numbers(tmp_path):
+    a = {"data_dir": str(write_tbd(tmp_path / "a", num_scenes=25, seed=0))}
+    b = {"data_dir": str(write_tbd(tmp_path / "b", num_scenes=25, seed=5))}
+    results = tmp_path / "r"
+    first = eb.evaluate(TBD, ["cv"], benchmark_options=a, results_dir=results, progress=False)
+    second = eb.evaluate(TBD, ["cv"], benchmark_options=b, results_dir=results, progress=False)
+    scenes_b = eb.load(TBD, "test", **b)
+    pred = eb.make_predictor("cv").predict(scenes_b.observation(), 20)
+    expected = M.min_ade(pred.trajectories, scenes_b.future, pred.scores, 20).mean()
+    assert second["minADE@20"].iloc[0] == pytest.approx(expected)
+    assert second["minADE@20"].iloc[0] != first["minADE@20"].iloc[0]
+    assert len(list(results.rglob("*.json"))) == 2
+    # the same files in another folder are the same job: reused, not recomputed
+    copy = tmp_path / "a-copy"
+    copy.mkdir()
+    for f in (tmp_path / "a").iterdir():
+        (copy / f.name).write_bytes(f.read_bytes())
+    again = eb.evaluate(TBD, ["cv"], benchmark_options={"data_dir": str(copy)}, results_dir=results, progress=False)
+    assert again["job_key"].tolist() == first["job_key"].tolist()
+    assert len(list(results.rglob("*.json"))) == 2
+
+
+def test_settings_that_change_numbers_write_new_records_beside_the_old(tbd_options, tmp_path):
+    results = tmp_path / "r"
+    plain = eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    ks = eb.evaluate(TBD, ["cv"], k_list=[1, 20], benchmark_options=tbd_options, results_dir=results, progress=False)
+    strat = eb.evaluate(TBD, ["cv"], stratify=True, benchmark_options=tbd_options, results_dir=results,
+                        progress=False)
+    config = eb.evaluate(TBD, ["kalman"], predictor_config={"kalman": {"q": 1.0}},
+                         benchmark_options=tbd_options, results_dir=results, progress=False)
+    eb.evaluate(TBD, ["kalman"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    keys = {*plain["job_key"], *ks["job_key"], *strat["job_key"], *config["job_key"]}
+    assert len(keys) == 4
+    records = [read_record(p) for p in results.rglob("*.json")]
+    assert len(records) == 5
+    assert sorted(len(r["k_list"]) for r in records if r["predictor"] == "cv") == [2, 4, 4]
+    assert sum(r["stratify"] for r in records) == 1
+    assert "minADE@3" in plain.columns and "minADE@3" not in ks.dropna(axis=1).columns
+
+
+def test_editing_a_predictors_code_is_a_new_job(tmp_path, monkeypatch, tbd_options):
+    package = tmp_path / "code" / "mymodels"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    source = (
+        "import numpy as np\nimport egotraj_bench as eb\n\n"
+        "class Still(eb.Predictor):\n"
+        "    def predict(self, obs, k):\n"
+        "        last = obs.history[:, -1]\n"
+        "        return eb.Prediction(np.repeat(np.repeat(last[:, None, None], 12, 2), k, 1) + OFFSET)\n"
+    )
+    (package / "still.py").write_text(source + "\nOFFSET = 0.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "code"))
+    predictor_registry.register("still", "mymodels.still:Still", replace=True)
+    try:
+        job = resolve(Job("still", TBD, benchmark_options=tbd_options))
+        (package / "still.py").write_text(source + "\nOFFSET = 0.0  # edited\n")
+        edited = resolve(Job("still", TBD, benchmark_options=tbd_options))
+        assert edited.key != job.key
+        assert edited.identity["code_sha256"] != job.identity["code_sha256"]
+        assert resolve(Job("still", TBD, benchmark_options=tbd_options)).key == edited.key
+    finally:
+        predictor_registry.unregister("still")
+
+
+def test_job_key_covers_what_changes_numbers_and_only_that(tbd_options):
+    base = resolve(Job("cv", TBD, benchmark_options=tbd_options))
+    assert resolve(Job("cv", TBD, batch_size=3, benchmark_options=tbd_options)).key == base.key
+    for change in ({"seed": 1}, {"predictor_config": {"window": 3}}, {"k_list": (1, 20)}, {"stratify": True},
+                   {"split": "val"}):
+        assert resolve(Job("cv", TBD, benchmark_options=tbd_options, **change)).key != base.key, change
+    assert base.identity["budget"] is None  # classical: the budget changes nothing
+    assert resolve(Job("cv", TBD, budget="paper", benchmark_options=tbd_options)).key == base.key
+    assert set(base.identity["data_sha256"]) == {"test"}
+    with pytest.raises(PlanError, match="no identity"):
+        Job("cv", TBD).key  # noqa: B018
+
+
+def test_a_corrupt_record_at_the_jobs_path_is_never_replaced_silently(tbd_options, tmp_path):
+    results = tmp_path / "r"
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    path = next(results.rglob("*.json"))
+    path.write_text("{ truncated")
+    with pytest.raises(RecordError, match="--force"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    assert path.read_text() == "{ truncated"
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, force=True, progress=False)
+    assert read_record(path)["predictor"] == "cv"
+
+
+def test_an_unwritable_results_folder_fails_before_any_work(tbd_options, tmp_path, temporary_predictor):
+    calls = tmp_path / "calls"
+
+    class Counting(eb.Predictor):
+        def predict(self, obs, k):
+            calls.write_text("called")
+            return eb.make_predictor("cv").predict(obs, k)
+
+    temporary_predictor("counting", Counting)
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("x")
+    with pytest.raises(eb.EgoTrajError, match="is a file"):
+        eb.evaluate(TBD, ["counting"], benchmark_options=tbd_options, results_dir=not_a_folder, progress=False)
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        with pytest.raises(eb.EgoTrajError, match="not writable"):
+            eb.evaluate(TBD, ["counting"], benchmark_options=tbd_options, results_dir=locked, progress=False)
+    assert not calls.exists()
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"seeds": [-1]}, "seeds must be whole numbers >= 0"),
+    ({"k_list": [-3]}, "K values must be whole numbers >= 1"),
+    ({"seeds": [0.5]}, "seeds must be whole numbers"),
+    ({"predictor_config": {"cv": {"f": object()}}}, "JSON"),
+    ({"predictor_config": {"kalman": {}}}, "not among the predictors"),
+])
+def test_bad_run_settings_are_refused_before_any_work(tbd_options, kwargs, message):
+    with pytest.raises(PlanError, match=message):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, **kwargs)
+
+
+def test_options_a_benchmark_does_not_take_are_named():
+    with pytest.raises(PlanError, match=r"EgoSim-Crowd-v0 takes no option data_dir \(its options: .*seed"):
+        eb.evaluate("EgoSim-Crowd-v0", ["cv"], benchmark_options={"data_dir": "X"}, progress=False)
+
+
+def test_duplicates_run_once_and_builtin_all_means_all(tbd_options):
+    from egotraj_bench.jobs import plan_jobs
+
+    jobs = plan_jobs(TBD, ["cv", "cv", "kalman"], seeds=[0, 0, 1], benchmark_options=tbd_options)
+    assert [(j.predictor, j.seed) for j in jobs] == [("cv", 0), ("cv", 1), ("kalman", 0), ("kalman", 1)]
+    assert len(plan_jobs(TBD, all, benchmark_options=tbd_options)) == len(eb.list_predictors())
+
+
+def test_an_empty_split_is_an_error_not_an_empty_record(tmp_path):
+    from egotraj_bench.benchmarks import Benchmark, register_benchmark
+    from egotraj_bench.egosim.writer import empty_scene_set
+    from egotraj_bench.registry import benchmark_registry
+
+    def factory():
+        return Benchmark("Empty-v0", "no scenes", "test", loader=lambda split: empty_scene_set())
+
+    register_benchmark("Empty-v0", factory)
+    try:
+        frame = eb.evaluate("Empty-v0", ["cv"], results_dir=tmp_path / "r", on_error="skip", progress=False)
+    finally:
+        benchmark_registry.unregister("Empty-v0")
+    assert frame.empty and "has no scenes" in next(iter(frame.attrs["failures"].values()))
+    assert not list((tmp_path / "r").rglob("*.json"))

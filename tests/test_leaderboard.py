@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from egotraj_bench.jobs import identity_key
+from egotraj_bench.records import RECORD_SCHEMA
 from leaderboard import (
     k_table,
     load_records,
@@ -61,8 +63,10 @@ def make_record(
         name: {"minADE@20": a, "minFDE@20": f, "num_agents": n}
         for name, (a, f, n) in (strata or {}).items()
     }
+    job = {"predictor": predictor, "benchmark": benchmark, "seed": seed, "split": "test"}
     return {
-        "schema": 1, "predictor": predictor, "benchmark": benchmark, "suite": suite,
+        "schema": RECORD_SCHEMA, "job": job, "job_key": identity_key(job),
+        "predictor": predictor, "benchmark": benchmark, "suite": suite,
         "split": "test", "seed": seed, "budget": None, "num_scenes": 10, "num_agents": 40,
         "metrics": metrics, "strata": strata_dict, "predictor_config": {},
         "provenance": {
@@ -248,12 +252,12 @@ def test_malformed_json_names_the_file(tmp_path: Path):
 
 
 def test_bad_input_is_an_error():
-    with pytest.raises(ValueError, match="record 0: key 'seed' should be int"):
+    with pytest.raises(ValueError, match=r"record 0 \(cv/EgoTraj-TBD-v0\): key 'seed' should be int"):
         records_to_frame([{**make_record("cv", TBD, 0, 0.1, 0.2), "seed": "0"}])
     with pytest.raises(ValueError, match="several splits"):
         main_table([make_record("cv", TBD, 0, 0.1, 0.2),
                     {**make_record("cv", TBD, 1, 0.1, 0.2), "split": "val"}])
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="results folder /nonexistent/results does not exist"):
         load_records("/nonexistent/results")
 
 

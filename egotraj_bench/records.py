@@ -1,0 +1,288 @@
+"""Result records: the one JSON document per evaluation job, declared once.
+
+A record is what a number in a table rests on, so it carries the job's full identity (every
+input that can change a metric, hashed into `job_key`), the metrics, and the provenance
+(package version, git revision, data checksums, environment). `evaluate` writes records,
+the leaderboard reads them; both go through this module.
+
+Layout under a results folder (one file per job, never shared by two jobs):
+
+    <results_dir>/<benchmark>/<predictor>/<split>-seed<seed>-<key10>.json
+    <results_dir>/failed/<benchmark>/<predictor>/<split>-seed<seed>-<key10>.log
+
+The key in the file name means a job with other settings (config, budget, K list, stratify,
+data, code) writes a new file beside the old one instead of replacing it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TypedDict
+
+import pandas as pd
+
+from egotraj_bench.errors import EgoTrajError
+from egotraj_bench.fileio import atomic_open
+
+RECORD_SCHEMA = 2
+FAILED_DIR = "failed"
+KEY_IN_PATH = 10  # hex digits of the job key in the file name
+
+
+class RecordError(EgoTrajError, ValueError):
+    """A record file that cannot be read or does not follow the schema."""
+
+
+class Provenance(TypedDict, total=False):
+    package_version: str
+    git_revision: str | None
+    benchmark_version: int
+    benchmark_options: dict[str, Any]
+    data_sha256: dict[str, str]        # file name -> sha256, every split the job read
+    code_sha256: str | None            # fingerprint of the predictor's source files
+    ego_source: str | None
+    environment: dict[str, str]        # python, numpy, pandas, torch versions
+
+
+class Record(TypedDict, total=False):
+    """One job's result. Required keys: schema, job_key, job, predictor, benchmark, split,
+    seed, metrics. `job` is the identity payload whose sha256 is `job_key`."""
+
+    schema: int
+    job_key: str
+    job: dict[str, Any]
+    predictor: str
+    benchmark: str
+    suite: str | None
+    split: str
+    seed: int
+    budget: str | None
+    k_list: list[int]
+    stratify: bool
+    num_scenes: int
+    num_agents: int
+    metrics: dict[str, float | None]   # None where a metric is undefined (NaN in frames)
+    strata: dict[str, Any]
+    predictor_config: dict[str, Any]
+    training: dict[str, Any]
+    provenance: Provenance
+    migrated_from: dict[str, Any]
+    created: str
+    elapsed_s: float
+
+
+REQUIRED: dict[str, type] = {
+    "schema": int, "job_key": str, "job": dict, "predictor": str, "benchmark": str, "split": str,
+    "seed": int, "metrics": dict,
+}
+OPTIONAL_OBJECTS = ("strata", "provenance", "predictor_config", "training", "migrated_from")
+# Columns of the results frame, in order, before the metric columns.
+META_COLUMNS = (
+    "predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents",
+    "elapsed_s", "job_key",
+)
+EXTRA_COLUMNS = ("strata", "provenance", "predictor_config")
+
+
+# ------------------------------------------------------------------------------ paths
+def record_path(results_dir: str | os.PathLike, benchmark: str, predictor: str, split: str, seed: int,
+                key: str) -> Path:
+    return Path(results_dir) / benchmark / predictor / f"{split}-seed{seed}-{key[:KEY_IN_PATH]}.json"
+
+
+def failure_path(results_dir: str | os.PathLike, benchmark: str, predictor: str, split: str, seed: int,
+                 key: str) -> Path:
+    return (Path(results_dir) / FAILED_DIR / benchmark / predictor
+            / f"{split}-seed{seed}-{key[:KEY_IN_PATH]}.log")
+
+
+# ------------------------------------------------------------------------- validation
+def record_problem(record: Any) -> str | None:
+    """What is wrong with one record (None if nothing), so errors can name the cause."""
+    if not isinstance(record, dict):
+        return f"expected a JSON object, got {type(record).__name__}"
+    schema = record.get("schema")
+    if schema != RECORD_SCHEMA:
+        return (f"schema {schema!r} is not supported (this version reads schema {RECORD_SCHEMA}; "
+                "older records are upgraded by `egotraj-bench migrate-records`)")
+    for key, kind in REQUIRED.items():
+        if key not in record:
+            return f"missing key '{key}'"
+        value = record[key]
+        if not isinstance(value, kind) or isinstance(value, bool):
+            return f"key '{key}' should be {kind.__name__}, got {type(value).__name__} {value!r}"
+    for key in ("predictor", "benchmark", "split", "job_key"):
+        if not record[key]:
+            return f"key '{key}' is empty"
+    suite = record.get("suite")
+    if suite is not None and not isinstance(suite, str):
+        return f"key 'suite' should be a string or null, got {type(suite).__name__}"
+    for key in OPTIONAL_OBJECTS:
+        value = record.get(key)
+        if value is not None and not isinstance(value, dict):
+            return f"key '{key}' should be an object or null, got {type(value).__name__}"
+    for name, value in record["metrics"].items():
+        if value is not None and (not isinstance(value, (int, float)) or isinstance(value, bool)):
+            return f"metric '{name}' should be a number or null, got {type(value).__name__}"
+    for name, stratum in (record.get("strata") or {}).items():
+        if not isinstance(stratum, dict):
+            return f"stratum '{name}' should be an object, got {type(stratum).__name__}"
+    return None
+
+
+# --------------------------------------------------------------------------------- io
+def jsonable(value: Any) -> Any:
+    """Plain JSON values: numpy scalars/arrays to Python, non-finite floats to None."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_record(record: dict[str, Any], path: str | os.PathLike, *, overwrite: bool = False) -> Path:
+    """Atomic write (a reader never sees half a record). An existing file is replaced only
+    with `overwrite=True`, so a result is never lost by accident."""
+    problem = record_problem(record)
+    if problem is not None:
+        raise RecordError(f"refusing to write an invalid record to {path}: {problem}")
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise RecordError(f"{path} exists; pass overwrite=True (or --force) to replace it")
+    text = json.dumps(jsonable(record), indent=2, sort_keys=True, allow_nan=False)
+    with atomic_open(path, "w", encoding="utf-8") as handle:
+        handle.write(text + "\n")
+    return path
+
+
+def read_record(path: str | os.PathLike) -> Record:
+    """One record, validated; any problem is a RecordError naming the file."""
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read the record ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise RecordError(f"{path}: not UTF-8 text ({exc.reason}); delete it or restore it from git") from exc
+    except json.JSONDecodeError as exc:
+        raise RecordError(f"{path}: not valid JSON ({exc}); delete it or restore it from git") from exc
+    problem = record_problem(record)
+    if problem is not None:
+        raise RecordError(f"{path}: {problem}")
+    return record
+
+
+def load_records(results_dir: str | os.PathLike) -> list[Record]:
+    """Every record under `results_dir` (recursively, in path order; `failed/` logs are not
+    records). A malformed file raises, rather than being skipped: a missing run must never
+    look like a finished one."""
+    root = Path(results_dir)
+    if not root.is_dir():
+        raise RecordError(f"results folder {root} does not exist")
+    return [read_record(path) for path in sorted(root.rglob("*.json"))
+            if FAILED_DIR not in path.relative_to(root).parts[:1]]
+
+
+def records_to_frame(records: Sequence[dict]) -> pd.DataFrame:
+    """One row per record: the meta columns, one column per metric (None -> NaN), then
+    `strata`, `provenance` and `predictor_config` as objects."""
+    rows = []
+    metric_keys: dict[str, None] = {}
+    for index, record in enumerate(records):
+        problem = record_problem(record)
+        if problem is not None:
+            raise RecordError(f"record {index} ({record.get('predictor')}/{record.get('benchmark')}): {problem}"
+                              if isinstance(record, dict) else f"record {index}: {problem}")
+        row = {column: record.get(column) for column in META_COLUMNS}
+        for key, value in record["metrics"].items():
+            if key in row or key in EXTRA_COLUMNS:
+                continue
+            row[key] = float("nan") if value is None else value
+            metric_keys[key] = None
+        for key in EXTRA_COLUMNS:
+            row[key] = record.get(key) or {}
+        rows.append(row)
+    return pd.DataFrame(rows, columns=[*META_COLUMNS, *metric_keys, *EXTRA_COLUMNS])
+
+
+def load_frame(results_dir: str | os.PathLike) -> pd.DataFrame:
+    """`load_records` then `records_to_frame`."""
+    return records_to_frame(load_records(results_dir))
+
+
+# ---------------------------------------------------------------------------- migration
+def upgrade_v1(record: dict[str, Any]) -> Record:
+    """A schema-1 record in schema 2. Schema 1 kept no code fingerprint and no benchmark
+    options, so the identity says `null` there: its key can never equal a fresh job's key,
+    and a rerun writes a new record beside it instead of trusting it."""
+    from egotraj_bench.jobs import identity_key
+
+    provenance = dict(record.get("provenance") or {})
+    identity = {
+        "predictor": record["predictor"], "config": record.get("predictor_config") or {},
+        "budget": record.get("budget"), "code_sha256": None,
+        "benchmark": record["benchmark"], "benchmark_version": provenance.get("benchmark_version"),
+        "benchmark_options": None, "data_sha256": provenance.get("data_sha256") or {},
+        "split": record.get("split", "test"), "seed": record["seed"], "k_list": record.get("k_list"),
+        "stratify": bool(record.get("strata")), "package_version": provenance.get("package_version"),
+    }
+    provenance.setdefault("code_sha256", None)
+    upgraded = {key: value for key, value in record.items() if key != "schema"}
+    upgraded.update({
+        "schema": RECORD_SCHEMA, "job": identity, "job_key": identity_key(identity),
+        "stratify": identity["stratify"], "provenance": provenance,
+        "migrated_from": {"schema": record.get("schema", 1), "job_key": record.get("job_key")},
+    })
+    return upgraded
+
+
+def migrate_folder(results_dir: str | os.PathLike) -> list[Path]:
+    """Upgrade every older record under a folder into the current layout, in place.
+
+    Records of one job found twice (the same identity) are kept once when their metrics
+    agree; disagreeing copies are an error, so no number is dropped silently.
+    """
+    root = Path(results_dir)
+    written: list[Path] = []
+    for path in sorted(root.rglob("*.json")):
+        if FAILED_DIR in path.relative_to(root).parts[:1]:
+            continue
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise RecordError(f"{path}: cannot read it ({exc})") from exc
+        if not isinstance(record, dict) or record.get("schema", 1) == RECORD_SCHEMA:
+            continue
+        if record.get("schema", 1) != 1:
+            raise RecordError(f"{path}: unknown schema {record.get('schema')!r}")
+        upgraded = upgrade_v1(record)
+        upgraded["migrated_from"]["path"] = path.relative_to(root).as_posix()
+        target = record_path(root, upgraded["benchmark"], upgraded["predictor"], upgraded["split"],
+                             upgraded["seed"], upgraded["job_key"])
+        if target.exists():
+            kept = read_record(target)
+            if kept["metrics"] != jsonable(upgraded["metrics"]):
+                raise RecordError(f"{path} and {target} are one job with different metrics; "
+                                  "keep the right one by hand")
+            path.unlink()
+            continue
+        write_record(upgraded, target)
+        if path.resolve() != target.resolve():
+            path.unlink()
+        written.append(target)
+    for folder in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    return written
