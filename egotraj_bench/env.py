@@ -8,7 +8,7 @@
             break
     env.episode_metrics()                                # == evaluate()'s numbers, to the last digit
 
-Why it looks like this (see reference/ecosystem.md, section 1):
+Why it looks like this (see docs/protocol.md#the-gymnasium-environment):
 - One episode is one pass over a split, so an episode covers every scene exactly once and
   `terminated` means "the split is done". The order is a pure function of the seed: no seed
   gives the split's own order, `reset(seed=s)` a permutation drawn from `np_random`.

@@ -13,7 +13,7 @@ class EgoTrajError(Exception):
 
 
 class DataFormatError(EgoTrajError, ValueError):
-    """A data file does not follow the L2 format (PROTOCOL.md)."""
+    """A data file does not follow the L2 format (docs/protocol.md#l2-file-format)."""
 
     def __init__(self, path: str | os.PathLike, key: str | None, problem: str):
         self.path = str(path)

@@ -1,6 +1,6 @@
 """Trajectory metrics: plain vectorised functions on arrays, and one accumulator.
 
-Conventions (PROTOCOL.md, matching the official BiFlow evaluation):
+Conventions (docs/protocol.md#metrics, matching the official BiFlow evaluation):
 - the K-subset of an agent is its K highest-scored candidates, in descending score order
   (the first K when there are no scores);
 - minADE/minFDE@K are per agent and pooled over every agent row of the split;

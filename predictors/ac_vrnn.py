@@ -1,4 +1,4 @@
-"""A-VRNN / AC-VRNN: the VRNN of `predictors.vrnn` plus graph-attention refinement (spec 2).
+"""A-VRNN / AC-VRNN: the VRNN of `predictors.vrnn` plus graph-attention refinement (docs/predictors.md#ac-vrnn).
 
 Default (`belief_maps=False`) is what T2FPV and EgoTraj ran as "AC-VRNN" (T2FPV's
 `TrajPredEgoAVRNN`): after every GRU update the top hidden layer becomes

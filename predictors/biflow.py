@@ -1,7 +1,7 @@
 """BiFlow (EgoTraj-Bench paper, section IV): a future stream and a history-reconstruction
 stream that share one noise-aware context encoder, with EgoAnchor modulating the future.
 
-Architecture, as the released code (spec section 2):
+Architecture, as the released code (docs/predictors.md#biflow):
 - encoder input per step: [abs, rel, vel] (metres, rotated), the validity flag and the
   official constant-zero "frame score" channel (8 x 8 = 64 per agent); social stage,
   agent-identity encoding PE_A, scene stage; padded agents masked everywhere;
@@ -42,7 +42,7 @@ from predictors.moflow import (
 
 
 class EgoAnchor(nn.Module):
-    """Agent and scene anchors from H_enc (spec 2.2)."""
+    """Agent and scene anchors from H_enc (docs/predictors.md#biflow)."""
 
     def __init__(self, d: int):
         super().__init__()

@@ -1,4 +1,4 @@
-"""CoFE (T2FPV's Correction of FPV Errors, spec section 5) as a wrapper around any predictor.
+"""CoFE (T2FPV's Correction of FPV Errors, docs/predictors.md#cofe) as a wrapper around any predictor.
 
 `CoFENet` is CoFE-rel: a GRU encoder over the per-step displacements of the imputed noisy
 history and a free-running GRU decoder that regenerates 8 displacements; they are

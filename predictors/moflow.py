@@ -1,6 +1,6 @@
 """MoFlow (flow-matching trajectory predictor) and the flow core that BiFlow builds on.
 
-What is shared with BiFlow (spec sections 2-3, 6.1): a transformer context encoder over the
+What is shared with BiFlow (docs/predictors.md#shared-flow-core): a transformer context encoder over the
 observed history, K = 20 learned query slots that start from ONE tied noise draw per agent
 (so the K candidates are joint scene hypotheses from a single ODE integration), a fuser
 that attends across K and across agents, a decoder of blocks [time adaLN, K-to-K
@@ -10,7 +10,7 @@ times, input scaling with sigma_data = 0.13, embedding drop with probability
 sigmoid(20 (t - 0.5)) per scene, and the agent-wise winner-take-all loss in metres with a
 cross-entropy on the winner.
 
-How this MoFlow differs from the official ETH-UCY code (spec 6.2): the official decoder
+How this MoFlow differs from the official ETH-UCY code (docs/predictors.md#moflow): the official decoder
 re-reads the ORIGINAL query tokens in every block, so only the last block's attention
 counts and the time adaLN output is thrown away. Here each block refines the running state
 (the decoder BiFlow uses). The official ETH variant also has no padding mask (fixed A);
@@ -147,7 +147,7 @@ def sinusoidal(x: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 class ContextEncoder(nn.Module):
-    """History encoder (spec 2.1): social stage (width 2d) + agent identity + scene stage.
+    """History encoder (docs/predictors.md#shared-flow-core): social stage (width 2d) + agent identity + scene stage.
 
     `social=False` restricts both attention stacks to self-attention of each agent with
     itself (no cross-agent information: the ablation's missing "social interaction").
@@ -238,7 +238,7 @@ class StreamContext:
 
 
 class FlowStream(nn.Module):
-    """Fuser, decoder and heads of one flow stream (spec 2.4-2.6).
+    """Fuser, decoder and heads of one flow stream (docs/predictors.md#shared-flow-core).
 
     Fusion input slots, in order: [H_enc, state embedding, time(+branch), anchor]; `slots`
     is 3 (no anchor: MoFlow) or 4 (BiFlow; the history stream leaves its anchor slot zero).
@@ -443,7 +443,7 @@ class FlowNet(nn.Module):
 
 
 class MoFlowNet(FlowNet):
-    """MoFlow: one future stream conditioned on the encoded history (spec 6.2, fixed decoder)."""
+    """MoFlow: one future stream conditioned on the encoded history (docs/predictors.md#moflow, fixed decoder)."""
 
     def __init__(self, *, d_model: int, max_agents: int, encoder_social_layers: int, encoder_scene_layers: int,
                  fuser_heads: int, decoder_blocks: int, decoder_heads: int, ff_mult: int, dropout: float,
@@ -586,7 +586,7 @@ class FlowPredictor(TorchPredictor):
 
 
 FLOW_BUDGETS: dict[str, dict[str, Any]] = {
-    # The published schedule (MoFlow README for ETH-UCY; BiFlow spec sections 4 and 9): LR 1e-4, batch 32, 150 epochs
+    # The published schedule (MoFlow README for ETH-UCY; docs/predictors.md#budgets): LR 1e-4, batch 32, 150 epochs
     "paper": {"epochs": 150, "batch_size": 32, "lr": 1e-4, "weight_decay": 0.01, "warmup_frac": 0.05,
               "min_lr": 1e-6, "clip_norm": 1.0, "ema_decay": 0.995, "model": {}},
     # A short schedule for 2 CPU cores: 640 steps of 16 scenes, LR 1e-3 (warmup, cosine to

@@ -1,17 +1,17 @@
-"""SGNet-CVAE as ported by T2FPV (spec section 3a): stepwise goals + a BiTraP-style CVAE.
+"""SGNet-CVAE as ported by T2FPV (docs/predictors.md#sgnet): stepwise goals + a BiTraP-style CVAE.
 
 At every one of the 8 history steps the encoder GRU estimates a 12-step goal trajectory
 (whose attention-pooled features feed the next encoder step), and a CVAE decoder rolls out
 K futures attending over the goal features. Training uses the posterior q(z | x, y) and
 its KL to the prior (as T2FPV does, unlike the original repo, which never switches the
-posterior on: pitfall 13); prediction samples the prior at the last history step.
+posterior on: docs/predictors.md#sgnet); prediction samples the prior at the last history step.
 
 Input: velocity and acceleration of the (imputed, possibly corrected) noisy history, no
 absolute position, no mask. Targets of encoder step t are p_{t+1..t+12} - p_t over the
 history followed by the clean future, so intermediate targets hold noisy history points
-(T2FPV's behaviour, pitfall 11).
+(T2FPV's behaviour, docs/predictors.md#sgnet).
 
-Two small readings of the spec: the 1-output attention scorers are Linear + ReLU (a
+Two small readings (docs/predictors.md#sgnet): the 1-output attention scorers are Linear + ReLU (a
 LayerNorm over one feature is identically zero), and the decoder's goal attention at
 step s is a softmax over goal steps s..11 only. Scores: None (i.i.d. CVAE samples).
 """

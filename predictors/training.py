@@ -2,7 +2,7 @@
 
 A predictor plugs in through `predictors.torch_base.TorchPredictor`: its model exposes
 `loss(batch) -> (loss tensor, dict of floats)`, the predictor yields training batches and
-implements `predict`. The loop is the official BiFlow recipe (spec section 4): AdamW, a
+implements `predict`. The loop is the official BiFlow recipe (docs/predictors.md#the-shared-trainer): AdamW, a
 linear warmup from 1% of the LR followed by cosine annealing (stepped every iteration),
 global gradient-norm clipping, an optional EMA, validation every epoch with checkpoint
 selection on val minADE@20 (computed with `egotraj_bench.metrics`).

@@ -1,12 +1,12 @@
 """The official BiFlow/MoFlow data transform, and padding of scenes into model batches.
 
-Per agent row (spec 1.6): the origin is the NOISY last observed position o_7 (even when
+Per agent row (docs/predictors.md#flow-transform): the origin is the NOISY last observed position o_7 (even when
 that step is invalid); one rotation per row, from the noisy displacement o_6 - o_7, turns
 that vector onto +x (so the walking direction points along -x). The past features are
 [abs, rel, vel] per step: absolute positions rotated about the WORLD origin (not
 translated, as the official loader does), positions relative to o_7, and forward
 differences of rel (last step 0). Targets are min-max normalised to [-1, 1] with single
-global scalars computed on the training split (spec 1.7); the stats travel with the
+global scalars computed on the training split (same section); the stats travel with the
 checkpoint. `to_world` undoes translation and rotation so predictions leave a model in
 world metres.
 

@@ -1,4 +1,4 @@
-"""TUTR (Shi et al., ICCV 2023; spec section 4), adapted to give K candidates for every agent.
+"""TUTR (Shi et al., ICCV 2023; docs/predictors.md#tutr), adapted to give K candidates per agent.
 
 Global motion modes: K-means (seeded) over the 12-step futures of the training split, each
 track translated to its last observed point and rotated so its first observed point lies
@@ -10,11 +10,11 @@ regresses the future. Training: soft-label cross-entropy over modes + SmoothL1 o
 closest mode's regression. Prediction: the top-K modes by score, decoded; scores are the
 softmax probabilities of those modes (higher = more likely).
 
-Adaptation (EgoTraj's "multi-modal output", reading (a) of the spec): every agent row of a
+Adaptation (EgoTraj's "multi-modal output", docs/predictors.md#tutr): every agent row of a
 scene, the ego included, is a focal agent; neighbours are the other rows of its scene, on
-noisy (imputed) histories. `regression="best_of_k"` is reading (c): winner-takes-all over
+noisy (imputed) histories. `regression="best_of_k"` is an alternative: winner-takes-all over
 the top-K decoded modes. Not reproduced: the eth fold's anisotropic x1.9 / x0.4 scaling
-(pitfall 18) and the test-set checkpoint choice (pitfall 17); we select on val.
+and the test-set checkpoint choice (docs/predictors.md#tutr); we select on val.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from predictors.recurrent_common import (
     rotation,
 )
 
-# Per-fold settings of the official configs (spec section 4). Unknown folds use "default".
+# Per-fold settings of the official configs (docs/predictors.md#tutr). Unknown folds use "default".
 FOLD_MODES = {"eth": 50, "hotel": 90, "univ": 50, "zara1": 70, "zara2": 50, "sdd": 100, "default": 50}
 FOLD_SMOOTH = {"zara1": 7, "sdd": 1, "default": 3}
 FOLD_TRAINING = {  # lr, epochs, D

@@ -1,4 +1,4 @@
-"""VRNN baseline as T2FPV runs it (`TrajPredEgoVRNN`, spec section 1).
+"""VRNN baseline as T2FPV runs it (`TrajPredEgoVRNN`, docs/predictors.md#vrnn).
 
 A variational RNN over the per-step displacements of the (imputed, possibly corrected)
 noisy history. T2FPV trains it on the 8 history steps only (KL + Gaussian NLL) and

@@ -1,7 +1,7 @@
 """Shared fixtures: where the real ETH-UCY data is, a private cache, and L2 fixtures.
 
 The real data is found through EGOTRAJ_BENCH_DATA (a data root holding `eth_ucy/`) or
-the `shared/data` folder beside the repository; tests that need it skip without it.
+a fallback data folder beside the repository (`shared_data_root`); tests that need it skip without it.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import ast
 import io
 import re
 import tokenize
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -87,7 +87,7 @@ def slug(heading: str) -> str:
     return text.replace(" ", "-")
 
 
-@lru_cache(maxsize=None)
+@cache
 def anchors_of(path: Path) -> frozenset[str]:
     seen: dict[str, int] = {}
     out = set()
@@ -101,7 +101,7 @@ def anchors_of(path: Path) -> frozenset[str]:
     return frozenset(out)
 
 
-@lru_cache(maxsize=None)
+@cache
 def files_by_name() -> dict[str, list[Path]]:
     out: dict[str, list[Path]] = {}
     for path in repo_files(".md") + repo_files(".py"):

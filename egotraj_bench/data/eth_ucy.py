@@ -1,6 +1,6 @@
 """ETH-UCY from the Social-GAN text files, windowed exactly as Social-GAN does.
 
-Windowing (PROTOCOL.md): per file, the sorted distinct frame ids; windows of 20 consecutive
+Windowing (docs/protocol.md#eth-ucy-windowing): per file, the sorted distinct frame ids; windows of 20 consecutive
 distinct frames at stride 1; a pedestrian is kept only if present in all 20 frames of the
 window; a window is kept only if at least 2 pedestrians are kept. Pedestrians of a window
 are ordered by id. Coordinates are kept as written (float32).

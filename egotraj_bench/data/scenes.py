@@ -17,7 +17,7 @@ OBS_LEN = 8
 PRED_LEN = 12
 SEQ_LEN = OBS_LEN + PRED_LEN
 NUM_COLUMNS = 7
-# Columns of the last axis of `all_obs` / `all_pred` (PROTOCOL.md).
+# Columns of the last axis of `all_obs` / `all_pred` (docs/protocol.md#columns).
 COL_X, COL_Y, COL_YAW, COL_IMG_X, COL_IMG_Y, COL_VALID, COL_ID = range(NUM_COLUMNS)
 
 
@@ -116,7 +116,7 @@ class SceneSet(_SceneIndex):
     """One split of one benchmark: L2 arrays, scene index, ego flags, noise labels, provenance.
 
     `all_obs` [N, 8, 7] is the noisy history, `all_pred` [N, 20, 7] the clean truth (8 past +
-    12 future steps); columns as in PROTOCOL.md. `strata` maps a label name to an [N] array.
+    12 future steps); columns as in docs/protocol.md#columns. `strata` maps a label name to an [N] array.
     """
 
     all_obs: np.ndarray

@@ -3,7 +3,7 @@
 Clean bird's-eye-view recordings go through an observer's camera, visibility, a detector,
 back-projection through a believed camera and pose, a tracker and matching to truth, and
 come out as L2 scenes with validity masks and per-row noise labels (see
-`shared/docs/EGOSIM.md`). Every stage can be switched off; the same seed gives the same bytes.
+`docs/egosim.md`). Every stage can be switched off; the same seed gives the same bytes.
 
     from egotraj_bench.egosim import noise_statistics, recording_from_file, simulate
     scenes = simulate(recording_from_file("crowds_zara01.txt"), "t2fpv-like", seed=0)

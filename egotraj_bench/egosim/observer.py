@@ -7,7 +7,7 @@ the first movement the first moving heading is used. An optional head wobble (a 
 random yaw, AR(1)) stands for a walking person's head motion; it is real camera motion,
 so the pipeline knows it (it is not an odometry error).
 
-Two ways to pick observers (EGOSIM.md): `robot` (one observer per recording, whose path
+Two ways to pick observers (docs/egosim.md#pipeline): `robot` (one observer per recording, whose path
 is given separately; its row is kept clean) and `every-agent` (each pedestrian in turn,
 T2FPV style). `auto` takes the robot when the recording has one.
 """

@@ -1,6 +1,6 @@
 """Simulated scenes to a SceneSet in the L2 layout, with the ego flag and noise labels.
 
-Columns follow PROTOCOL.md: `x, y, yaw, img_x, img_y, valid, agent_id`. `all_obs` holds
+Columns follow docs/protocol.md#columns: `x, y, yaw, img_x, img_y, valid, agent_id`. `all_obs` holds
 the filled noisy history (yaw from its own displacements, img from the detections'
 bottom-centre pixels), `all_pred` the clean 20 steps (yaw from the clean path, valid = 1).
 The ego row comes last in its scene, with its clean past as history, every step valid.

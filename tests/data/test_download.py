@@ -24,7 +24,7 @@ SHARED_ENV = "EGOTRAJ_BENCH_SHARED"
 
 
 def _shared_eth_ucy() -> Path | None:
-    """The shared ETH-UCY copy: env EGOTRAJ_BENCH_SHARED, else `shared/data` beside the repo root."""
+    """The shared ETH-UCY copy: env EGOTRAJ_BENCH_SHARED, else the fallback data folder beside the repo root."""
     value = os.environ.get(SHARED_ENV)
     root = Path(value) if value else Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
     for candidate in (root / "eth_ucy", root / "data" / "eth_ucy"):

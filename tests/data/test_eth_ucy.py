@@ -64,7 +64,7 @@ def test_missing_fold_names_the_download_command(tmp_path):
 # with >= 2 of them), and a split joins the windows of its files. ETH test = biwi_eth.txt:
 # 876 distinct frames give 857 candidate windows, of which 70 keep >= 2 full pedestrians
 # (181 agent rows); Hotel test = biwi_hotel.txt gives 301 scenes / 1,053 rows; these two
-# equal the counts of MoFlow's Social-GAN-style test pickles (biflow_spec 6.3), and the Univ
+# equal the counts of MoFlow's Social-GAN-style test pickles (docs/protocol.md#eth-ucy-windowing), and the Univ
 # test (students001 + students003) gives 24,334 rows, the LED univ test count. Train/val
 # files are cut at a frame cutoff, so each part is windowed separately (no window crosses
 # the cut).

@@ -4,7 +4,7 @@
 
 Targets: all EgoSim-ETH folds and splits in under 5 minutes on 2 cores, EgoSim-Crowd-v0
 in under 30 s. The cache defaults to a fresh temporary folder, so the timings include
-generation. The ETH-UCY data comes from EGOTRAJ_BENCH_DATA or `shared/data` beside the
+generation. The ETH-UCY data comes from EGOTRAJ_BENCH_DATA or a fallback data folder beside the
 repository.
 """
 

@@ -28,7 +28,7 @@ from predictors import transform
 from predictors.biflow import BiFlow
 from predictors.moflow import MoFlow, time_grid
 
-OFFICIAL_SAMPLING_ROWS_PER_S = 41.0  # spec 8.2-8.3 estimate of the released code on 2 cores
+OFFICIAL_SAMPLING_ROWS_PER_S = 41.0  # estimate of the released code on 2 cores (docs/predictors.md#sizes-and-speed)
 OFFICIAL_TRAINING_ROWS_PER_S = 56.0
 STATS = {"fut_min": -5.0, "fut_max": 5.0, "past_min": -10.0, "past_max": 10.0, "past_gt_min": -10.0,
          "past_gt_max": 10.0}

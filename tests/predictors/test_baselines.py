@@ -21,7 +21,7 @@ BASELINES = {
     "sgnet": "predictors.sgnet:SGNet",
     "tutr": "predictors.tutr:TUTR",
 }
-# Spec section 8 (counted analytically from the configs); ours are counted from the modules.
+# Reference counts (docs/predictors.md#sizes-and-speed), counted analytically; ours from the modules.
 SPEC_PARAMS = {"vrnn": 234_000, "ac-vrnn": 259_000, "sgnet": 247_000, "tutr": 441_000}
 
 

@@ -165,7 +165,7 @@ def test_transformer_layer_axis_and_mask():
 def test_biflow_paper_configuration_has_6_6_m_parameters():
     model = untrained(BiFlow, **{k: BiFlow.default_config[k] for k in TINY}).model
     total = sum(p.numel() for p in model.parameters())
-    # official 7,191,850 incl. 594,048 unused template-layer parameters (spec 8.1)
+    # official 7,191,850 incl. 594,048 unused template-layer parameters (docs/predictors.md#sizes-and-speed)
     assert total == 7_191_850 - 594_048
     per_module = {name: sum(p.numel() for p in m.parameters()) for name, m in model.named_children()}
     assert per_module["encoder"] == 2_312_448 - 594_048

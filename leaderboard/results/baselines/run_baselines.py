@@ -1,6 +1,6 @@
 """Train and evaluate the recurrent baselines (with and without CoFE) and print their table.
 
-    python leaderboard/results/baselines/run_baselines.py --data-dir ../shared/data/eth_ucy \
+    python leaderboard/results/baselines/run_baselines.py --data-dir <data>/eth_ucy \
         --benchmark ETH-UCY-Hotel-v0 --names vrnn,sgnet --threads 1
 
 Result records go to this folder (`<benchmark>/<predictor>/test-seed0.json`, or under
