@@ -8,7 +8,7 @@ reported as the mean of the folds, like the paper's AVG row.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -53,6 +53,9 @@ class Benchmark:
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r}; splits are {', '.join(SPLITS)}")
         scenes = self.loader(split)
+        sha = scenes.provenance.get("sha256")
+        if isinstance(sha, str):  # a loader that returns `read_l2(path)` as it is
+            scenes.provenance["sha256"] = {str(scenes.provenance.get("file", f"{split}.npz")): sha}  # type: ignore[index]
         scenes.provenance.update({"benchmark": self.id, "split": split})  # type: ignore[attr-defined]
         return scenes
 
@@ -79,9 +82,20 @@ def is_suite(benchmark_id: str) -> bool:
     return "members" in benchmark_registry.spec(benchmark_id).kwargs
 
 
-def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str, /, *, replace: bool = False,
-                       **defaults: Any) -> None:
-    """Register a benchmark factory (called with keyword options, returns a Benchmark)."""
+def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str | None = None, /, *,
+                       l2_files: Mapping[str, str | os.PathLike] | str | os.PathLike | None = None,
+                       replace: bool = False, **defaults: Any) -> None:
+    """Register a benchmark factory (called with keyword options, returns a Benchmark), or
+    your own L2 files: `l2_files={"train": ..., "val": ..., "test": ...}`, one file, or a folder."""
+    if l2_files is not None:
+        if factory is not None:
+            raise TypeError("give a factory or l2_files, not both")
+        from egotraj_bench.custom import register_l2_benchmark
+
+        register_l2_benchmark(benchmark_id, l2_files, replace=replace, **defaults)
+        return
+    if factory is None:
+        raise TypeError("register_benchmark needs a factory or l2_files")
     benchmark_registry.register(benchmark_id, factory, replace=replace, kwargs=defaults)
 
 

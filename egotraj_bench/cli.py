@@ -73,12 +73,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from egotraj_bench.evaluate import EvaluationError, JobFailedWarning, evaluate, plan_frame
     from egotraj_bench.jobs import plan_jobs
 
-    options = {"data_dir": args.data_dir} if args.data_dir else None
+    options = benchmark_options(args)
     selection = dict(
         benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
-        benchmark_options=options, stratify=args.stratify,
+        benchmark_options=options, stratify=args.stratify, predictor_config=predictor_settings(args.set),
     )
     if args.dry_run:
         print(_plan_text(plan_frame(plan_jobs(**selection), args.results_dir, args.force)))
@@ -149,14 +149,21 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from egotraj_bench.custom import resolve_benchmark_ids
+    from egotraj_bench.registry import make_predictor
     from predictors.training import train
 
-    options = {"data_dir": args.data_dir} if args.data_dir else None
-    predictor, log = train(args.predictor, args.benchmark, budget=args.budget, seed=args.seed,
-                           benchmark_options=options, out_dir=args.out, progress=not args.quiet)
+    config = predictor_settings(args.set) or {}
+    unknown = sorted(set(config) - {args.predictor})
+    if unknown:
+        raise EgoTrajError(f"--set names {', '.join(unknown)}, but this command trains {args.predictor}")
+    benchmark = resolve_benchmark_ids([args.benchmark])[0]
+    model = make_predictor(args.predictor, **config.get(args.predictor, {}))
+    predictor, log = train(model, benchmark, budget=args.budget, seed=args.seed,
+                           benchmark_options=benchmark_options(args), out_dir=args.out, progress=not args.quiet)
     if log:
         best = min(log, key=lambda row: row.get("val_minADE@20", float("inf")))
-        print(f"{args.predictor} on {args.benchmark} ({args.budget} budget, seed {args.seed}): "
+        print(f"{args.predictor} on {benchmark} ({args.budget} budget, seed {args.seed}): "
               f"{len(log)} epochs, best val minADE@20 {best.get('val_minADE@20', float('nan')):.3f} "
               f"at epoch {best.get('epoch')}")
     print("checkpoint cached; `egotraj-bench evaluate` with the same predictor, budget and seed reuses it")
@@ -195,6 +202,63 @@ def _check_file(path: Path) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------- user code
+def import_user_code(targets: Sequence[str]) -> None:
+    """Import modules or .py files that register predictors or benchmarks (`--import`)."""
+    import importlib
+    import importlib.util
+
+    for target in targets:
+        path = Path(target)
+        try:
+            if target.endswith(".py") or path.is_file():
+                if not path.is_file():
+                    raise EgoTrajError(f"--import {target}: no such file")
+                name = f"egotraj_user_{abs(hash(str(path.resolve())))}"
+                spec = importlib.util.spec_from_file_location(name, path)
+                module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+                sys.modules[name] = module
+                spec.loader.exec_module(module)  # type: ignore[union-attr]
+            else:
+                importlib.import_module(target)
+        except EgoTrajError:
+            raise
+        except ImportError as exc:
+            raise EgoTrajError(f"--import {target}: cannot import it ({exc})") from exc
+
+
+def parse_setting(text: str, flag: str) -> tuple[str, object]:
+    """`KEY=VALUE` with VALUE read as JSON (`3`, `0.5`, `true`, `[1, 2]`), else as a string."""
+    import json
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise EgoTrajError(f"{flag} {text!r}: expected KEY=VALUE")
+    try:
+        return key, json.loads(value)
+    except ValueError:
+        return key, value
+
+
+def predictor_settings(items: Sequence[str] | None) -> dict[str, dict[str, object]] | None:
+    """`--set kalman.q=1.0` -> {"kalman": {"q": 1.0}}."""
+    out: dict[str, dict[str, object]] = {}
+    for item in items or ():
+        key, value = parse_setting(item, "--set")
+        name, dot, field = key.rpartition(".")
+        if not dot or not name or not field:
+            raise EgoTrajError(f"--set {item!r}: expected PREDICTOR.KEY=VALUE, e.g. kalman.q=1.0")
+        out.setdefault(name, {})[field] = value
+    return out or None
+
+
+def benchmark_options(args: argparse.Namespace) -> dict[str, object] | None:
+    options: dict[str, object] = dict(parse_setting(item, "--benchmark-option") for item in args.benchmark_option or ())
+    if args.data_dir:
+        options["data_dir"] = args.data_dir
+    return options or None
+
+
 # -------------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -204,8 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    user = argparse.ArgumentParser(add_help=False)
+    user.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE_OR_FILE",
+                      help="import user code that registers predictors or benchmarks first (repeatable)")
+    settings = argparse.ArgumentParser(add_help=False)
+    settings.add_argument("--set", action="append", default=[], metavar="PREDICTOR.KEY=VALUE",
+                          help="predictor config, VALUE as JSON (repeatable; part of the job identity)")
+    settings.add_argument("--benchmark-option", action="append", default=[], metavar="KEY=VALUE",
+                          help="benchmark option, e.g. seed=1 for EgoSim (repeatable; part of the job identity)")
 
-    p = sub.add_parser("list", help="list benchmarks and predictors")
+    p = sub.add_parser("list", help="list benchmarks and predictors", parents=[user])
     p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all")
     p.set_defaults(func=cmd_list)
 
@@ -216,10 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_download)
 
-    p = sub.add_parser("evaluate", help="evaluate predictors on benchmarks, print the table",
+    p = sub.add_parser("evaluate", help="evaluate predictors on benchmarks, print the table", parents=[user, settings],
                        description="Run every (predictor, benchmark, seed) job; finished jobs are skipped on rerun.")
     p.add_argument("-b", "--benchmarks", nargs="+", default=DEFAULT_BENCHMARKS, metavar="ID",
-                   help=f"benchmark or suite ids, or 'all' (default: {' '.join(DEFAULT_BENCHMARKS)})")
+                   help=f"benchmark or suite ids, an L2 .npz file or a folder of train/val/test L2 files, or 'all' "
+                        f"(default: {' '.join(DEFAULT_BENCHMARKS)})")
     p.add_argument("-p", "--predictors", nargs="+", default=DEFAULT_PREDICTORS, metavar="NAME",
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
@@ -245,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train a learned predictor on a benchmark (resumable, cached)",
+                       parents=[user, settings],
                        description="Train with the shared trainer; a killed run continues from its last epoch.")
     p.add_argument("predictor", help="a learned predictor, e.g. biflow, moflow, vrnn")
     p.add_argument("benchmark", help="benchmark id whose train/val splits are used")
@@ -265,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results_dir", type=Path)
     p.set_defaults(func=cmd_migrate)
 
-    p = sub.add_parser("check", help="validate an L2 npz file or a predictor")
+    p = sub.add_parser("check", help="validate an L2 npz file or a predictor", parents=[user])
     p.add_argument("files", nargs="*", metavar="FILE.npz")
     p.add_argument("--predictor", metavar="NAME", help="run the shared checks on a registered predictor")
     p.set_defaults(func=cmd_check)
@@ -290,6 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        import_user_code(getattr(args, "imports", None) or [])
         return int(args.func(args) or 0)
     except EgoTrajError as exc:
         print(f"error: {exc}", file=sys.stderr)

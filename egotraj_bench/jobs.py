@@ -263,6 +263,10 @@ def plan_jobs(
     import warnings
 
     bench_names = _names(benchmarks, "benchmarks")
+    if bench_names != "all":
+        from egotraj_bench.custom import resolve_benchmark_ids
+
+        bench_names = resolve_benchmark_ids(bench_names)
     pred_names = _names(predictors, "predictors")
     if skip_unavailable is None:
         skip_unavailable = bench_names == "all"

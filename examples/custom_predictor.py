@@ -2,6 +2,7 @@
 
     python examples/custom_predictor.py                                  # ETH-UCY Hotel (download it first)
     python examples/custom_predictor.py --benchmark EgoTraj-TBD-v0 --data-dir path/to/egotraj
+    egotraj-bench evaluate --import examples/custom_predictor.py -p stand-still damped-cv cv
 
 The model here, `damped-cv`, is a mask-aware constant velocity whose speed decays a little
 every step (people slow down and turn more than constant velocity assumes), with K
@@ -61,6 +62,16 @@ class DampedVelocity(eb.Predictor):
         trajectories = anchor[:, None, None, :] + turned[:, :, None, :] * travelled[None, None, :, None]
         scores = np.broadcast_to(-np.abs(turns), (history.shape[0], k)).copy()
         return eb.Prediction(trajectories=trajectories, scores=scores)
+
+
+@eb.register_predictor("stand-still", replace=True)
+class StandStill(eb.Predictor):
+    """Every agent stays where it was last seen (the README's quick start)."""
+
+    def predict(self, obs: eb.Observation, k: int) -> eb.Prediction:
+        last = obs.history[:, -1]  # [N, 2] world metres
+        paths = np.repeat(last[:, None, None], PRED_LEN, axis=2)  # [N, 1, 12, 2]
+        return eb.Prediction(trajectories=np.repeat(paths, k, axis=1))  # [N, K, 12, 2]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -1,0 +1,123 @@
+"""Bring your own data: an L2 file or folder as a benchmark, register_benchmark(l2_files=...),
+user code through --import, and settings through --set / --benchmark-option."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import egotraj_bench as eb
+from egotraj_bench import metrics as M
+from egotraj_bench.cli import main
+from egotraj_bench.registry import benchmark_registry
+from tests.conftest import REPO_ROOT
+from tests.fixtures import official_arrays, write_tbd
+
+EXAMPLES = REPO_ROOT / "examples"
+
+
+@pytest.fixture
+def cleanup_ids():
+    ids = []
+    yield ids
+    for benchmark_id in ids:
+        benchmark_registry.unregister(benchmark_id)
+
+
+def test_an_l2_file_is_a_benchmark_on_the_command_line(tmp_path, capsys, cleanup_ids):
+    path = tmp_path / "mine.npz"
+    np.savez(path, **official_arrays(9, 5, "last", 3))
+    cleanup_ids.append("mine-v0")
+    results = tmp_path / "r"
+    assert main(["evaluate", "-b", str(path), "-p", "cv", "kalman", "--results-dir", str(results), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "mine-v0" in out
+    records = [json.loads(p.read_text()) for p in results.rglob("*.json")]
+    assert len(records) == 2 and {r["benchmark"] for r in records} == {"mine-v0"}
+    scenes = eb.read_l2(path)
+    assert records[0]["provenance"]["data_sha256"] == {"mine.npz": scenes.provenance["sha256"]}
+    cv = next(r for r in records if r["predictor"] == "cv")
+    pred = eb.make_predictor("cv").predict(scenes.observation(), 20)
+    assert cv["metrics"]["minADE@20"] == pytest.approx(M.min_ade(pred.trajectories, scenes.future, pred.scores, 20).mean())
+
+
+def test_a_folder_with_train_val_test_trains_a_learned_predictor(tmp_path, cleanup_ids):
+    folder = write_tbd(tmp_path / "myfolder", num_scenes=10)
+    cleanup_ids.append("myfolder-v0")
+    frame = eb.evaluate(str(folder), ["vrnn", "cv"], budget="test", results_dir=tmp_path / "r", progress=False)
+    assert sorted(frame["predictor"]) == ["cv", "vrnn"]
+    record = next(r for r in frame.attrs["records"] if r["predictor"] == "vrnn")
+    assert set(record["job"]["data_sha256"]) == {"test", "train", "val"}
+    assert set(record["provenance"]["data_sha256"]) == {f"egotraj_tbd_{s}.npz" for s in ("train", "val", "test")}
+    assert np.isfinite(record["metrics"]["minADE@20"])
+
+
+def test_a_test_file_alone_cannot_train(tmp_path, cleanup_ids):
+    path = tmp_path / "only.npz"
+    np.savez(path, **official_arrays(4, 3, "last", 0))
+    cleanup_ids.append("only-v0")
+    with pytest.raises(eb.DataNotFoundError, match="only-v0 has no train split"):
+        eb.evaluate(str(path), ["vrnn"], budget="test", progress=False)
+
+
+def test_register_benchmark_with_l2_files_and_a_suite(tmp_path, cleanup_ids):
+    from egotraj_bench.custom import register_l2_suite
+
+    for i in range(2):
+        np.savez(tmp_path / f"part{i}.npz", **official_arrays(6, 4, "last", i))
+        eb.register_benchmark(f"Part{i}-v0", l2_files={"test": tmp_path / f"part{i}.npz"}, suite="Parts-v0")
+        cleanup_ids.append(f"Part{i}-v0")
+    register_l2_suite("Parts-v0", ["Part0-v0", "Part1-v0"])
+    cleanup_ids.append("Parts-v0")
+    frame = eb.evaluate("Parts-v0", ["cv"], results_dir=tmp_path / "r", progress=False)
+    assert frame["benchmark"].tolist() == ["Part0-v0", "Part1-v0"]
+    assert set(frame["suite"]) == {"Parts-v0"}
+
+
+def test_a_loader_returning_read_l2_as_it_is_works(tmp_path, cleanup_ids):
+    path = tmp_path / "plain.npz"
+    np.savez(path, **official_arrays(5, 3, "last", 1))
+
+    def factory():
+        return eb.Benchmark("Plain-v0", "plain", "custom", loader=lambda split: eb.read_l2(path))
+
+    eb.register_benchmark("Plain-v0", factory)
+    cleanup_ids.append("Plain-v0")
+    frame = eb.evaluate("Plain-v0", ["cv"], results_dir=tmp_path / "r", progress=False)
+    assert frame.attrs["records"][0]["provenance"]["data_sha256"] == {"plain.npz": eb.read_l2(path).provenance["sha256"]}
+
+
+def test_a_missing_path_or_a_non_npz_file_is_a_clear_error(tmp_path, capsys):
+    assert main(["evaluate", "-b", str(tmp_path / "nope.npz"), "--quiet"]) == 2
+    assert "no such L2 file or folder" in capsys.readouterr().err
+    (tmp_path / "notes.txt").write_text("x")
+    assert main(["evaluate", "-b", str(tmp_path / "notes.txt"), "--quiet"]) == 2
+    assert "an L2 .npz file or a folder" in capsys.readouterr().err
+
+
+def test_import_makes_a_users_predictor_visible_to_the_cli(capsys):
+    example = EXAMPLES / "custom_predictor.py"
+    assert main(["check", "--import", str(example), "--predictor", "stand-still"]) == 0
+    assert "stand-still: OK" in capsys.readouterr().out
+    assert main(["list", "predictors", "--import", str(example)]) == 0
+    assert "damped-cv" in capsys.readouterr().out
+    assert main(["check", "--import", "no_such_module_xyz", "--predictor", "cv"]) == 2
+    assert "cannot import it" in capsys.readouterr().err
+
+
+def test_set_and_benchmark_option_reach_the_job_identity(tmp_path, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    results = tmp_path / "r"
+    base = ["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "kalman", "--data-dir", str(data), "--results-dir",
+            str(results), "--quiet"]
+    assert main(base) == 0
+    assert main([*base, "--set", "kalman.q=2.5"]) == 0
+    records = sorted((json.loads(p.read_text()) for p in results.rglob("*.json")), key=lambda r: r["job"]["config"]["q"])
+    assert [r["job"]["config"]["q"] for r in records] == [0.5, 2.5]
+    assert records[0]["metrics"]["minADE@20"] != records[1]["metrics"]["minADE@20"]
+    assert main([*base, "--set", "q=1"]) == 2
+    assert "expected PREDICTOR.KEY=VALUE" in capsys.readouterr().err
+    assert main([*base, "--benchmark-option", "seed=1"]) == 2
+    assert "takes no option seed" in capsys.readouterr().err
