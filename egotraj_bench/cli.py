@@ -89,7 +89,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         try:
             results = evaluate(**selection, results_dir=args.results_dir, executor=args.executor,
                                force=args.force, on_error="skip" if args.keep_going else "raise",
-                               timeout=args.timeout, progress=not args.quiet)
+                               timeout=args.timeout, save_predictions=args.save_predictions,
+                               progress=not args.quiet)
         except EvaluationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
@@ -126,6 +127,18 @@ def _plan_text(plan) -> str:
     return (tabulate(shown, headers="keys", tablefmt="github", showindex=False)
             + f"\n\n{len(plan)} job(s) planned: {len(run)} to run, {len(plan) - len(run)} skipped; "
             + f"{total}" + (f"; {unknown} job(s) without an earlier record to estimate from" if unknown else ""))
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    import leaderboard
+    from egotraj_bench.predictions import score
+
+    results = score(args.benchmark, args.predictions, args.name, split=args.split, results_dir=args.results_dir,
+                    benchmark_options=benchmark_options(args), k_list=tuple(args.k), stratify=args.stratify,
+                    force=args.force)
+    print(leaderboard.main_table(results, k=int(results.attrs["records"][0]["k_list"][-1])))
+    print(f"result record in {args.results_dir}")
+    return 0
 
 
 def cmd_migrate(args: argparse.Namespace) -> int:
@@ -274,8 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
     settings = argparse.ArgumentParser(add_help=False)
     settings.add_argument("--set", action="append", default=[], metavar="PREDICTOR.KEY=VALUE",
                           help="predictor config, VALUE as JSON (repeatable; part of the job identity)")
-    settings.add_argument("--benchmark-option", action="append", default=[], metavar="KEY=VALUE",
-                          help="benchmark option, e.g. seed=1 for EgoSim (repeatable; part of the job identity)")
+    options = argparse.ArgumentParser(add_help=False)
+    options.add_argument("--benchmark-option", action="append", default=[], metavar="KEY=VALUE",
+                         help="benchmark option, e.g. seed=1 for EgoSim (repeatable; part of the job identity)")
 
     p = sub.add_parser("list", help="list benchmarks and predictors", parents=[user])
     p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all")
@@ -288,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_download)
 
-    p = sub.add_parser("evaluate", help="evaluate predictors on benchmarks, print the table", parents=[user, settings],
+    p = sub.add_parser("evaluate", help="evaluate predictors on benchmarks, print the table", parents=[user, settings, options],
                        description="Run every (predictor, benchmark, seed) job; finished jobs are skipped on rerun.")
     p.add_argument("-b", "--benchmarks", nargs="+", default=DEFAULT_BENCHMARKS, metavar="ID",
                    help=f"benchmark or suite ids, an L2 .npz file or a folder of train/val/test L2 files, or 'all' "
@@ -314,11 +328,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop any job that runs longer than this (it runs in a child process)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the planned jobs (run or skip, estimated time) and exit")
+    p.add_argument("--save-predictions", action="store_true",
+                   help="also write each job's predictions beside its record (<record>.predictions.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train a learned predictor on a benchmark (resumable, cached)",
-                       parents=[user, settings],
+                       parents=[user, settings, options],
                        description="Train with the shared trainer; a killed run continues from its last epoch.")
     p.add_argument("predictor", help="a learned predictor, e.g. biflow, moflow, vrnn")
     p.add_argument("benchmark", help="benchmark id whose train/val splits are used")
@@ -333,6 +349,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
     p.add_argument("--out", type=Path, default=DEFAULT_LEADERBOARD)
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("score", help="score a predictions file into a result record (no model imported)",
+                       parents=[options],
+                       description="Score an npz of trajectories [N, K, 12, 2] (+ scores [N, K]) made for one split.")
+    p.add_argument("predictions", type=Path, metavar="PREDS.npz")
+    p.add_argument("-b", "--benchmark", required=True, help="benchmark id, an L2 file or a folder")
+    p.add_argument("--name", required=True, help="the predictor name the record is filed under")
+    p.add_argument("--split", default=None, help="default: the split the file names")
+    p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20])
+    p.add_argument("--data-dir", default=None)
+    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS)
+    p.add_argument("--stratify", action="store_true")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
                        description="Rewrite schema-1 records in the current schema and layout (numbers kept).")

@@ -18,6 +18,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
@@ -112,9 +113,12 @@ def run_job(job: Job) -> dict[str, Any]:
     predictor.seed(job.seed)
     accumulator = MetricAccumulator(job.k_list)
     k_max = max(job.k_list)
+    kept: list[Any] = []
     for index, obs in test.batches(job.batch_size):
         truth = test.subset(index)
         prediction = check_prediction(predictor.predict(obs, k_max), obs, k_max, job.predictor)
+        if job.save_predictions:
+            kept.append(prediction)
         accumulator.update(
             prediction.trajectories, prediction.scores, truth.future, truth.seq_start_end,
             is_ego=truth.is_ego, history=truth.history, past=truth.past, valid=truth.valid,
@@ -152,7 +156,25 @@ def run_job(job: Job) -> dict[str, Any]:
     }
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
+    if job.save_predictions:  # taken off the record and written beside it by `evaluate`
+        scores = None if any(p.scores is None for p in kept) else np.concatenate([p.scores for p in kept])
+        record[PREDICTIONS_KEY] = (np.concatenate([p.trajectories for p in kept]), scores, used[job.split])
     return record
+
+
+PREDICTIONS_KEY = "_predictions"
+
+
+def _save_predictions(record: dict[str, Any], path: Path) -> None:
+    """Write the predictions a job kept to `<record stem>.predictions.npz`, named in the record."""
+    from egotraj_bench.data.l2 import sha256_of
+    from egotraj_bench.predictions import write_predictions
+
+    trajectories, scores, checksums = record.pop(PREDICTIONS_KEY)
+    target = path.with_name(path.stem + ".predictions.npz")
+    write_predictions(target, trajectories, scores, benchmark=record["benchmark"], split=record["split"],
+                      data_sha256=checksums)
+    record["predictions_file"] = {"file": target.name, "sha256": sha256_of(target)}
 
 
 # ------------------------------------------------------------------------------ evaluate
@@ -259,6 +281,7 @@ def evaluate(
     force: bool = False,
     on_error: str = "raise",
     timeout: float | None = None,
+    save_predictions: bool = False,
     batch_size: int = 256,
     progress: bool = True,
 ) -> pd.DataFrame:
@@ -270,7 +293,8 @@ def evaluate(
     nothing is saved. A failing job fails alone, its traceback saved under
     `<results_dir>/failed/`: `on_error="raise"` stops after the first failure (finished
     jobs stay saved) and raises `EvaluationError`; `"skip"` runs every other job and
-    warns at the end. `timeout` (seconds) stops a job that runs longer.
+    warns at the end. `timeout` (seconds) stops a job that runs longer. `save_predictions`
+    writes each job's predictions beside its record (`egotraj_bench.predictions`).
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -279,6 +303,10 @@ def evaluate(
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
                      stratify=stratify, batch_size=batch_size)
+    if save_predictions:
+        if results_dir is None:
+            raise EgoTrajError("save_predictions needs a results_dir to write the files to")
+        jobs = [replace(job, save_predictions=True) for job in jobs]
     folder = Path(results_dir) if results_dir is not None else None
     if folder is None:
         warnings.warn("evaluate() without results_dir saves nothing; pass results_dir to keep the records "
@@ -297,6 +325,9 @@ def evaluate(
         beside += bool(folder is not None and other_records(job, folder))
     if records:
         _say(f"{len(records)} job(s) skipped: their records exist (same job key; --force reruns them)", progress)
+        bare = sum("predictions_file" not in r for r in records)
+        if save_predictions and bare:
+            _say(f"{bare} skipped job(s) have no predictions file; --force reruns them to write one", progress)
     if beside:
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
@@ -317,8 +348,11 @@ def evaluate(
                     break
                 continue
             if folder is not None:
+                if PREDICTIONS_KEY in outcome:
+                    _save_predictions(outcome, job.record_path(folder))
                 write_record(outcome, job.record_path(folder), overwrite=force)
                 job.failure_path(folder).unlink(missing_ok=True)
+            outcome.pop(PREDICTIONS_KEY, None)
             records.append(outcome)
             k = max(job.k_list)
             value = outcome["metrics"].get(f"minADE@{k}")

@@ -40,6 +40,7 @@ NON_SEMANTIC: dict[str, str] = {
                   "batch_invariant (their samplers draw noise per batch)",
     "data_dir": "where the files are; their content is in the key as data_sha256",
     "executor / workers / timeout / progress": "how jobs run, not what they compute",
+    "save_predictions": "whether the predictions are also written to a file",
 }
 LOCATION_OPTIONS = ("data_dir",)
 
@@ -67,6 +68,7 @@ class Job:
     batch_size: int = 256
     identity: dict[str, Any] = field(default_factory=dict)
     learned: bool = False
+    save_predictions: bool = False
 
     @property
     def key(self) -> str:

@@ -121,3 +121,77 @@ def test_set_and_benchmark_option_reach_the_job_identity(tmp_path, capsys):
     assert "expected PREDICTOR.KEY=VALUE" in capsys.readouterr().err
     assert main([*base, "--benchmark-option", "seed=1"]) == 2
     assert "takes no option seed" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- predictions files
+def _truth_shifted(scenes, metres: float, k: int = 20):
+    future = scenes.future.astype(np.float64)
+    shifted = future + np.array([metres, 0.0])
+    return np.repeat(shifted[:, None], k, axis=1)
+
+
+def test_a_predictions_file_of_the_truth_shifted_by_1m_scores_exactly_1(tmp_path, capsys):
+    from egotraj_bench.jobs import split_checksums
+    from egotraj_bench.predictions import write_predictions
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=10)
+    options = {"data_dir": str(data)}
+    scenes = eb.load("EgoTraj-TBD-v0", "test", **options)
+    preds = tmp_path / "preds.npz"
+    write_predictions(preds, _truth_shifted(scenes, 1.0), None, benchmark="EgoTraj-TBD-v0", split="test",
+                      data_sha256=split_checksums("EgoTraj-TBD-v0", options, "test"))
+    results = tmp_path / "r"
+    assert main(["score", str(preds), "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "--name", "shifted",
+                 "--results-dir", str(results)]) == 0
+    record = json.loads(next(results.rglob("*.json")).read_text())
+    assert record["predictor"] == "shifted"
+    assert record["metrics"]["minADE@20"] == pytest.approx(1.0, abs=1e-6)
+    assert record["metrics"]["minFDE@20"] == pytest.approx(1.0, abs=1e-6)
+    assert "1.00/1.00" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("predictor", ["cv", "tutr"])
+def test_save_predictions_then_score_reproduces_the_record(tmp_path, predictor):
+    from egotraj_bench.predictions import score
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=10)
+    options = {"data_dir": str(data)}
+    results = tmp_path / "r"
+    frame = eb.evaluate("EgoTraj-TBD-v0", [predictor], budget="test", benchmark_options=options,
+                        results_dir=results, save_predictions=True, progress=False)
+    original = frame.attrs["records"][0]
+    preds = next(results.rglob("*.predictions.npz"))
+    assert original["predictions_file"]["file"] == preds.name
+    scored = score("EgoTraj-TBD-v0", preds, f"{predictor}-file", results_dir=tmp_path / "s",
+                   benchmark_options=options).attrs["records"][0]
+    for key, value in original["metrics"].items():
+        assert scored["metrics"][key] == pytest.approx(value, abs=1e-5), key
+
+
+def test_bad_predictions_files_are_one_line_errors(tmp_path, capsys):
+    from egotraj_bench.jobs import split_checksums
+    from egotraj_bench.predictions import write_predictions
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=6)
+    other = write_tbd(tmp_path / "other", num_scenes=6, seed=9)
+    options = {"data_dir": str(data)}
+    scenes = eb.load("EgoTraj-TBD-v0", "test", **options)
+    sums = split_checksums("EgoTraj-TBD-v0", options, "test")
+    good = _truth_shifted(scenes, 0.5)
+    cases = {
+        "shape": (good[:, :, :8], sums, "trajectories must be float"),
+        "rows": (good[:-1], sums, "rows; EgoTraj-TBD-v0/test has"),
+        "nan": (np.where(np.arange(len(good))[:, None, None, None] == 0, np.nan, good), sums, "NaN/inf"),
+        "data": (good, split_checksums("EgoTraj-TBD-v0", {"data_dir": str(other)}, "test"), "made for other data"),
+    }
+    for name, (trajectories, checksums, message) in cases.items():
+        path = tmp_path / f"{name}.npz"
+        write_predictions(path, trajectories, None, benchmark="EgoTraj-TBD-v0", split="test", data_sha256=checksums)
+        code = main(["score", str(path), "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "--name", "x",
+                     "--results-dir", str(tmp_path / "r")])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, (name, err)
+    fine = tmp_path / "fine.npz"
+    write_predictions(fine, good, None, benchmark="EgoTraj-TBD-v0", split="test", data_sha256=sums)
+    assert main(["score", str(fine), "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "--name", "cv"]) == 2
+    assert "'cv' is a registered predictor" in capsys.readouterr().err

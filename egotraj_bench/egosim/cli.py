@@ -172,12 +172,15 @@ def load_candidates(path: Path) -> np.ndarray:
                     return np.asarray(npz[key], dtype=np.float64)
             raise ValueError(f"{path}: no `trajectories` array (found {sorted(npz.files)})")
     payload = json.loads(path.read_text())
+    if isinstance(payload, dict) and "predictions_file" in payload:  # a record saved with --save-predictions
+        return load_candidates(path.with_name(payload["predictions_file"]["file"]))
     if isinstance(payload, dict):
         payload = payload.get("predictions", payload)
         if isinstance(payload, dict):
             payload = payload.get("trajectories")
     if payload is None:
-        raise ValueError(f"{path}: a result record without predictions; pass an npz or json with `trajectories`")
+        raise ValueError(f"{path}: a result record without predictions; rerun it with `evaluate --save-predictions "
+                         "--force`, or pass an npz with `trajectories`")
     return np.asarray(payload, dtype=np.float64)
 
 
