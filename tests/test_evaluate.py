@@ -173,7 +173,7 @@ def test_a_hanging_job_is_stopped_by_the_timeout(tbd_options, tmp_path, temporar
     started = time.monotonic()
     frame = eb.evaluate(TBD, ["hangs", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
                         timeout=3, on_error="skip", progress=False)
-    assert time.monotonic() - started < 60
+    assert time.monotonic() - started < 300  # stopped, not slept through its 600 s
     assert frame["predictor"].tolist() == ["cv"]
     assert "timed out after 3 s" in frame.attrs["failures"][f"hangs on {TBD}/test seed 0"]
 

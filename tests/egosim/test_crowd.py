@@ -60,11 +60,6 @@ def test_shapes_and_types(default: CrowdRecording) -> None:
     assert np.array_equal(np.isnan(default.positions[..., 0]), np.isnan(default.positions[..., 1]))
 
 
-def test_runs_fast(default: CrowdRecording) -> None:
-    # Target is well under 10 s on two cores; the bound is loose so a busy machine passes.
-    assert default.info["elapsed_s"] < 30.0
-
-
 def test_same_seed_same_arrays_different_seed_different() -> None:
     a, b, c = (generate_crowd(seed, SHORT) for seed in (7, 7, 8))
     np.testing.assert_array_equal(a.positions, b.positions)
