@@ -16,8 +16,10 @@ marks its last row; pass `ego="none"` to mark no row at all.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -42,15 +44,16 @@ def sha256_of(path: str | os.PathLike) -> str:
 
 
 def read_l2(path: str | os.PathLike, *, ego: EgoRule = "auto", checksum: bool = True) -> SceneSet:
-    """Read and validate one L2 npz file into a SceneSet."""
+    """Read and validate one L2 npz file into a SceneSet.
+
+    Any file that is not a readable L2 npz (empty, truncated, corrupt, text, a bare .npy,
+    pickled objects, a header claiming more data than the file holds) raises one
+    DataFormatError naming the file, before any large allocation.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such L2 file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError) as exc:
-        raise DataFormatError(path, None, f"not a readable npz file ({exc})") from exc
+    arrays = read_npz_arrays(path)
     validate_l2(arrays, path)
     all_obs = arrays["all_obs"].astype(np.float32, copy=False)
     all_pred = arrays["all_pred"].astype(np.float32, copy=False)
@@ -70,6 +73,85 @@ def read_l2(path: str | os.PathLike, *, ego: EgoRule = "auto", checksum: bool = 
     return SceneSet(all_obs, all_pred, sse, is_ego, strata, provenance)
 
 
+def read_npz_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Every array of an npz file, read without pickle and with each .npy header checked first.
+
+    A member's header is checked against the member's uncompressed size before its array is
+    allocated, so a corrupt or hostile header (say 10^12 rows) costs nothing.
+    """
+    path = Path(path)
+    size = path.stat().st_size
+    if size == 0:
+        raise DataFormatError(path, None, f"not a readable npz file: the file is empty (0 bytes). {_REDO}")
+    with open(path, "rb") as handle:
+        head = handle.read(64)
+    if not zipfile.is_zipfile(path):
+        raise DataFormatError(path, None, f"not a readable npz file: {_what_it_is(head)}. {_REDO}")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if info.is_dir():
+                    continue
+                if not info.filename.endswith(".npy"):
+                    raise DataFormatError(path, None, f"not a readable npz file: member {info.filename!r} is "
+                                                      f"not a .npy array. {_REDO}")
+                key = info.filename[: -len(".npy")]
+                arrays[key] = _read_member(path, archive, info, key)
+    except DataFormatError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, RuntimeError,
+            NotImplementedError, MemoryError) as exc:
+        detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        raise DataFormatError(path, None, f"not a readable npz file: the archive is truncated or corrupt "
+                                          f"({detail}). {_REDO}") from exc
+    return arrays
+
+
+_REDO = ("Check it is an L2 npz file; if it was downloaded, re-download it "
+         "(`egotraj-bench download <benchmark-id>`), if it was generated, delete it to regenerate it")
+
+
+def _what_it_is(head: bytes) -> str:
+    """A plain-words guess of what a file that is not a zip archive holds."""
+    if head.startswith(b"\x93NUMPY"):
+        return "it is a single .npy array, not an npz archive (an .npy renamed to .npz?)"
+    if head.startswith(b"PK\x03\x04"):
+        return "it is a truncated zip archive (its directory at the end is missing)"
+    if head[:1] == b"\x80":
+        return "it holds pickled Python objects, which are never loaded (unpickling can run code)"
+    text = head.decode("utf-8", errors="ignore")  # a character cut at byte 64 is ignored
+    if len(text) >= len(head) - 3 and all(c.isprintable() or c.isspace() for c in text):
+        return f"it is a text file, not a zip archive (it starts with {text[:20]!r})"
+    return f"it is not a zip archive (it starts with {head[:8]!r})"
+
+
+def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> np.ndarray:
+    with archive.open(info) as member:
+        try:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+            else:
+                raise ValueError(f"unsupported .npy format version {version}")
+        except ValueError as exc:
+            raise DataFormatError(path, key, f"not a readable .npy array ({exc}). {_REDO}") from exc
+        if dtype.hasobject:
+            raise DataFormatError(path, key, "holds Python objects (pickled data), which are never loaded: "
+                                             "an L2 file holds only numeric and bool arrays")
+        header_size = member.tell()
+    claimed = math.prod(int(d) for d in shape) * dtype.itemsize
+    held = info.file_size - header_size
+    if claimed != held:
+        raise DataFormatError(
+            path, key, f"the .npy header claims shape {list(shape)} of {dtype} ({claimed} bytes) but the member "
+                       f"holds {held} bytes: the file is truncated or corrupt. {_REDO}")
+    with archive.open(info) as member:
+        return np.lib.format.read_array(member, allow_pickle=False)
+
+
 def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<arrays>") -> None:
     """Raise DataFormatError naming the file, key, expected and found shape/dtype."""
     for key in OFFICIAL_KEYS:
@@ -82,6 +164,11 @@ def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<ar
     _expect(path, "num_peds", num_peds, (None,), "int")
     s = num_peds.shape[0]
     _expect(path, "seq_start_end", sse, (s, 2), "int")
+    if s == 0 and n == 0:
+        raise DataFormatError(path, "num_peds", "no scenes: the file holds zero scenes and zero rows")
+    if s == 0:
+        raise DataFormatError(path, "num_peds", f"rows not covered by scenes: {n} rows but zero scenes "
+                                                "(num_peds and seq_start_end are empty)")
     for key, arr in (("all_obs", obs), ("all_pred", pred)):
         bad = ~np.isfinite(arr)
         if bad.any():
@@ -91,20 +178,27 @@ def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<ar
     if not np.isin(flags, (0.0, 1.0)).all():
         odd = np.unique(flags[~np.isin(flags, (0.0, 1.0))])[:5]
         raise DataFormatError(path, "all_obs", f"valid flags (column {COL_VALID}) must be 0 or 1, found {odd.tolist()}")
-    if s and (sse[:, 1] - sse[:, 0] != num_peds).any():
+    if (num_peds < 1).any():
+        scene = int(np.argmax(num_peds < 1))
+        raise DataFormatError(path, "num_peds", f"every scene needs at least one agent; scene {scene} has "
+                                                f"{int(num_peds[scene])}")
+    if (sse[:, 1] - sse[:, 0] != num_peds).any():
         scene = int(np.argmax(sse[:, 1] - sse[:, 0] != num_peds))
         raise DataFormatError(
             path, "seq_start_end",
             f"scene {scene} spans {int(sse[scene, 1] - sse[scene, 0])} rows but num_peds says {int(num_peds[scene])}",
         )
-    if s and (sse[0, 0] != 0 or (sse[1:, 0] != sse[:-1, 1]).any() or sse[-1, 1] != n):
+    if sse[0, 0] != 0 or (sse[1:, 0] != sse[:-1, 1]).any() or sse[-1, 1] != n:
         raise DataFormatError(
-            path, "seq_start_end", f"scenes must tile rows 0..{n} contiguously in order (found {sse[:3].tolist()}...)"
+            path, "seq_start_end", f"scenes must tile rows 0..{n} contiguously in order, without gaps or "
+                                   f"overlaps (found {sse[:3].tolist()}...)"
         )
-    if (num_peds < 1).any():
-        raise DataFormatError(path, "num_peds", "every scene needs at least one agent")
     if "is_ego" in arrays:
-        _expect(path, "is_ego", np.asarray(arrays["is_ego"]), (n,), "bool")
+        is_ego = np.asarray(arrays["is_ego"])
+        _expect(path, "is_ego", is_ego, (n,), "bool")
+        if is_ego.dtype.kind != "b" and not np.isin(is_ego, (0, 1)).all():
+            odd = np.unique(is_ego[~np.isin(is_ego, (0, 1))])[:5]
+            raise DataFormatError(path, "is_ego", f"must be bool (or integers 0/1), found values {odd.tolist()}")
     for key in arrays:
         if key.startswith(STRATA_PREFIX):
             _expect(path, key, np.asarray(arrays[key]), (n,), None)
@@ -114,7 +208,7 @@ def _expect(path, key: str, arr: np.ndarray, shape: tuple, kind: str | None) -> 
     expected = "[" + ", ".join("N" if d is None else str(d) for d in shape) + "]"
     if arr.ndim != len(shape) or any(d is not None and d != f for d, f in zip(shape, arr.shape, strict=True)):
         raise DataFormatError(path, key, f"expected shape {expected}, found {list(arr.shape)}")
-    kinds = {"float": "f", "int": "iu", "bool": "biu"}
+    kinds = {"float": "f", "int": "iu", "bool": "biu"}  # bool: also 0/1 integers
     if kind is not None and arr.dtype.kind not in kinds[kind]:
         raise DataFormatError(path, key, f"expected {kind} dtype, found {arr.dtype}")
 

@@ -116,3 +116,160 @@ def test_ego_rule_on_clean_scenes_prefers_last_then_first():
     obs[sse[:, 1] - 1, 0, 0] += 1.0  # last rows no longer clean: the first row is taken
     assert np.flatnonzero(find_ego_rows(obs, pred, sse)).tolist() == sse[:, 0].tolist()
     assert not find_ego_rows(obs, pred, sse, rule="none").any()
+
+
+# ----------------------------------------------------------------- unreadable and unsafe files
+def _deflated_npz_without_end(path):
+    """An npz whose deflate stream stops early and whose size field points past the file's end."""
+    import struct
+    import zipfile
+    import zlib
+    from io import BytesIO
+
+    raw = BytesIO()
+    np.lib.format.write_array(raw, np.zeros((50, 8, 7), np.float32))
+    raw = raw.getvalue()
+    squeeze = zlib.compressobj(6, zlib.DEFLATED, -15)
+    partial = squeeze.compress(raw[: len(raw) // 2]) + squeeze.flush(zlib.Z_SYNC_FLUSH)
+    out = BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as archive:
+        archive.writestr("all_obs.npy", partial)
+    data = bytearray(out.getvalue())
+    fields = (zlib.crc32(raw), len(partial) + 10**6, len(raw))
+    local, central = data.index(b"PK\x03\x04"), data.index(b"PK\x01\x02")
+    struct.pack_into("<H", data, local + 8, zipfile.ZIP_DEFLATED)
+    struct.pack_into("<III", data, local + 14, *fields)
+    struct.pack_into("<H", data, central + 10, zipfile.ZIP_DEFLATED)
+    struct.pack_into("<III", data, central + 16, *fields)
+    path.write_bytes(bytes(data))
+
+
+def _npz_with_header(path, key, header_shape, data_rows):
+    """An npz whose member's .npy header claims `header_shape` but holds `data_rows` rows."""
+    import zipfile
+
+    body = np.zeros((data_rows, 8, 7), np.float32)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive, archive.open(f"{key}.npy", "w") as member:
+        np.lib.format.write_array_header_1_0(member, {"descr": "<f4", "fortran_order": False, "shape": header_shape})
+        member.write(body.tobytes())
+
+
+def _corrupt_deflate(tmp_path, arrays):
+    path = tmp_path / "bad.npz"
+    np.savez_compressed(path, **arrays)
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 3
+    data[middle:middle + 64] = bytes(64)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def _truncated(tmp_path, arrays):
+    path = tmp_path / "bad.npz"
+    np.savez_compressed(path, **arrays)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    return path
+
+
+def _object_member(tmp_path, arrays):
+    path = tmp_path / "bad.npz"
+    np.savez(path, **{**arrays, "strata_note": np.array([{"a": 1}] * len(arrays["all_obs"]), dtype=object)})
+    return path
+
+
+def _make(writer):
+    def build(tmp_path, arrays):
+        path = tmp_path / "bad.npz"
+        writer(path, arrays)
+        return path
+    return build
+
+
+@pytest.mark.parametrize(
+    "build, words",
+    [
+        (_make(lambda p, a: p.write_bytes(b"")), "the file is empty"),
+        (_make(lambda p, a: p.write_text("frame ped x y\n1 2 3.0 4.0\n")), "it is a text file"),
+        (_make(lambda p, a: np.save(open(p, "wb"), a["all_obs"])), "a single .npy array, not an npz archive"),
+        (_make(lambda p, a: np.save(open(p, "wb"), np.array([object()]), allow_pickle=True)), "single .npy"),
+        (_make(lambda p, a: p.write_bytes(__import__("pickle").dumps(a))), "pickled Python objects"),
+        (_make(lambda p, a: p.write_bytes(bytes(range(256)) * 4)), "not a zip archive"),
+        (_truncated, "truncated zip archive"),
+        (_corrupt_deflate, "truncated or corrupt"),
+        (_make(lambda p, a: _deflated_npz_without_end(p)), "truncated or corrupt (EOFError"),
+        (_object_member, "holds Python objects"),
+        (_make(lambda p, a: _npz_with_header(p, "all_obs", (10**12, 8, 7), 4)), "claims shape [1000000000000, 8, 7]"),
+        (_make(lambda p, a: _npz_with_header(p, "all_obs", (3, 8, 7), 4)), "the file is truncated or corrupt"),
+    ],
+    ids=["empty", "text", "npy-renamed", "pickled-npy", "pickle", "binary", "truncated", "corrupt-deflate",
+         "eof", "object-array", "huge-header", "short-header"],
+)
+def test_unreadable_files_raise_one_data_format_error(tmp_path, arrays, build, words):
+    path = build(tmp_path, arrays)
+    with pytest.raises(DataFormatError) as info:
+        read_l2(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}") and words in message, message
+    assert type(info.value) is DataFormatError
+
+
+def test_absurd_header_is_refused_before_allocating(tmp_path, monkeypatch):
+    path = tmp_path / "huge.npz"
+    _npz_with_header(path, "all_obs", (10**12, 8, 7), 2)
+    calls = []
+    real = np.lib.format.read_array
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with pytest.raises(DataFormatError, match="huge.npz, key 'all_obs': the .npy header claims"):
+        read_l2(path)
+    assert calls == []
+
+
+def test_unreadable_file_message_says_what_to_do(tmp_path, arrays):
+    path = _truncated(tmp_path, arrays)
+    with pytest.raises(DataFormatError, match="re-download it .*egotraj-bench download"):
+        read_l2(path)
+
+
+def test_cli_check_prints_one_line_for_a_corrupt_file(tmp_path, arrays, capsys):
+    from egotraj_bench.cli import main
+
+    path = _truncated(tmp_path, arrays)
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {path}: not a readable npz file") and err.count("\n") == 1
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "mutate, key, words",
+    [
+        (lambda a: a.update(num_peds=a["num_peds"][:0], seq_start_end=a["seq_start_end"][:0]), "num_peds",
+         "rows not covered by scenes"),
+        (lambda a: a.update(all_obs=a["all_obs"][:0], all_pred=a["all_pred"][:0], num_peds=a["num_peds"][:0],
+                            seq_start_end=a["seq_start_end"][:0]), "num_peds", "no scenes"),
+        (lambda a: a.update(num_peds=np.concatenate([a["num_peds"], [0]]),
+                            seq_start_end=np.concatenate([a["seq_start_end"], [[len(a["all_obs"])] * 2]])),
+         "num_peds", "scene 6 has 0"),
+        (lambda a: a.update(seq_start_end=a["seq_start_end"] + np.array([[0, 0]] + [[1, 1]] * 5)), "seq_start_end",
+         "without gaps"),
+        (lambda a: a.update(strata_occluded=np.zeros(len(a["all_obs"]) - 1, bool)), "strata_occluded",
+         "expected shape ["),
+        (lambda a: a.update(is_ego=np.zeros(len(a["all_obs"]), np.float32)), "is_ego", "expected bool dtype"),
+        (lambda a: a.update(is_ego=np.full(len(a["all_obs"]), 2, np.int64)), "is_ego", "found values [2]"),
+    ],
+    ids=["rows-without-scenes", "empty", "zero-agent-scene", "gap", "strata-length", "float-ego", "int-ego-2"],
+)
+def test_inconsistent_scenes_are_rejected(tmp_path, arrays, mutate, key, words):
+    mutate(arrays)
+    path = save(tmp_path, arrays, "broken.npz")
+    with pytest.raises(DataFormatError) as info:
+        read_l2(path)
+    message = str(info.value)
+    assert "broken.npz" in message and f"'{key}'" in message and words in message, message
+
+
+def test_is_ego_as_zero_one_integers_is_accepted(tmp_path, arrays):
+    ego = np.zeros(len(arrays["all_obs"]), np.int64)
+    ego[arrays["seq_start_end"][:, 1] - 1] = 1
+    scenes = read_l2(save(tmp_path, {**arrays, "is_ego": ego}))
+    assert scenes.is_ego.dtype == bool and scenes.is_ego.sum() == 6
