@@ -34,6 +34,10 @@ class DuplicateIdError(EgoTrajError, ValueError):
     """Two registrations under one id."""
 
 
+class InvalidIdError(EgoTrajError, ValueError):
+    """An id that cannot be registered: ids become folder and file names, so they must be safe ones."""
+
+
 class DataNotFoundError(EgoTrajError, FileNotFoundError):
     """A benchmark's files are not on disk; the message names the download command."""
 

@@ -18,10 +18,35 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
-from egotraj_bench.errors import DuplicateIdError, UnknownIdError
+from egotraj_bench.errors import DuplicateIdError, InvalidIdError, UnknownIdError
 
 ENTRY_POINT_GROUP = "egotraj_bench.predictors"
 VERSIONED_ID = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9_.+-]*?)-v(?P<version>\d+)$")
+MAX_ID_LENGTH = 100
+
+
+def check_id(entry_id: object, kind: str = "entry") -> None:
+    """Raise InvalidIdError naming the rule an id breaks.
+
+    Ids end up in cache folders, checkpoint paths and result file names, so an id must be
+    one harmless path component: not empty, no `/` or `\\`, not `.`/`..` nor containing `..`,
+    no whitespace or control characters (NUL included), at most 100 characters.
+    """
+    if not isinstance(entry_id, str):
+        raise InvalidIdError(f"{kind} id must be a string, got {type(entry_id).__name__} {entry_id!r}")
+    if not entry_id:
+        raise InvalidIdError(f"{kind} id must not be empty")
+    if len(entry_id) > MAX_ID_LENGTH:
+        raise InvalidIdError(f"{kind} id {entry_id[:40]!r}... is {len(entry_id)} characters long; "
+                             f"the limit is {MAX_ID_LENGTH}")
+    if "/" in entry_id or "\\" in entry_id:
+        raise InvalidIdError(f"{kind} id {entry_id!r} must not contain '/' or '\\' (ids become file names)")
+    if ".." in entry_id or entry_id == ".":
+        raise InvalidIdError(f"{kind} id {entry_id!r} must not be '.' or contain '..' (ids become file names)")
+    odd = [c for c in entry_id if c.isspace() or not c.isprintable()]
+    if odd:
+        raise InvalidIdError(f"{kind} id {entry_id!r} must not contain whitespace or control characters "
+                             f"(found {odd[0]!r})")
 
 
 def parse_id(entry_id: str) -> tuple[str, int | None]:
@@ -83,6 +108,7 @@ class Registry:
         self, entry_id: str, target: str | Callable, *, replace: bool = False,
         kwargs: dict[str, Any] | None = None, **meta: Any,
     ) -> Entry:
+        check_id(entry_id, self.kind)
         if self.versioned and parse_id(entry_id)[1] is None:
             raise ValueError(f"{self.kind} id {entry_id!r} needs a version suffix, e.g. '{entry_id}-v0'")
         if entry_id in self._entries and not replace:

@@ -85,3 +85,49 @@ def test_entry_point_plugins_are_found(monkeypatch):
         assert type(eb.make_predictor("plugin-cv")).__name__ == "ConstantVelocity"
     finally:
         predictor_registry.unregister("plugin-cv")
+
+
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ("", "must not be empty"),
+        ("a/b", "must not contain '/'"),
+        ("a\\b", "must not contain '/' or '\\'"),
+        (".", "must not be '.'"),
+        ("..", "contain '..'"),
+        ("up..down", "contain '..'"),
+        ("nul\x00byte", "control characters (found '\\x00')"),
+        ("tab\tid", "whitespace or control characters"),
+        ("new\nline", "whitespace or control characters"),
+        ("two words", "whitespace or control characters (found ' ')"),
+        ("x" * 101, "is 101 characters long; the limit is 100"),
+        (None, "must be a string"),
+    ],
+)
+def test_unsafe_ids_are_refused_at_registration(bad, words):
+    from egotraj_bench.errors import EgoTrajError, InvalidIdError
+
+    reg = Registry("thing", versioned=False)
+    with pytest.raises(InvalidIdError) as info:
+        reg.register(bad, dict)
+    assert words in str(info.value) and isinstance(info.value, EgoTrajError | ValueError)
+    assert reg.ids() == []
+
+
+def test_safe_ids_and_every_builtin_id_pass_the_rules():
+    from egotraj_bench.registry import benchmark_registry, check_id
+
+    reg = Registry("thing", versioned=False)
+    for good in ("vrnn+cofe", "ac-vrnn+cofe-fv", "a.b_c", "x" * 100):
+        reg.register(good, dict)
+    assert len(reg.ids()) == 4
+    for entry_id in predictor_registry.ids() + benchmark_registry.ids():
+        check_id(entry_id)
+    assert "vrnn+cofe" in predictor_registry.ids()
+
+
+def test_a_versioned_registry_checks_the_id_first():
+    from egotraj_bench.errors import InvalidIdError
+
+    with pytest.raises(InvalidIdError, match="contain '..'"):
+        Registry("benchmark", versioned=True).register("..Evil-v0", dict)
