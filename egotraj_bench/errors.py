@@ -46,5 +46,10 @@ class DownloadError(EgoTrajError, RuntimeError):
     """A download failed (offline, refused, or a checksum mismatch); nothing partial is left."""
 
 
+class CheckpointError(EgoTrajError, ValueError):
+    """A saved predictor or training checkpoint cannot be read (missing, truncated, corrupt,
+    foreign, or a pickle, which is never loaded); the message names the file."""
+
+
 class PredictionError(EgoTrajError, ValueError):
     """A predictor returned the wrong shape, NaN or inf; names the predictor and scene."""

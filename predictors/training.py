@@ -27,6 +27,7 @@ import os
 import random
 import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -38,6 +39,7 @@ from tqdm.auto import tqdm
 
 from egotraj_bench import settings
 from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.errors import CheckpointError
 
 if TYPE_CHECKING:
     from predictors.torch_base import TorchPredictor
@@ -161,9 +163,74 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
+    """Save a checkpoint that `torch.load(weights_only=True)` reads back (see `to_checkpoint`)."""
     buffer = io.BytesIO()
-    torch.save(obj, buffer)
+    torch.save(to_checkpoint(obj), buffer)
     atomic_write_bytes(path, buffer.getvalue())
+
+
+_NDARRAY = "__ndarray__"  # a numpy array stored as its raw bytes in a uint8 tensor
+
+
+def to_checkpoint(obj: Any, where: str = "checkpoint") -> Any:
+    """What `weights_only=True` can load: tensors, plain values, dicts, lists, tuples.
+
+    Numpy arrays and scalars (data statistics, numpy weights of a wrapped predictor) become
+    `{"__ndarray__": uint8 tensor, "dtype", "shape", "scalar"}`; anything else is refused
+    here, at save time, instead of failing at load time.
+    """
+    if isinstance(obj, np.ndarray | np.generic):
+        array = np.asarray(obj) if isinstance(obj, np.generic) else np.ascontiguousarray(obj)  # keeps 0-d
+        if array.dtype.hasobject:
+            raise TypeError(f"cannot checkpoint {where}: an array of Python objects")
+        data = torch.frombuffer(bytearray(array.tobytes()), dtype=torch.uint8) if array.nbytes else \
+            torch.zeros(0, dtype=torch.uint8)
+        return {_NDARRAY: data, "dtype": array.dtype.str, "shape": list(array.shape),
+                "scalar": isinstance(obj, np.generic)}
+    if obj is None or isinstance(obj, bool | int | float | str | torch.Tensor):
+        return obj
+    if isinstance(obj, dict):
+        return {key: to_checkpoint(value, f"{where}[{key!r}]") for key, value in obj.items()}
+    if isinstance(obj, list | tuple):
+        items = [to_checkpoint(value, f"{where}[{i}]") for i, value in enumerate(obj)]
+        return tuple(items) if isinstance(obj, tuple) else items
+    raise TypeError(f"cannot checkpoint {where}: {type(obj).__name__} is not a tensor, array or plain value")
+
+
+def from_checkpoint(obj: Any) -> Any:
+    """The inverse of `to_checkpoint` (numpy arrays come back as writable numpy arrays)."""
+    if isinstance(obj, dict):
+        if _NDARRAY in obj:
+            raw = obj[_NDARRAY].numpy().tobytes()
+            array = np.frombuffer(raw, dtype=np.dtype(obj["dtype"])).reshape(obj["shape"]).copy()
+            return array[()] if obj.get("scalar") else array
+        return {key: from_checkpoint(value) for key, value in obj.items()}
+    if isinstance(obj, list):
+        return [from_checkpoint(value) for value in obj]
+    if isinstance(obj, tuple):
+        return tuple(from_checkpoint(value) for value in obj)
+    return obj
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint with `weights_only=True` (nothing but tensors and plain values is
+    unpickled); a missing, truncated, corrupt or foreign file raises CheckpointError naming it."""
+    try:
+        with warnings.catch_warnings():  # torch's remarks on a foreign file would only add noise
+            warnings.simplefilter("ignore", UserWarning)
+            obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, OSError, ...
+        raise CheckpointError(f"{path}: not a readable training checkpoint ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else 'no detail'}). "
+                              "Delete it to train again") from exc
+    if not isinstance(obj, dict):
+        raise CheckpointError(f"{path}: not a training checkpoint (holds a {type(obj).__name__}, not a dict). "
+                              "Delete it to train again")
+    try:
+        return from_checkpoint(obj)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CheckpointError(f"{path}: not a training checkpoint ({type(exc).__name__}: {exc}). "
+                              "Delete it to train again") from exc
 
 
 def write_log(rows: list[dict[str, Any]], folder: Path) -> None:
@@ -220,12 +287,14 @@ def fit_predictor(
     """Train (or resume, or load a finished run) and leave the best weights in the predictor."""
     if config.num_threads:
         torch.set_num_threads(int(config.num_threads))
+    last = None
     if checkpoint_dir is not None:
         checkpoint_dir = Path(checkpoint_dir)
         done = _finished_run(checkpoint_dir, payload)
         if done is not None:
             predictor.load_state(done["state"])
             return done["log"]
+        last = _resume_point(checkpoint_dir, payload)
 
     data_rng = seed_everything(seed)
     predictor.setup(train, budget)
@@ -240,9 +309,7 @@ def fit_predictor(
     best = {"metric": math.inf, "epoch": 0}
     start_epoch, step = 1, 0
 
-    if checkpoint_dir is not None and (checkpoint_dir / LAST).is_file():
-        last = torch.load(checkpoint_dir / LAST, weights_only=False)
-        _check_payload(last["payload"], payload, checkpoint_dir)
+    if last is not None:
         model.load_state_dict(last["model"])
         optimizer.load_state_dict(last["optimizer"])
         if ema is not None and last.get("ema") is not None:
@@ -284,7 +351,8 @@ def fit_predictor(
                 atomic_torch_save({
                     "epoch": epoch, "step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                     "ema": ema.state_dict() if ema is not None else None, "rng": rng_state(data_rng),
-                    "log": log, "best": {k: v for k, v in best.items() if k != "weights"}, "payload": payload,
+                    "log": log, "best": {k: v for k, v in best.items() if k != "weights"},
+                    "payload": _plain(payload),
                 }, checkpoint_dir / LAST)
                 if row["best"]:
                     _save_best(predictor, epoch, float(metric), checkpoint_dir)
@@ -295,7 +363,7 @@ def fit_predictor(
         bar.close()
 
     if checkpoint_dir is not None:
-        final = torch.load(checkpoint_dir / BEST, weights_only=False)
+        final = load_checkpoint(checkpoint_dir / BEST)
         predictor.load_state(final["state"])
         atomic_write_bytes(checkpoint_dir / META, json.dumps(
             {"payload": payload, "complete": True, "best_epoch": best["epoch"], "best_metric": best["metric"]},
@@ -313,7 +381,7 @@ def _save_best(predictor: TorchPredictor, epoch: int, metric: float, folder: Pat
 def _best_epoch(folder: Path) -> int | None:
     if not (folder / BEST).is_file():
         return None
-    return int(torch.load(folder / BEST, weights_only=False)["epoch"])
+    return int(load_checkpoint(folder / BEST)["epoch"])
 
 
 def _train_epoch(predictor: TorchPredictor, optimizer: torch.optim.Optimizer, schedule: WarmupCosine,
@@ -380,16 +448,64 @@ def _validation_subset(val: SceneSet | None, config: TrainConfig) -> SceneSet | 
 
 
 def _finished_run(folder: Path, payload: dict[str, Any]) -> dict[str, Any] | None:
-    meta_path = folder / META
-    if not meta_path.is_file() or not (folder / BEST).is_file():
+    """A finished run's best state and log, or None (not finished, or its files were corrupt)."""
+    if not (folder / BEST).is_file():
         return None
-    meta = json.loads(meta_path.read_text())
-    if not meta.get("complete"):
+    meta = _read_json(folder / META)
+    if not isinstance(meta, dict) or not meta.get("complete"):
         return None
     _check_payload(meta["payload"], payload, folder)
-    best = torch.load(folder / BEST, weights_only=False)
-    log = json.loads((folder / "log.json").read_text()) if (folder / "log.json").is_file() else []
+    best = _cached_checkpoint(folder, BEST)
+    if best is None:
+        return None
+    log = _read_json(folder / "log.json") if (folder / "log.json").is_file() else []
+    if not isinstance(log, list):
+        last = _cached_checkpoint(folder, LAST)
+        if last is None:
+            return None
+        log = last["log"]
     return {"state": best["state"], "log": log}
+
+
+def _resume_point(folder: Path, payload: dict[str, Any]) -> dict[str, Any] | None:
+    """`last.pt` of an unfinished run, or None (no run yet, or its files were corrupt)."""
+    if not (folder / LAST).is_file():
+        return None
+    last = _cached_checkpoint(folder, LAST)
+    if last is None or ((folder / BEST).is_file() and _cached_checkpoint(folder, BEST) is None):
+        return None
+    _check_payload(last["payload"], payload, folder)
+    return last
+
+
+def _cached_checkpoint(folder: Path, name: str) -> dict[str, Any] | None:
+    """A checkpoint of a cached run, or None when it cannot be read: then one warning names
+    it and the run's checkpoints are deleted, so the run trains again from the start and the
+    corrupt file is never used."""
+    try:
+        return load_checkpoint(folder / name)
+    except CheckpointError as exc:
+        warnings.warn(f"ignoring a corrupt cached checkpoint: {exc}; training this run again from the start",
+                      stacklevel=3)
+        for stale in (LAST, BEST):
+            (folder / stale).unlink(missing_ok=True)
+        return None
+
+
+def _read_json(path: Path) -> Any:
+    """A JSON file of a run folder, or None (with a warning naming it) when it cannot be read."""
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        warnings.warn(f"ignoring an unreadable cached file {path} ({exc})", stacklevel=3)
+        return None
+
+
+def _plain(payload: dict[str, Any]) -> dict[str, Any]:
+    """The payload as plain JSON values (what `weights_only` loads and `_check_payload` compares)."""
+    return json.loads(json.dumps(payload, sort_keys=True, default=str))
 
 
 def _check_payload(stored: dict[str, Any], wanted: dict[str, Any], folder: Path) -> None:

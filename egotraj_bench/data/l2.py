@@ -73,20 +73,22 @@ def read_l2(path: str | os.PathLike, *, ego: EgoRule = "auto", checksum: bool = 
     return SceneSet(all_obs, all_pred, sse, is_ego, strata, provenance)
 
 
-def read_npz_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
+def read_npz_arrays(path: str | os.PathLike, hint: str | None = None) -> dict[str, np.ndarray]:
     """Every array of an npz file, read without pickle and with each .npy header checked first.
 
     A member's header is checked against the member's uncompressed size before its array is
-    allocated, so a corrupt or hostile header (say 10^12 rows) costs nothing.
+    allocated, so a corrupt or hostile header (say 10^12 rows) costs nothing. `hint` (what
+    to do about a bad file) ends every error message; the default is the L2 one.
     """
+    hint = _REDO if hint is None else hint
     path = Path(path)
     size = path.stat().st_size
     if size == 0:
-        raise DataFormatError(path, None, f"not a readable npz file: the file is empty (0 bytes). {_REDO}")
+        raise DataFormatError(path, None, f"not a readable npz file: the file is empty (0 bytes). {hint}")
     with open(path, "rb") as handle:
         head = handle.read(64)
     if not zipfile.is_zipfile(path):
-        raise DataFormatError(path, None, f"not a readable npz file: {_what_it_is(head)}. {_REDO}")
+        raise DataFormatError(path, None, f"not a readable npz file: {_what_it_is(head)}. {hint}")
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(path) as archive:
@@ -95,16 +97,16 @@ def read_npz_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
                     continue
                 if not info.filename.endswith(".npy"):
                     raise DataFormatError(path, None, f"not a readable npz file: member {info.filename!r} is "
-                                                      f"not a .npy array. {_REDO}")
+                                                      f"not a .npy array. {hint}")
                 key = info.filename[: -len(".npy")]
-                arrays[key] = _read_member(path, archive, info, key)
+                arrays[key] = _read_member(path, archive, info, key, hint)
     except DataFormatError:
         raise
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, RuntimeError,
             NotImplementedError, MemoryError) as exc:
         detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         raise DataFormatError(path, None, f"not a readable npz file: the archive is truncated or corrupt "
-                                          f"({detail}). {_REDO}") from exc
+                                          f"({detail}). {hint}") from exc
     return arrays
 
 
@@ -126,7 +128,7 @@ def _what_it_is(head: bytes) -> str:
     return f"it is not a zip archive (it starts with {head[:8]!r})"
 
 
-def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> np.ndarray:
+def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, hint: str) -> np.ndarray:
     with archive.open(info) as member:
         try:
             version = np.lib.format.read_magic(member)
@@ -137,17 +139,17 @@ def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, ke
             else:
                 raise ValueError(f"unsupported .npy format version {version}")
         except ValueError as exc:
-            raise DataFormatError(path, key, f"not a readable .npy array ({exc}). {_REDO}") from exc
+            raise DataFormatError(path, key, f"not a readable .npy array ({exc}). {hint}") from exc
         if dtype.hasobject:
-            raise DataFormatError(path, key, "holds Python objects (pickled data), which are never loaded: "
-                                             "an L2 file holds only numeric and bool arrays")
+            raise DataFormatError(path, key, "holds Python objects (pickled data), which are never loaded "
+                                             f"(unpickling can run code). {hint}")
         header_size = member.tell()
     claimed = math.prod(int(d) for d in shape) * dtype.itemsize
     held = info.file_size - header_size
     if claimed != held:
         raise DataFormatError(
             path, key, f"the .npy header claims shape {list(shape)} of {dtype} ({claimed} bytes) but the member "
-                       f"holds {held} bytes: the file is truncated or corrupt. {_REDO}")
+                       f"holds {held} bytes: the file is truncated or corrupt. {hint}")
     with archive.open(info) as member:
         return np.lib.format.read_array(member, allow_pickle=False)
 
@@ -258,11 +260,11 @@ def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True) 
             arrays[STRATA_PREFIX + name] = np.asarray(values)
     validate_l2(arrays, path)
     with atomic_open(path, "wb") as handle:
-        _write_npz_deterministic(handle, arrays)
+        write_npz(handle, arrays)
     return path
 
 
-def _write_npz_deterministic(handle, arrays: Mapping[str, np.ndarray]) -> None:
+def write_npz(handle, arrays: Mapping[str, np.ndarray]) -> None:
     """Like np.savez_compressed, but with fixed zip timestamps so equal data gives equal bytes."""
     with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for key, value in arrays.items():

@@ -66,7 +66,7 @@ def test_killed_run_resumes_from_its_last_epoch_and_matches_an_uninterrupted_one
     killed = MoFlow(**TINY)
     with pytest.raises(KeyboardInterrupt):
         killed.fit(train, val, seed=1, checkpoint_dir=tmp_path / "run", progress=False, on_epoch_end=kill_after_two, **RUN)
-    last = torch.load(tmp_path / "run" / training.LAST, weights_only=False)
+    last = torch.load(tmp_path / "run" / training.LAST, weights_only=True)
     assert last["epoch"] == 2
     assert not json.loads((tmp_path / "run" / training.META).read_text())["complete"]
     seen = []
@@ -150,7 +150,7 @@ def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
     (folder / training.BEST).unlink()  # as if killed right after writing last.pt
     resumed = MoFlow(**TINY).fit(train, val, seed=2, checkpoint_dir=folder, progress=False, **RUN)
     best_epoch = json.loads((folder / training.META).read_text())["best_epoch"]
-    assert torch.load(folder / training.BEST, weights_only=False)["epoch"] == best_epoch
+    assert torch.load(folder / training.BEST, weights_only=True)["epoch"] == best_epoch
     assert [row["epoch"] for row in resumed.training_log] == [1, 2, 3]
 
 
@@ -165,3 +165,105 @@ def test_cache_key_changes_with_the_training_data():
     new = training.key_payload(model, "test", config, "B-v0", 0, data={"train.npz": "bbb"})
     assert training.cache_key(old) != training.cache_key(new)
     assert training.cache_key(old) == training.cache_key(dict(old))
+
+
+# ------------------------------------------------------------ safe, checked checkpoints
+def test_checkpoints_load_with_weights_only_and_keep_numpy_values_exact(tmp_path):
+    import random
+
+    state = {"modes": np.arange(6, dtype=np.uint16).reshape(2, 3), "scale": np.float32(2.5), "t": torch.ones(2),
+             "python": random.getstate(), "numpy": np.random.default_rng(3).bit_generator.state,
+             "nested": [{"grid": np.zeros((0, 4), np.float64)}, (1, "two", None)]}
+    path = tmp_path / "c.pt"
+    training.atomic_torch_save(state, path)
+    raw = torch.load(path, weights_only=True)  # plain tensors and values only
+    assert isinstance(raw["modes"]["__ndarray__"], torch.Tensor)
+    back = training.load_checkpoint(path)
+    assert back["modes"].dtype == np.uint16 and np.array_equal(back["modes"], state["modes"])
+    assert type(back["scale"]) is np.float32 and back["scale"] == np.float32(2.5)
+    assert back["python"] == state["python"] and back["numpy"] == state["numpy"]
+    assert back["nested"][0]["grid"].shape == (0, 4) and back["nested"][1] == (1, "two", None)
+    with pytest.raises(TypeError, match=r"cannot checkpoint checkpoint\['bad'\]: set"):
+        training.atomic_torch_save({"bad": {1}}, tmp_path / "bad.pt")
+
+
+def _plant_torch(path, marker):
+    from tests.predictors.test_base import Plant
+
+    torch.save({"epoch": 1, "state": Plant(marker)}, path)
+
+
+def _plant_pickle(path, marker):
+    import pickle
+
+    from tests.predictors.test_base import Plant
+
+    path.write_bytes(pickle.dumps(Plant(marker)))
+
+
+@pytest.mark.parametrize("damage, words", [
+    (lambda p, m: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), "not a readable training checkpoint"),
+    (lambda p, m: p.write_bytes(b""), "not a readable training checkpoint"),
+    (lambda p, m: p.write_text("hello"), "not a readable training checkpoint"),
+    (lambda p, m: torch.save([1, 2], p), "not a training checkpoint (holds a list, not a dict)"),
+    (_plant_torch, "not a readable training checkpoint"),
+    (_plant_pickle, "not a readable training checkpoint"),
+], ids=["truncated", "empty", "text", "foreign", "torch-pickle", "plain-pickle"])
+def test_damaged_or_foreign_checkpoints_raise_one_checkpoint_error(tmp_path, damage, words):
+    from egotraj_bench.errors import CheckpointError
+
+    path = tmp_path / "best.pt"
+    training.atomic_torch_save({"epoch": 3, "state": {"w": torch.ones(3)}}, path)
+    marker = tmp_path / "marker"
+    damage(path, marker)
+    with pytest.raises(CheckpointError) as info:
+        training.load_checkpoint(path)
+    assert type(info.value) is CheckpointError
+    assert str(info.value).startswith(f"{path}: {words}"), str(info.value)
+    assert not marker.exists()
+
+
+def _corrupt_warnings(record, name):
+    return [w for w in record if issubclass(w.category, UserWarning) and name in str(w.message)]
+
+
+def test_a_corrupt_cached_best_checkpoint_is_retrained_never_used(data, tmp_path):
+    train, val = data
+    folder = tmp_path / "run"
+    first = MoFlow(**TINY).fit(train, val, seed=3, checkpoint_dir=folder, progress=False, **RUN)
+    best = folder / training.BEST
+    best.write_bytes(best.read_bytes()[:100])  # truncated
+    seen = []
+    with pytest.warns(UserWarning) as record:
+        again = MoFlow(**TINY).fit(train, val, seed=3, checkpoint_dir=folder, progress=False,
+                                   on_epoch_end=lambda epoch, row: seen.append(epoch), **RUN)
+    named = _corrupt_warnings(record, str(best))
+    assert len(named) == 1 and "corrupt cached checkpoint" in str(named[0].message)
+    assert seen == [1, 2, 3]  # trained again from the start
+    for key, value in weights(first).items():
+        assert np.allclose(value, weights(again)[key], atol=1e-6), key
+    assert training.load_checkpoint(best)["epoch"] >= 1  # rewritten, readable
+
+
+def test_a_corrupt_last_checkpoint_resumes_from_nothing(data, tmp_path):
+    train, val = data
+    full = MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=tmp_path / "full", progress=False, **RUN)
+
+    def kill_after_two(epoch, row):
+        if epoch == 2:
+            raise KeyboardInterrupt
+
+    folder = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=folder, progress=False, on_epoch_end=kill_after_two,
+                           **RUN)
+    last = folder / training.LAST
+    last.write_bytes(b"PK\x03\x04 garbage")
+    seen = []
+    with pytest.warns(UserWarning) as record:
+        resumed = MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=folder, progress=False,
+                                     on_epoch_end=lambda epoch, row: seen.append(epoch), **RUN)
+    assert len(_corrupt_warnings(record, str(last))) == 1
+    assert seen == [1, 2, 3]
+    for key, value in weights(full).items():
+        assert np.allclose(value, weights(resumed)[key], atol=1e-6), key
