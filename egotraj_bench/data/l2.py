@@ -43,18 +43,20 @@ def sha256_of(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def read_l2(path: str | os.PathLike, *, ego: EgoRule = "auto", checksum: bool = True) -> SceneSet:
+def read_l2(path: str | os.PathLike, *, ego: EgoRule = "auto", checksum: bool = True,
+            allow_empty: bool = False) -> SceneSet:
     """Read and validate one L2 npz file into a SceneSet.
 
     Any file that is not a readable L2 npz (empty, truncated, corrupt, text, a bare .npy,
     pickled objects, a header claiming more data than the file holds) raises one
-    DataFormatError naming the file, before any large allocation.
+    DataFormatError naming the file, before any large allocation. A file of zero scenes is
+    refused too unless `allow_empty` (a generated split may legitimately be empty).
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such L2 file")
     arrays = read_npz_arrays(path)
-    validate_l2(arrays, path)
+    validate_l2(arrays, path, allow_empty=allow_empty)
     all_obs = arrays["all_obs"].astype(np.float32, copy=False)
     all_pred = arrays["all_pred"].astype(np.float32, copy=False)
     sse = arrays["seq_start_end"].astype(np.int64)
@@ -154,8 +156,12 @@ def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, ke
         return np.lib.format.read_array(member, allow_pickle=False)
 
 
-def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<arrays>") -> None:
-    """Raise DataFormatError naming the file, key, expected and found shape/dtype."""
+def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<arrays>", *,
+                allow_empty: bool = False) -> None:
+    """Raise DataFormatError naming the file, key, expected and found shape/dtype.
+
+    Zero scenes with zero rows pass only with `allow_empty`; rows without scenes never do.
+    """
     for key in OFFICIAL_KEYS:
         if key not in arrays:
             raise DataFormatError(path, key, f"missing key; the file has {sorted(arrays)}")
@@ -167,6 +173,8 @@ def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<ar
     s = num_peds.shape[0]
     _expect(path, "seq_start_end", sse, (s, 2), "int")
     if s == 0 and n == 0:
+        if allow_empty:
+            return
         raise DataFormatError(path, "num_peds", "no scenes: the file holds zero scenes and zero rows")
     if s == 0:
         raise DataFormatError(path, "num_peds", f"rows not covered by scenes: {n} rows but zero scenes "
@@ -245,8 +253,11 @@ def find_ego_rows(
     return is_ego
 
 
-def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True) -> Path:
-    """Write a SceneSet atomically (temp file + rename); extras add `is_ego` and strata."""
+def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True, allow_empty: bool = False) -> Path:
+    """Write a SceneSet atomically (temp file + rename); extras add `is_ego` and strata.
+
+    An empty SceneSet is refused unless `allow_empty` (readers refuse such files by default).
+    """
     path = Path(path)
     arrays: dict[str, np.ndarray] = {
         "all_obs": np.ascontiguousarray(scenes.all_obs, dtype=np.float32),
@@ -258,7 +269,7 @@ def write_l2(path: str | os.PathLike, scenes: SceneSet, *, extras: bool = True) 
         arrays["is_ego"] = scenes.is_ego.astype(bool)
         for name, values in scenes.strata.items():
             arrays[STRATA_PREFIX + name] = np.asarray(values)
-    validate_l2(arrays, path)
+    validate_l2(arrays, path, allow_empty=allow_empty)
     with atomic_open(path, "wb") as handle:
         write_npz(handle, arrays)
     return path

@@ -10,7 +10,8 @@
 
 Splits are generated on first use and cached as L2 files under
 `cache_root()/egosim/<benchmark-id>/<preset tag>-seed<seed>[-<fractions>]/{train,val,test}.npz`;
-the same seed regenerates the same bytes. Loaders return SceneSets with the sha256 of the
+the same seed regenerates the same bytes. Each file's sidecar `<split>.json` records its
+sha256; a cached file that does not match it (or cannot be read) is regenerated with a warning. Loaders return SceneSets with the sha256 of the
 file they read (`provenance["sha256"] = {"<split>.npz": sha}`) and the suite name.
 
 `register_all()` registers them all (called by `egotraj_bench.benchmarks`). Options of
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Callable, Mapping
 from functools import lru_cache
 from pathlib import Path
@@ -33,7 +35,8 @@ import numpy as np
 from egotraj_bench import settings
 from egotraj_bench.data.l2 import read_l2, sha256_of, write_l2
 from egotraj_bench.data.scenes import SEQ_LEN, SceneSet, concatenate
-from egotraj_bench.errors import DataNotFoundError
+from egotraj_bench.errors import DataFormatError, DataNotFoundError
+from egotraj_bench.fileio import atomic_write_text
 
 if TYPE_CHECKING:
     from egotraj_bench.egosim.presets import Preset
@@ -73,31 +76,80 @@ def cache_folder(benchmark_id: str, preset: Preset, seed: int, extra: str = "") 
 
 def load_cached(folder: Path, split: str, generate: Callable[[], None], provenance: Mapping[str, Any],
                 sources: Mapping[str, str] | None = None) -> SceneSet:
-    """Read `<folder>/<split>.npz`, generating it first when missing or made from other sources.
+    """Read `<folder>/<split>.npz`, generating it first when missing, stale or damaged.
 
-    `sources` (file -> sha256) are compared with the ones recorded beside the cached file.
+    The sidecar `<split>.json` records the file's own sha256 and, for `sources` (file ->
+    sha256), what it was made from. A cached file whose sidecar is missing, unreadable or
+    from an older version (no sha256), whose sha256 differs (truncated, or another file put
+    in its place), whose sources changed, or that cannot be read is regenerated with one
+    warning naming it and why: it is never used.
     """
     path = folder / f"{split}.npz"
     sidecar = path.with_suffix(".json")
-    stale = sources is not None and sidecar.is_file() and \
-        json.loads(sidecar.read_text()).get("source_sha256") != dict(sources)
-    if not path.is_file() or stale:
+    problem, recorded = _cache_problem(path, sidecar, sources)
+    if problem is not None:
+        if path.exists() or sidecar.exists():
+            warnings.warn(f"regenerating the cached {path}: {problem}", stacklevel=2)
         generate()
-    scenes = read_l2(path)
+        recorded = _read_sidecar(sidecar)
+    sha = sha256_of(path)
+    try:
+        scenes = read_l2(path, checksum=False, allow_empty=True)
+    except DataFormatError as exc:
+        if problem is not None:  # just generated, yet unreadable: a real bug, not a stale cache
+            raise
+        warnings.warn(f"regenerating the cached {path}: it cannot be read ({exc.problem})", stacklevel=2)
+        generate()
+        recorded = _read_sidecar(sidecar)
+        sha = sha256_of(path)
+        scenes = read_l2(path, checksum=False, allow_empty=True)
     info = dict(provenance)
     if sidecar.is_file():
-        info["sources"] = json.loads(sidecar.read_text()).get("source_sha256", {})
-    info["sha256"] = {path.name: scenes.provenance.pop("sha256")}  # type: ignore[attr-defined]
+        info["sources"] = (recorded or {}).get("source_sha256", {})
+    info["sha256"] = {path.name: sha}
     info["cache_file"] = str(path)
     scenes.provenance.update(info)  # type: ignore[attr-defined]
     return scenes
 
 
-def write_sidecar(path: Path, sources: Mapping[str, str], preset: Preset, seed: int) -> None:
-    """What a split was made from: source file checksums, the full preset, the seed."""
+def _read_sidecar(sidecar: Path) -> dict[str, Any] | None:
+    """The sidecar's content, or None when it is missing or unreadable."""
+    try:
+        payload = json.loads(sidecar.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return payload if isinstance(payload, dict) else None
+
+
+def _cache_problem(path: Path, sidecar: Path, sources: Mapping[str, str] | None
+                   ) -> tuple[str | None, dict[str, Any] | None]:
+    """Why a cached split cannot be used as it is (None when it can), and its sidecar."""
+    if not path.is_file():
+        return "it is missing", None
+    if not sidecar.is_file():
+        return f"its sidecar {sidecar.name} is missing", None
+    recorded = _read_sidecar(sidecar)
+    if recorded is None:
+        return f"its sidecar {sidecar.name} cannot be read", None
+    expected = recorded.get("sha256")
+    if not isinstance(expected, str):
+        return f"its sidecar {sidecar.name} records no sha256 of the file (written by an older version)", recorded
+    if sources is not None and recorded.get("source_sha256") != dict(sources):
+        return "its source files changed", recorded
+    actual = sha256_of(path)
+    if actual != expected:
+        return (f"its sha256 {actual[:12]}... differs from the {expected[:12]}... recorded in {sidecar.name} "
+                "(a truncated, damaged or substituted file)"), recorded
+    return None, recorded
+
+
+def write_sidecar(path: Path, sources: Mapping[str, str], preset: Preset, seed: int, *, output: Path) -> None:
+    """What a split was made from (source checksums, the full preset, the seed) and the
+    sha256 of the written split file `output` itself, checked at every load."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"source_sha256": dict(sources), "preset": preset.to_dict(), "seed": int(seed)}
-    path.write_text(json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
+    payload = {"source_sha256": dict(sources), "preset": preset.to_dict(), "seed": int(seed),
+               "file": output.name, "sha256": sha256_of(output)}
+    atomic_write_text(path, json.dumps(payload, indent=1, sort_keys=True, default=str) + "\n")
 
 
 # ------------------------------------------------------------------------- ETH-UCY
@@ -161,8 +213,9 @@ def egosim_eth_fold(fold: str, data_dir: str | os.PathLike | None = None, seed: 
     def loader(split: str) -> SceneSet:
         def generate() -> None:
             scenes = simulate_eth_split(eth_root(data_dir), fold, split, chosen, seed, fractions[split])
-            write_sidecar(folder / f"{split}.json", scenes.provenance.get("source_sha256", {}), chosen, seed)
-            write_l2(folder / f"{split}.npz", scenes)
+            written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
+            write_sidecar(folder / f"{split}.json", scenes.provenance.get("source_sha256", {}), chosen, seed,
+                          output=written)
 
         root = eth_root(data_dir)
         sources = {f"splits/{fold}/{split}/{f.name}": sha256_of(f) for f in split_files(root, fold, split)}
@@ -216,8 +269,9 @@ def egosim_crowd(seed: int = 0, preset: str | Preset | None = None, overrides: M
         recording = recording_from_crowd(dense_crowd(world_seed), f"crowd-{world_seed}")
         scenes, index = simulate_with_index(recording, chosen, seed)
         for split, picked in split_by_time(index.start, recording.num_steps).items():
-            write_sidecar(folder / f"{split}.json", {}, chosen, seed)
-            write_l2(folder / f"{split}.npz", scenes.subset(picked) if len(picked) else empty_scene_set())
+            written = write_l2(folder / f"{split}.npz", scenes.subset(picked) if len(picked) else empty_scene_set(),
+                               allow_empty=True)
+            write_sidecar(folder / f"{split}.json", {}, chosen, seed, output=written)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, None, 1.0)

@@ -273,3 +273,14 @@ def test_is_ego_as_zero_one_integers_is_accepted(tmp_path, arrays):
     ego[arrays["seq_start_end"][:, 1] - 1] = 1
     scenes = read_l2(save(tmp_path, {**arrays, "is_ego": ego}))
     assert scenes.is_ego.dtype == bool and scenes.is_ego.sum() == 6
+
+
+def test_empty_files_are_written_and_read_only_when_allowed(tmp_path, arrays):
+    empty = read_l2(save(tmp_path, arrays)).subset([])
+    with pytest.raises(DataFormatError, match="out.npz, key 'num_peds': no scenes"):
+        write_l2(tmp_path / "out.npz", empty)
+    assert not (tmp_path / "out.npz").exists()
+    path = write_l2(tmp_path / "out.npz", empty, allow_empty=True)
+    with pytest.raises(DataFormatError, match="no scenes"):
+        read_l2(path)
+    assert read_l2(path, allow_empty=True).num_scenes == 0

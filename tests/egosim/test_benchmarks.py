@@ -117,3 +117,92 @@ def test_eth_fold_from_small_copies_of_the_real_files(tmp_path, monkeypatch):
     full = egobench.egosim_eth_fold("zara1", data_dir=data, seed=0, train_fraction=1.0)
     assert train.num_scenes < full.load("train").num_scenes  # train keeps 15% of the windows
     assert read_l2(test.provenance["cache_file"]).num_agents == test.num_agents
+
+
+# ------------------------------------------------------------------ cache integrity
+def _crowd_cache(tmp_path, monkeypatch):
+    """A generated EgoSim-Crowd-v0 cache: (folder, scene count and bytes of each split)."""
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    bench = egobench.egosim_crowd(seed=0)
+    counts = {split: bench.load(split).num_scenes for split in egobench.SPLITS}
+    folder = tmp_path / "cache" / "egosim" / "EgoSim-Crowd-v0" / "tbd-like-v1-seed0"
+    original = {split: (folder / f"{split}.npz").read_bytes() for split in egobench.SPLITS}
+    return folder, counts, original
+
+
+def _load_warning(split, match):
+    """Load a split again; return it and the cache warnings (exactly one must name the file)."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        scenes = egobench.egosim_crowd(seed=0).load(split)
+    messages = [str(w.message) for w in record if "regenerating the cached" in str(w.message)]
+    return scenes, messages
+
+
+def _substitute_other_l2(path):
+    from egotraj_bench.data.l2 import write_l2
+    from predictors.check import synthetic_scenes
+
+    write_l2(path, synthetic_scenes(5))
+
+
+@pytest.mark.parametrize("damage, why", [
+    (lambda f: f.joinpath("test.npz").write_bytes(f.joinpath("test.npz").read_bytes()[:500]), "sha256"),
+    (lambda f: _substitute_other_l2(f / "test.npz"), "substituted"),
+    (lambda f: f.joinpath("test.npz").write_bytes(b""), "differs from the"),
+    (lambda f: f.joinpath("test.json").write_text("{broken"), "sidecar test.json cannot be read"),
+    (lambda f: f.joinpath("test.json").unlink(), "sidecar test.json is missing"),
+], ids=["truncated", "substituted-valid-l2", "empty", "unreadable-sidecar", "missing-sidecar"])
+def test_damaged_cached_files_are_regenerated_with_one_warning(tmp_path, monkeypatch, stand_in_crowd, damage, why):
+    folder, counts, original = _crowd_cache(tmp_path, monkeypatch)
+    damage(folder)
+    scenes, messages = _load_warning("test", why)
+    path = folder / "test.npz"
+    assert len(messages) == 1 and str(path) in messages[0] and why in messages[0], messages
+    assert scenes.num_scenes == counts["test"]
+    assert path.read_bytes() == original["test"]  # the same bytes as before, for the seed
+    assert scenes.provenance["sha256"] == {"test.npz": sha256_of(path)}
+    again, messages = _load_warning("test", why)
+    assert messages == [] and again.num_scenes == counts["test"]  # healthy again: used as it is
+
+
+def test_a_cached_file_matching_its_sidecar_but_unreadable_is_regenerated(tmp_path, monkeypatch, stand_in_crowd):
+    import json
+
+    folder, counts, original = _crowd_cache(tmp_path, monkeypatch)
+    path, sidecar = folder / "val.npz", folder / "val.json"
+    path.write_bytes(original["val"][:300])
+    meta = json.loads(sidecar.read_text())
+    sidecar.write_text(json.dumps({**meta, "sha256": sha256_of(path)}))  # a sidecar that vouches for it
+    scenes, messages = _load_warning("val", "cannot be read")
+    assert len(messages) == 1 and str(path) in messages[0] and "cannot be read" in messages[0], messages
+    assert scenes.num_scenes == counts["val"] and path.read_bytes() == original["val"]
+
+
+def test_an_old_sidecar_without_the_file_sha256_counts_as_stale(tmp_path, monkeypatch, stand_in_crowd):
+    import json
+
+    folder, counts, _ = _crowd_cache(tmp_path, monkeypatch)
+    sidecar = folder / "train.json"
+    meta = json.loads(sidecar.read_text())
+    assert meta["sha256"] == sha256_of(folder / "train.npz") and meta["file"] == "train.npz"
+    del meta["sha256"]
+    sidecar.write_text(json.dumps(meta))
+    scenes, messages = _load_warning("train", "older version")
+    assert len(messages) == 1 and str(folder / "train.npz") in messages[0] and "older version" in messages[0]
+    assert scenes.num_scenes == counts["train"]
+    assert "sha256" in json.loads(sidecar.read_text())
+
+
+def test_a_healthy_cache_is_used_without_warnings(tmp_path, monkeypatch, stand_in_crowd):
+    folder, counts, _ = _crowd_cache(tmp_path, monkeypatch)
+
+    def no_regeneration(seed):
+        raise AssertionError("a healthy cache was regenerated")
+
+    monkeypatch.setattr(egobench, "dense_crowd", no_regeneration)
+    for split in egobench.SPLITS:
+        scenes, messages = _load_warning(split, "")
+        assert messages == [] and scenes.num_scenes == counts[split]

@@ -46,13 +46,6 @@ def test_scene_set_layout_and_round_trip(tmp_path):
     np.testing.assert_array_equal(back.is_ego, scenes.is_ego)
 
 
-def test_an_empty_scene_set_is_refused_by_the_l2_writer(tmp_path):
-    """An L2 file with no scenes is rejected on read (issue 10), so it is never written."""
-    import pytest
-
-    from egotraj_bench.errors import DataFormatError
-
-    assert empty_scene_set().all_obs.shape == (0, 8, 7)
-    with pytest.raises(DataFormatError, match="no scenes"):
-        write_l2(tmp_path / "e.npz", empty_scene_set())
-    assert not (tmp_path / "e.npz").exists()
+def test_an_empty_scene_set_is_writable(tmp_path):
+    back = read_l2(write_l2(tmp_path / "e.npz", empty_scene_set(), allow_empty=True), allow_empty=True)
+    assert back.num_scenes == 0 and back.all_obs.shape == (0, 8, 7)
