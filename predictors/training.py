@@ -459,8 +459,8 @@ def _finished_run(folder: Path, payload: dict[str, Any]) -> dict[str, Any] | Non
     if best is None:
         return None
     log = _read_json(folder / "log.json") if (folder / "log.json").is_file() else []
-    if not isinstance(log, list):
-        last = _cached_checkpoint(folder, LAST)
+    if not isinstance(log, list):  # the log is also kept in last.pt
+        last = _cached_checkpoint(folder, LAST) if (folder / LAST).is_file() else {"log": []}
         if last is None:
             return None
         log = last["log"]

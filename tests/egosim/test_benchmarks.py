@@ -130,7 +130,7 @@ def _crowd_cache(tmp_path, monkeypatch):
     return folder, counts, original
 
 
-def _load_warning(split, match):
+def _load_warning(split):
     """Load a split again; return it and the cache warnings (exactly one must name the file)."""
     import warnings
 
@@ -158,13 +158,13 @@ def _substitute_other_l2(path):
 def test_damaged_cached_files_are_regenerated_with_one_warning(tmp_path, monkeypatch, stand_in_crowd, damage, why):
     folder, counts, original = _crowd_cache(tmp_path, monkeypatch)
     damage(folder)
-    scenes, messages = _load_warning("test", why)
+    scenes, messages = _load_warning("test")
     path = folder / "test.npz"
     assert len(messages) == 1 and str(path) in messages[0] and why in messages[0], messages
     assert scenes.num_scenes == counts["test"]
     assert path.read_bytes() == original["test"]  # the same bytes as before, for the seed
     assert scenes.provenance["sha256"] == {"test.npz": sha256_of(path)}
-    again, messages = _load_warning("test", why)
+    again, messages = _load_warning("test")
     assert messages == [] and again.num_scenes == counts["test"]  # healthy again: used as it is
 
 
@@ -176,7 +176,7 @@ def test_a_cached_file_matching_its_sidecar_but_unreadable_is_regenerated(tmp_pa
     path.write_bytes(original["val"][:300])
     meta = json.loads(sidecar.read_text())
     sidecar.write_text(json.dumps({**meta, "sha256": sha256_of(path)}))  # a sidecar that vouches for it
-    scenes, messages = _load_warning("val", "cannot be read")
+    scenes, messages = _load_warning("val")
     assert len(messages) == 1 and str(path) in messages[0] and "cannot be read" in messages[0], messages
     assert scenes.num_scenes == counts["val"] and path.read_bytes() == original["val"]
 
@@ -190,7 +190,7 @@ def test_an_old_sidecar_without_the_file_sha256_counts_as_stale(tmp_path, monkey
     assert meta["sha256"] == sha256_of(folder / "train.npz") and meta["file"] == "train.npz"
     del meta["sha256"]
     sidecar.write_text(json.dumps(meta))
-    scenes, messages = _load_warning("train", "older version")
+    scenes, messages = _load_warning("train")
     assert len(messages) == 1 and str(folder / "train.npz") in messages[0] and "older version" in messages[0]
     assert scenes.num_scenes == counts["train"]
     assert "sha256" in json.loads(sidecar.read_text())
@@ -204,5 +204,5 @@ def test_a_healthy_cache_is_used_without_warnings(tmp_path, monkeypatch, stand_i
 
     monkeypatch.setattr(egobench, "dense_crowd", no_regeneration)
     for split in egobench.SPLITS:
-        scenes, messages = _load_warning(split, "")
+        scenes, messages = _load_warning(split)
         assert messages == [] and scenes.num_scenes == counts[split]
