@@ -34,12 +34,21 @@ class DuplicateIdError(EgoTrajError, ValueError):
     """Two registrations under one id."""
 
 
+class InvalidIdError(EgoTrajError, ValueError):
+    """An id that cannot be registered: ids become folder and file names, so they must be safe ones."""
+
+
 class DataNotFoundError(EgoTrajError, FileNotFoundError):
     """A benchmark's files are not on disk; the message names the download command."""
 
 
 class DownloadError(EgoTrajError, RuntimeError):
     """A download failed (offline, refused, or a checksum mismatch); nothing partial is left."""
+
+
+class CheckpointError(EgoTrajError, ValueError):
+    """A saved predictor or training checkpoint cannot be read (missing, truncated, corrupt,
+    foreign, or a pickle, which is never loaded); the message names the file."""
 
 
 class PredictionError(EgoTrajError, ValueError):

@@ -47,5 +47,5 @@ def test_scene_set_layout_and_round_trip(tmp_path):
 
 
 def test_an_empty_scene_set_is_writable(tmp_path):
-    back = read_l2(write_l2(tmp_path / "e.npz", empty_scene_set()))
+    back = read_l2(write_l2(tmp_path / "e.npz", empty_scene_set(), allow_empty=True), allow_empty=True)
     assert back.num_scenes == 0 and back.all_obs.shape == (0, 8, 7)
