@@ -157,8 +157,13 @@ def score(benchmark: str, path: str | os.PathLike, name: str, *, split: str | No
         raise PredictionsFileError(f"{path} has {most} candidates per agent, fewer than every K of {list(k_list)}")
     if name in predictor_registry and predictor_registry.spec(name).target is not FilePredictor:
         raise PredictionsFileError(f"--name {name!r} is a registered predictor; choose another name for the file")
-    if name not in predictor_registry:
+    added = name not in predictor_registry
+    if added:  # for this call only: a file is not a model others should find by name
         predictor_registry.register(name, FilePredictor, summary=f"predictions file {path.name}")
-    return evaluate(benchmark, [name], split=split, k_list=ks, results_dir=results_dir, benchmark_options=options,
-                    predictor_config={name: {"path": str(path), "sha256": sha256_of(path)}}, stratify=stratify,
-                    force=force, progress=progress)
+    try:
+        return evaluate(benchmark, [name], split=split, k_list=ks, results_dir=results_dir,
+                        benchmark_options=options, predictor_config={name: {"path": str(path), "sha256": sha256_of(path)}},
+                        stratify=stratify, force=force, progress=progress)
+    finally:
+        if added:
+            predictor_registry.unregister(name)
