@@ -38,6 +38,7 @@ from egotraj_bench.records import (
     RecordError,
     read_record,
     records_to_frame,
+    write_per_agent,
     write_record,
 )
 from egotraj_bench.registry import make_predictor
@@ -152,6 +153,29 @@ def run_job(job: Job) -> dict[str, Any]:
     }
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
+    record[PER_AGENT_KEY] = per_agent_errors(accumulator)
+    return record
+
+
+PER_AGENT_KEY = "_per_agent"  # private: `save_record` moves it into a file beside the JSON
+
+
+def per_agent_errors(accumulator: MetricAccumulator) -> dict[str, np.ndarray]:
+    """minADE/minFDE per agent row at K=1 and the largest K (those of the K list), for
+    paired comparisons of two predictors on the same agents (`egotraj-bench compare`)."""
+    rows = accumulator.row_values()
+    ks = sorted({k for k in (1, max(accumulator.k_list)) if k in accumulator.k_list})
+    return {f"min{name}@{k}": rows[f"min{name}@{k}"] for k in ks for name in ("ADE", "FDE")}
+
+
+def save_record(record: dict[str, Any], path: Path, overwrite: bool = False) -> dict[str, Any]:
+    """Write a record from `run_job` and return it as written: its per-agent errors go to
+    `<stem>.agents.npz` (see `records.write_per_agent`), the JSON names that file and its sha256."""
+    record = dict(record)
+    arrays = record.pop(PER_AGENT_KEY, None)
+    if arrays:
+        record["per_agent"] = write_per_agent(arrays, path)
+    write_record(record, path, overwrite=overwrite)
     return record
 
 
@@ -317,8 +341,9 @@ def evaluate(
                     break
                 continue
             if folder is not None:
-                write_record(outcome, job.record_path(folder), overwrite=force)
+                outcome = save_record(outcome, job.record_path(folder), overwrite=force)
                 job.failure_path(folder).unlink(missing_ok=True)
+            outcome = {key: value for key, value in outcome.items() if key != PER_AGENT_KEY}
             records.append(outcome)
             k = max(job.k_list)
             value = outcome["metrics"].get(f"minADE@{k}")

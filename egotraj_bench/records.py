@@ -71,6 +71,7 @@ class Record(TypedDict, total=False):
     training: dict[str, Any]
     provenance: Provenance
     migrated_from: dict[str, Any]
+    per_agent: dict[str, Any]          # {"file", "sha256", "unit", "keys"}: see write_per_agent
     created: str
     elapsed_s: float
 
@@ -79,7 +80,7 @@ REQUIRED: dict[str, type] = {
     "schema": int, "job_key": str, "job": dict, "predictor": str, "benchmark": str, "split": str,
     "seed": int, "metrics": dict,
 }
-OPTIONAL_OBJECTS = ("strata", "provenance", "predictor_config", "training", "migrated_from")
+OPTIONAL_OBJECTS = ("strata", "provenance", "predictor_config", "training", "migrated_from", "per_agent")
 # Columns of the results frame, in order, before the metric columns.
 META_COLUMNS = (
     "predictor", "benchmark", "suite", "split", "seed", "budget", "num_scenes", "num_agents",
@@ -220,6 +221,73 @@ def records_to_frame(records: Sequence[dict]) -> pd.DataFrame:
 def load_frame(results_dir: str | os.PathLike) -> pd.DataFrame:
     """`load_records` then `records_to_frame`."""
     return records_to_frame(load_records(results_dir))
+
+
+# --------------------------------------------------------------------------- per agent
+PER_AGENT_SUFFIX = ".agents.npz"
+PER_AGENT_UNIT = "cm"
+PER_AGENT_MAX = 65535  # uint16: errors above 655.35 m are stored as 655.35 m
+
+
+def per_agent_path(record_file: str | os.PathLike) -> Path:
+    """`<stem>.agents.npz` beside a record's JSON file."""
+    path = Path(record_file)
+    return path.with_name(path.stem + PER_AGENT_SUFFIX)
+
+
+def write_per_agent(arrays: dict[str, Any], record_file: str | os.PathLike) -> dict[str, Any]:
+    """Save per-agent errors (metres, one value per agent row of the split) beside a record,
+    for paired significance tests; returns the record's `per_agent` entry.
+
+    Stored as whole centimetres in uint16 (rounded, clipped to 0..655.35 m) in a compressed
+    npz: 2 bytes per value keeps the committed results small, and 0.5 cm of rounding is far
+    below any difference a table reports (2 decimals of a metre). The sha256 of the file goes
+    into the record, so `read_per_agent` can refuse a file that does not belong to it.
+    """
+    import hashlib
+    import io
+
+    import numpy as np
+
+    stored = {}
+    for key, values in arrays.items():
+        values = np.asarray(values, dtype=np.float64)
+        if values.ndim != 1 or not np.isfinite(values).all():
+            raise RecordError(f"per-agent '{key}' must be a 1-d array of finite metres, got shape {values.shape}")
+        stored[key] = np.clip(np.rint(values * 100.0), 0, PER_AGENT_MAX).astype(np.uint16)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **stored)
+    data = buffer.getvalue()
+    target = per_agent_path(record_file)
+    with atomic_open(target, "wb") as handle:
+        handle.write(data)
+    return {"file": target.name, "sha256": hashlib.sha256(data).hexdigest(), "unit": PER_AGENT_UNIT,
+            "keys": sorted(stored)}
+
+
+def read_per_agent(record: dict[str, Any], record_file: str | os.PathLike) -> dict[str, Any]:
+    """A record's per-agent errors in metres ({key: float array}), checked against the sha256
+    the record holds; a missing, altered or foreign file is a RecordError."""
+    import hashlib
+    import io
+
+    import numpy as np
+
+    entry = record.get("per_agent")
+    if not isinstance(entry, dict) or not entry.get("file"):
+        raise RecordError(f"{record_file}: the record has no per-agent file (rerun the job to make one)")
+    path = Path(record_file).with_name(str(entry["file"]))
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read the per-agent file ({exc.strerror or exc})") from exc
+    if hashlib.sha256(data).hexdigest() != entry.get("sha256"):
+        raise RecordError(f"{path}: sha256 differs from the one in {Path(record_file).name}; the file was "
+                          "changed or belongs to another run (rerun the job)")
+    if entry.get("unit") != PER_AGENT_UNIT:
+        raise RecordError(f"{path}: unknown unit {entry.get('unit')!r} (expected {PER_AGENT_UNIT!r})")
+    with np.load(io.BytesIO(data)) as arrays:
+        return {key: arrays[key].astype(np.float64) / 100.0 for key in arrays.files}
 
 
 # ---------------------------------------------------------------------------- migration

@@ -115,3 +115,52 @@ def test_migrating_a_folder_merges_equal_duplicates_and_refuses_different_ones(t
     (tmp_path / "x" / "B-v0" / "cv" / "test-seed0.json").write_text(json.dumps(v1_record(ade=0.7)))
     with pytest.raises(RecordError, match="different metrics"):
         migrate_folder(tmp_path)
+
+
+# ----------------------------------------------------------------------------- per agent
+def test_per_agent_errors_round_trip_in_centimetres_and_a_tampered_file_is_refused(tmp_path):
+    import numpy as np
+
+    from egotraj_bench.records import per_agent_path, read_per_agent, write_per_agent
+
+    path = tmp_path / "B-v0" / "cv" / "test-seed0-abc.json"
+    arrays = {"minADE@20": np.array([0.0, 0.123, 1.005, 700.0]), "minFDE@20": np.array([0.5, 0.25, 2.0, 3.0])}
+    entry = write_per_agent(arrays, path)
+    assert entry["file"] == "test-seed0-abc.agents.npz" and entry["unit"] == "cm"
+    assert entry["keys"] == ["minADE@20", "minFDE@20"] and per_agent_path(path).exists()
+    rec = {**record(), "per_agent": entry}
+    write_record(rec, path)
+    back = read_per_agent(read_record(path), path)
+    assert back["minADE@20"].tolist() == [0.0, 0.12, 1.0, 655.35]  # whole cm, clipped at 655.35 m
+    assert back["minFDE@20"].tolist() == [0.5, 0.25, 2.0, 3.0]
+    other = write_per_agent({"minADE@20": np.array([9.0, 9.0, 9.0, 9.0])}, tmp_path / "x" / "o.json")
+    per_agent_path(path).write_bytes((tmp_path / "x" / other["file"]).read_bytes())
+    with pytest.raises(RecordError, match="sha256 differs"):
+        read_per_agent(rec, path)
+    per_agent_path(path).unlink()
+    with pytest.raises(RecordError, match="cannot read the per-agent file"):
+        read_per_agent(rec, path)
+    with pytest.raises(RecordError, match="no per-agent file"):
+        read_per_agent(record(), path)
+    with pytest.raises(RecordError, match="finite"):
+        write_per_agent({"minADE@20": np.array([np.nan])}, path)
+
+
+def test_evaluate_saves_per_agent_errors_whose_means_are_the_metrics(tmp_path):
+    import numpy as np
+
+    from egotraj_bench.evaluate import evaluate
+    from egotraj_bench.records import read_per_agent
+    from tests.fixtures import write_tbd
+
+    data = write_tbd(tmp_path / "tbd", num_scenes=6)
+    frame = evaluate("EgoTraj-TBD-v0", ["cv"], results_dir=tmp_path / "r", benchmark_options={"data_dir": str(data)},
+                     progress=False)
+    [path] = list((tmp_path / "r").rglob("*.json"))
+    saved = read_record(path)
+    assert saved["per_agent"]["keys"] == ["minADE@1", "minADE@20", "minFDE@1", "minFDE@20"]
+    assert "_per_agent" not in saved and "_per_agent" not in frame.attrs["records"][0]
+    values = read_per_agent(saved, path)
+    assert len(values["minADE@20"]) == saved["num_agents"]
+    for key, array in values.items():  # cm rounding moves a mean by at most 0.5 cm
+        assert abs(np.mean(array) - saved["metrics"][key]) <= 0.005
