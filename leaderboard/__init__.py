@@ -1,23 +1,31 @@
-"""Markdown leaderboards from result records: load them, tabulate them, write one document."""
+"""Leaderboards from result records: one long frame, one aggregation, tables, figures, exports."""
 
+from leaderboard.aggregate import AggregationError, aggregate, long_frame
 from leaderboard.render import (
+    export_main,
     k_table,
     load_records,
     load_results,
     main_table,
     records_to_frame,
     render,
+    runs,
     strata_table,
     write,
 )
 
 __all__ = [
+    "AggregationError",
+    "aggregate",
+    "export_main",
     "k_table",
     "load_records",
     "load_results",
+    "long_frame",
     "main_table",
     "records_to_frame",
     "render",
+    "runs",
     "strata_table",
     "write",
 ]

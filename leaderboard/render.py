@@ -1,468 +1,207 @@
-"""Markdown leaderboard tables from result records (one JSON file per predictor/benchmark/seed).
+"""The leaderboard document: records -> one long frame -> cells -> tables, figures, RUNS.md.
 
-Records are read through `egotraj_bench.records` (layout and schema there). Every table first
-averages a (predictor, benchmark) cell over its seeds; a suite (e.g. `ETH-UCY-v0`) is shown
-as its folds followed by an AVG row, the plain mean over folds, given only where every fold
-has a value. The best cell of a row (lowest minADE, ties broken by minFDE, compared at the two
-decimals shown) is bold and the second best underlined; cells that tie share the mark.
+Records are read through `egotraj_bench.records`; `leaderboard.aggregate` says what a cell
+is (seeds pooled, settings never blended, duplicates refused, suite AVG only when complete);
+`leaderboard.tables`, `figures` and `export` are views of those cells.
 """
 
 from __future__ import annotations
 
-import math
 import os
-import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.records import load_records, records_to_frame
+from leaderboard import export, figures, paper, significance, tables
+from leaderboard.aggregate import Results, long_frame
 
-VERSION_SUFFIX = re.compile(r"-v\d+$")
-MISSING = "–"
 DEFAULT_TITLE = "EgoTraj-Bench leaderboard"
+RUNS_FILE = "RUNS.md"
 INTRO = (
-    "Metrics are in metres; lower is better. minADE@K / minFDE@K are pooled over agent rows "
-    "(every evaluated agent counts once), and where a predictor outputs more than K candidates "
-    "the K it scores highest are used (K-subsets chosen by score, never by the ground truth)."
+    "Metrics are in metres; lower is better. minADE@K / minFDE@K are pooled over agent rows (every "
+    "evaluated agent counts once); where a predictor outputs more than K candidates the K it scores "
+    "highest are used (never chosen by the ground truth). Best per metric column **bold**, second best "
+    "*italic* (the LaTeX export underlines it). Column headers give the test agents (n). "
+    "Which records each number rests on: [RUNS.md](RUNS.md)."
 )
-
-Results = pd.DataFrame | Sequence[dict] | str | os.PathLike
-Pair = tuple[float, float]
-
-
-# ---------------------------------------------------------------------------- loading
+EGOSIM_NOTE = (
+    "EgoSim benchmarks are simulated ego-view observations of ETH-UCY scenes: their numbers are not "
+    "comparable to the paper's real T2FPV-ETH / EgoTraj-TBD ones (reference rows below)."
+)
 
 
 def load_results(results_dir: str | os.PathLike) -> pd.DataFrame:
-    """Every record under a results folder as a frame (the form every table accepts)."""
-    return records_to_frame(load_records(results_dir))
-
-
-def _as_frame(results: Results) -> pd.DataFrame:
-    """Accept a frame, a list of records or a results folder, so callers need not convert."""
-    if isinstance(results, pd.DataFrame):
-        return results
-    if isinstance(results, (str, os.PathLike)):
-        return load_results(results)
-    return records_to_frame(list(results))
-
-
-def _text_or_none(value: Any) -> str | None:
-    return value if isinstance(value, str) and value else None
-
-
-def _prepare(results: Results) -> pd.DataFrame:
-    """A checked copy: suites as str/None, one split and one suite per benchmark."""
-    frame = _as_frame(results).copy()
-    for column in ("predictor", "benchmark", "seed"):
-        if column not in frame.columns:
-            raise ValueError(f"results have no '{column}' column (columns: {list(frame.columns)})")
-    frame = frame.reset_index(drop=True)
-    suites = frame["suite"] if "suite" in frame.columns else [None] * len(frame)
-    # object dtype keeps None (pandas 3 would turn a str column's None into NaN)
-    frame["suite"] = pd.Series([_text_or_none(suite) for suite in suites], dtype=object)
-    for benchmark, rows in frame.groupby("benchmark", sort=True):
-        found = sorted({suite or "none" for suite in rows["suite"]})
-        if len(found) > 1:
-            raise ValueError(f"benchmark {benchmark!r} is listed under several suites: {found}")
-        if "split" in frame.columns:
-            splits = sorted({str(split) for split in rows["split"].dropna()})
-            if len(splits) > 1:
-                raise ValueError(
-                    f"benchmark {benchmark!r} has results for several splits {splits}; "
-                    "pass one split, e.g. results[results['split'] == 'test']"
-                )
+    """Every record under a results folder as a frame (`records_to_frame`), records in attrs."""
+    records = load_records(results_dir)
+    frame = records_to_frame(records)
+    frame.attrs["records"] = records
     return frame
 
 
-# ------------------------------------------------------------------------ aggregation
+def _long(results: Results | pd.DataFrame) -> pd.DataFrame:
+    if isinstance(results, pd.DataFrame) and "row" in results.columns and "setting" in results.columns:
+        return results
+    if isinstance(results, (str, os.PathLike)):
+        return long_frame(results)
+    return long_frame(results)
 
 
-@dataclass(frozen=True)
-class _Unit:
-    """One thing a table reports on: a benchmark, or a suite averaged over its folds."""
-
-    id: str
-    folds: tuple[str, ...]
-    is_suite: bool
-
-
-def _layout(frame: pd.DataFrame) -> list[tuple[str | None, list[str]]]:
-    """(suite or None, benchmarks): suites first (by id, folds by id), then lone benchmarks."""
-    suites: dict[str, set[str]] = {}
-    lone: set[str] = set()
-    for benchmark, suite in zip(frame["benchmark"], frame["suite"], strict=True):
-        if suite is None:
-            lone.add(benchmark)
-        else:
-            suites.setdefault(suite, set()).add(benchmark)
-    groups: list[tuple[str | None, list[str]]] = [
-        (suite, sorted(suites[suite])) for suite in sorted(suites)
-    ]
-    groups += [(None, [benchmark]) for benchmark in sorted(lone)]
-    return groups
-
-
-def _units(frame: pd.DataFrame) -> list[_Unit]:
-    """The suites and the suite-less benchmarks, in table order."""
-    units = []
-    for suite, folds in _layout(frame):
-        if suite is None:
-            units.append(_Unit(folds[0], (folds[0],), False))
-        else:
-            units.append(_Unit(suite, tuple(folds), True))
-    return units
-
-
-def _find_unit(frame: pd.DataFrame, unit_id: str) -> _Unit:
-    """A suite id or benchmark id from the results; unknown ids list what exists."""
-    units = _units(frame)
-    for unit in units:
-        if unit.id == unit_id:
-            return unit
-    for unit in units:
-        if unit_id in unit.folds:
-            return _Unit(unit_id, (unit_id,), False)
-    known = sorted({unit.id for unit in units} | set(frame["benchmark"]))
-    raise ValueError(f"no results for benchmark or suite {unit_id!r}; results have: {known}")
-
-
-def _name(entry_id: str) -> str:
-    """`T2FPV-ETH-v0` -> `T2FPV-ETH`; local so the leaderboard needs no egotraj_bench import."""
-    return VERSION_SUFFIX.sub("", entry_id)
-
-
-def _short_label(benchmark: str, suite: str | None) -> str:
-    """`T2FPV-ETH-Hotel-v0` in suite `T2FPV-ETH-v0` reads `T2FPV-ETH / Hotel`."""
-    if suite is None:
-        return benchmark
-    suite_name = _name(suite)
-    name = _name(benchmark)
-    if name.startswith(suite_name + "-") and len(name) > len(suite_name) + 1:
-        return f"{suite_name} / {name[len(suite_name) + 1:]}"
-    return benchmark
-
-
-def _seed_means(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
-    """Mean of `columns` over seeds per (predictor, benchmark), plus `n_seeds`."""
-    data = frame[["predictor", "benchmark", "seed"]].copy()
-    for column in columns:
-        if column in frame.columns:
-            data[column] = pd.to_numeric(frame[column], errors="coerce")
-        else:
-            data[column] = math.nan
-    grouped = data.groupby(["predictor", "benchmark"], sort=True)
-    means = grouped[list(columns)].mean()
-    means["n_seeds"] = grouped["seed"].nunique()
-    return means
-
-
-def _pair(means: pd.DataFrame, predictor: str, unit: _Unit, ade: str, fde: str) -> Pair | None:
-    """(minADE, minFDE) of a predictor on a unit; a suite needs every fold, else None."""
-    values = []
-    for benchmark in unit.folds:
-        if (predictor, benchmark) not in means.index:
-            return None
-        row = means.loc[(predictor, benchmark)]
-        if pd.isna(row[ade]) or pd.isna(row[fde]):
-            return None
-        values.append((float(row[ade]), float(row[fde])))
-    count = len(values)
-    return sum(v[0] for v in values) / count, sum(v[1] for v in values) / count
-
-
-# ------------------------------------------------------------------------- formatting
-
-
-def _format(pair: Pair | None) -> str:
-    return MISSING if pair is None else f"{pair[0]:.2f}/{pair[1]:.2f}"
-
-
-def _rank_key(pair: Pair) -> Pair:
-    """Rank on the values as shown, so the bold cell never looks worse than another."""
-    return float(f"{pair[0]:.2f}"), float(f"{pair[1]:.2f}")
-
-
-def _marked(pairs: Sequence[Pair | None]) -> list[str]:
-    """Cell texts with the best bold and the second best underlined (needs two cells)."""
-    texts = [_format(pair) for pair in pairs]
-    present = [pair for pair in pairs if pair is not None]
-    if len(present) < 2:
-        return texts
-    ranks = sorted({_rank_key(pair) for pair in present})
-    second = ranks[1] if len(ranks) > 1 else None
-    for index, pair in enumerate(pairs):
-        if pair is None:
-            continue
-        if _rank_key(pair) == ranks[0]:
-            texts[index] = f"**{texts[index]}**"
-        elif _rank_key(pair) == second:
-            texts[index] = f"<u>{texts[index]}</u>"
-    return texts
-
-
-def _escape(text: Any) -> str:
-    """Keep a `|` in a name from splitting a markdown cell."""
-    return str(text).replace("|", "\\|")
-
-
-def _markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    table = pd.DataFrame([list(row) for row in rows], columns=list(range(len(header))))
-    return table.to_markdown(index=False, headers=list(header), disable_numparse=True)
-
-
-def _predictor_order(frame: pd.DataFrame, predictors: Sequence[str] | None) -> list[str]:
+def _only(long: pd.DataFrame, predictors: Sequence[str] | None) -> pd.DataFrame:
     if predictors is None:
-        return sorted(str(name) for name in frame["predictor"].unique())
+        return long
     if isinstance(predictors, str):
         raise TypeError("predictors should be a list of names, not one string")
-    return list(predictors)
+    return long[long["predictor"].isin(list(predictors)) | long["row"].isin(list(predictors))]
 
 
-def _seed_note(counts: Sequence[int]) -> list[str]:
-    """'Values are means over N seeds.' when some cell averages more than one seed."""
-    seen = sorted({int(count) for count in counts})
-    if not seen or seen[-1] <= 1:
-        return []
-    if len(seen) == 1:
-        return [f"Values are means over {seen[0]} seeds."]
-    return [f"Values are means over {seen[0]}–{seen[-1]} seeds (varies by cell)."]
-
-
-def _notes(frame: pd.DataFrame, means: pd.DataFrame, predictors: Sequence[str]) -> list[str]:
-    """Footnote lines for the cells of `frame`: seeds averaged, training budgets used."""
-    shown = means[
-        means.index.get_level_values("predictor").isin(list(predictors))
-        & means.index.get_level_values("benchmark").isin(list(frame["benchmark"]))
-    ]
-    notes = _seed_note(list(shown["n_seeds"]))
-    if "budget" in frame.columns and frame["budget"].notna().any():
-        budgets = sorted({str(b) for b in frame["budget"].dropna()})
-        notes.append(f"Learned predictors were trained with the {'/'.join(budgets)} budget "
-                     "(cpu = a short schedule for 2 CPU cores, paper = the published one); see Runs.")
-    return notes
-
-
-def _with_notes(table: str, notes: Sequence[str]) -> str:
-    return table if not notes else table + "\n\n" + "\n".join(notes)
-
-
-# ---------------------------------------------------------------------------- tables
-
-
+# ------------------------------------------------------------------------------ tables
 def main_table(results: Results, k: int = 20, predictors: Sequence[str] | None = None) -> str:
-    """Benchmarks x predictors, `minADE@k/minFDE@k`, suites grouped with an AVG row."""
-    frame = _prepare(results)
-    if frame.empty:
-        return "No results."
-    ade, fde = f"minADE@{k}", f"minFDE@{k}"
-    means = _seed_means(frame, [ade, fde])
-    names = _predictor_order(frame, predictors)
-    rows = []
-    for suite, folds in _layout(frame):
-        for benchmark in folds:
-            unit = _Unit(benchmark, (benchmark,), False)
-            cells = _marked([_pair(means, name, unit, ade, fde) for name in names])
-            rows.append([_escape(_short_label(benchmark, suite)), *cells])
-        if suite is not None:
-            unit = _Unit(suite, tuple(folds), True)
-            cells = _marked([_pair(means, name, unit, ade, fde) for name in names])
-            rows.append([_escape(f"{_name(suite)} / AVG"), *cells])
-    table = _markdown(["Benchmark", *(_escape(name) for name in names)], rows)
-    notes = _notes(frame, means, names)
-    if frame["suite"].notna().any():
-        notes.append("AVG: mean over the suite's folds, shown only where every fold has a value.")
-    return _with_notes(table, notes)
-
-
-def _k_table_for(frame: pd.DataFrame, unit: _Unit, k_list: Sequence[int], names: list[str]) -> str:
-    columns = [metric for k in k_list for metric in (f"minADE@{k}", f"minFDE@{k}")]
-    means = _seed_means(frame, columns)
-    by_column = []
-    for k in k_list:
-        pairs = [_pair(means, name, unit, f"minADE@{k}", f"minFDE@{k}") for name in names]
-        by_column.append(_marked(pairs))
-    rows = [[_escape(name), *(column[i] for column in by_column)] for i, name in enumerate(names)]
-    table = _markdown(["Predictor", *(f"K={k}" for k in k_list)], rows)
-    folds = frame[frame["benchmark"].isin(list(unit.folds))]
-    return _with_notes(table, _notes(folds, means, names))
-
-
-def k_table(
-    results: Results,
-    benchmark: str | None = None,
-    k_list: Sequence[int] = (1, 3, 5, 20),
-    predictors: Sequence[str] | None = None,
-) -> str:
-    """Predictors x K, `minADE/minFDE`, best per column marked.
-
-    `benchmark` is a benchmark id or a suite id (its folds averaged). By default every suite
-    and every suite-less benchmark gets its own table under a `### <id>` heading.
-    """
-    frame = _prepare(results)
-    if frame.empty:
-        return "No results."
-    names = _predictor_order(frame, predictors)
-    if benchmark is not None:
-        return _k_table_for(frame, _find_unit(frame, benchmark), k_list, names)
-    parts = [f"### {unit.id}\n\n{_k_table_for(frame, unit, k_list, names)}" for unit in _units(frame)]
-    return "\n\n".join(parts)
-
-
-def _strata_rows(frame: pd.DataFrame, k: int) -> pd.DataFrame:
-    """Long form of the `strata` column: one row per (record, stratum)."""
-    columns = ["predictor", "benchmark", "seed", "stratum", "ade", "fde", "agents"]
-    rows = []
-    if "strata" in frame.columns:
-        for record in frame.to_dict("records"):
-            strata = record["strata"]
-            if not isinstance(strata, dict):
-                continue
-            for name, values in strata.items():
-                if not isinstance(values, dict):
-                    raise ValueError(
-                        f"{record['predictor']}/{record['benchmark']} seed {record['seed']}: "
-                        f"stratum {name!r} should be a dict, got {type(values).__name__}"
-                    )
-                rows.append([
-                    record["predictor"], record["benchmark"], record["seed"], str(name),
-                    values.get(f"minADE@{k}"), values.get(f"minFDE@{k}"), values.get("num_agents"),
-                ])
-    long = pd.DataFrame(rows, columns=columns)
-    for column in ("ade", "fde", "agents"):
-        long[column] = pd.to_numeric(long[column], errors="coerce")
-    return long
-
-
-def _agent_text(low: float, high: float) -> str:
-    if pd.isna(low) or pd.isna(high):
-        return MISSING
-    if low == high:
-        return str(int(low))
-    return f"{int(low)}–{int(high)}"
-
-
-def _strata_pair(means: pd.DataFrame, name: str, unit: _Unit, stratum: str) -> Pair | None:
-    """Seed-mean (minADE, minFDE) of one stratum; a suite needs it in every fold."""
-    values = []
-    for benchmark in unit.folds:
-        key = (name, benchmark, stratum)
-        if key not in means.index or means.loc[key].isna().any():
-            return None
-        values.append((float(means.loc[key, "ade"]), float(means.loc[key, "fde"])))
-    count = len(values)
-    return sum(v[0] for v in values) / count, sum(v[1] for v in values) / count
-
-
-def _strata_table_for(long: pd.DataFrame, unit: _Unit, names: list[str]) -> str:
-    """One table for one unit; '' when its records carry no strata."""
-    rows_of_unit = long[long["benchmark"].isin(list(unit.folds))]
-    if rows_of_unit.empty:
-        return ""
-    means = rows_of_unit.groupby(["predictor", "benchmark", "stratum"])[["ade", "fde"]].mean()
-    agents = rows_of_unit.groupby(["benchmark", "stratum"])["agents"].agg(["min", "max"])
-    rows = []
-    for stratum in dict.fromkeys(rows_of_unit["stratum"]):
-        pairs = [_strata_pair(means, name, unit, stratum) for name in names]
-        counts = agents[agents.index.get_level_values("stratum") == stratum]
-        low = counts["min"].sum(min_count=1)
-        high = counts["max"].sum(min_count=1)
-        rows.append([_escape(stratum), _agent_text(low, high), *_marked(pairs)])
-    table = _markdown(["Stratum", "Agents", *(_escape(name) for name in names)], rows)
-    shown = rows_of_unit[rows_of_unit["predictor"].isin(names)]
-    seeds = shown.groupby(["predictor", "benchmark"])["seed"].nunique()
-    return _with_notes(table, _seed_note(list(seeds)))
-
-
-def strata_table(
-    results: Results,
-    k: int = 20,
-    benchmark: str | None = None,
-    predictors: Sequence[str] | None = None,
-) -> str:
-    """Strata x predictors, `minADE@k/minFDE@k`, with the agent count of each stratum.
-
-    `benchmark` is a benchmark or suite id (a suite averages its folds and sums the agents);
-    by default each suite/benchmark with strata gets a `### <id>` table. Returns '' when no
-    record has strata, so callers can skip the section.
-    """
-    frame = _prepare(results)
-    long = _strata_rows(frame, k)
+    """One table per suite (and one for the suite-less benchmarks): predictors as rows, folds
+    and the suite AVG as columns, `minADE@k/minFDE@k`."""
+    long = _only(_long(results), predictors)
     if long.empty:
-        return ""
-    names = _predictor_order(frame, predictors)
-    if benchmark is not None:
-        return _strata_table_for(long, _find_unit(frame, benchmark), names)
+        return "No results."
     parts = []
-    for unit in _units(frame):
-        table = _strata_table_for(long, unit, names)
-        if table:
-            parts.append(f"### {unit.id}\n\n{table}")
+    for grid in tables.grids(long, f"minADE@{k}", f"minFDE@{k}"):
+        notes = tables.grid_notes(grid, long)
+        parts.append(f"### {grid.title}\n\n{tables.grid_markdown(grid)}" + ("\n\n" + "\n".join(notes) if notes else ""))
+        if grid.suite:
+            pooled = tables.pooled_table(long, grid.suite, f"minADE@{k}", f"minFDE@{k}")
+            if pooled:
+                parts.append(pooled)
+    return "\n\n".join(parts) if parts else "No results."
+
+
+def k_table(results: Results, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
+    return tables.k_tables(_long(results), k_list)
+
+
+def strata_table(results: Results, k: int = 20) -> str:
+    return tables.strata_tables(_long(results), k)
+
+
+def export_main(results: Results, fmt: str, k: int = 20) -> str:
+    """The main tables as md, csv, latex or json."""
+    if fmt not in export.FORMATS:
+        raise ValueError(f"unknown format {fmt!r}; formats are {', '.join(export.FORMATS)}")
+    long = _long(results)
+    if fmt == "md":
+        return main_table(long, k) + "\n"
+    grids = tables.grids(long, f"minADE@{k}", f"minFDE@{k}")
+    return {"csv": export.to_csv, "latex": export.to_latex, "json": export.to_json}[fmt](grids)
+
+
+# ---------------------------------------------------------------------------- sections
+def _significance(long: pd.DataFrame) -> str:
+    found, lacking = significance.main_pairs(long)
+    lines = [
+        "Paired difference of per-agent minADE@20 on the same test agents (A − B; seed means per agent "
+        f"where there are several), with a {significance.CONFIDENCE:.0%} percentile bootstrap interval over "
+        f"agents ({significance.RESAMPLES} resamples, fixed seed); an interval containing 0 is a tie. "
+        "`egotraj-bench compare A B -b BENCH` gives any other pair."]
+    if found:
+        lines.append(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
+    if lacking:
+        lines.append("Pairs without per-agent files, so no test yet: their records were written before "
+                     "per-agent errors were saved, and the learned predictors need hours of training to rerun.\n\n"
+                     + "\n".join(f"- {item}" for item in lacking))
+    return "\n\n".join(lines)
+
+
+def _paper(long: pd.DataFrame) -> str:
+    parts = [f"**Reference rows, {paper.REFERENCE_NOTE}.** From {paper.SOURCE_RESULTS}; the paper's folds "
+             "are T2FPV-ETH, its AVG the mean over them.", tables.paper_table(),
+             f"From {paper.SOURCE_ABLATION} ({paper.ABLATION_LEGEND}); {paper.REFERENCE_NOTE}:",
+             tables.ablation_table()]
+    agreement = tables.rank_agreement(long)
+    if agreement is None:
+        parts.append("Rank agreement: fewer than three predictors have both a full EgoSim-ETH AVG here and a "
+                     "T2FPV-ETH AVG in the paper.")
+    else:
+        order = lambda values: " < ".join(sorted(values, key=values.get))  # noqa: E731
+        parts.append(
+            f"Rank agreement of our EgoSim-ETH AVG with the paper's T2FPV-ETH AVG (minADE@20) over the "
+            f"{agreement['n']} predictors both have: Kendall tau = {agreement['tau']:.2f} (p = {agreement['p']:.2f}).\n"
+            f"Ours: {order(agreement['ours'])}.\nPaper: {order(agreement['paper'])}.")
     return "\n\n".join(parts)
 
 
-# ------------------------------------------------------------------------- documents
-
-
-def _checksum_text(provenance: dict) -> str:
-    """First 12 hex chars of each data file's sha256 (file names when several)."""
-    sums = provenance.get("data_sha256") or {}
-    if not isinstance(sums, dict) or not sums:
-        return MISSING
-    if len(sums) == 1:
-        return str(next(iter(sums.values())))[:12]
-    return ", ".join(f"{name}: {str(value)[:12]}" for name, value in sorted(sums.items()))
-
-
-def _cell(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return MISSING
-    if isinstance(value, float) and value.is_integer():
-        return str(int(value))
-    return _escape(value)
-
-
-def _runs_table(frame: pd.DataFrame) -> str:
-    """Per record: what ran, with which code and which data, so results can be traced."""
-    rows = []
-    ordered = frame.sort_values(["benchmark", "predictor", "seed"], kind="stable")
-    for record in ordered.to_dict("records"):
-        provenance = record.get("provenance")
-        provenance = provenance if isinstance(provenance, dict) else {}
-        rows.append([
-            _escape(record["predictor"]), _escape(record["benchmark"]), _cell(record.get("split")),
-            _cell(record["seed"]), _cell(record.get("budget")),
-            _cell(provenance.get("package_version")), _cell(provenance.get("git_revision")),
-            _checksum_text(provenance),
-        ])
-    header = ["Predictor", "Benchmark", "Split", "Seed", "Budget", "Version", "Git revision",
-              "Data sha256"]
-    return _markdown(header, rows)
-
-
-def render(results: Results, title: str = DEFAULT_TITLE) -> str:
-    """The whole leaderboard document: main table, K tables, strata, and the runs behind them."""
-    frame = _prepare(results)
+def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None) -> str:
+    """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link."""
+    long = _long(results)
+    pictures = pictures or {}
     parts = [f"# {title}", INTRO]
-    if frame.empty:
-        parts.append("No results.")
-        return "\n\n".join(parts) + "\n"
-    parts += ["## Main table (K=20)", main_table(frame, k=20)]
-    parts += ["## minADE/minFDE by K", k_table(frame)]
-    strata = strata_table(frame, k=20)
+    if long.empty:
+        return "\n\n".join([*parts, "No results."]) + "\n"
+    if long["benchmark"].str.startswith("EgoSim").any():
+        parts.append(EGOSIM_NOTE)
+
+    def picture(key: str, alt: str) -> None:
+        for name, path in pictures.items():
+            if name.startswith(key):
+                parts.append(f"![{alt}]({path.name})")
+
+    parts += ["## Main tables (minADE@20 / minFDE@20)", main_table(long)]
+    picture("bars", "minADE@20 per fold")
+    spread = tables.spread_table(long, "minADE@20", "minFDE@20")
+    parts += ["## Seeds and spread", spread or
+              f"Every cell rests on one seed (seeds present: {', '.join(str(s) for s in sorted(long['seed'].unique()))}); "
+              "no spread to show yet."]
+    parts += ["## Significance", _significance(long)]
+    ks = tables.k_tables(long)
+    if ks:
+        parts += ["## minADE / minFDE by K", "Suite tables use the suite AVG (rows with every fold); rows "
+                  "with fewer than two K values are left out.", ks]
+        picture("by_k", "minADE vs K")
+    joint = tables.joint_tables(long)
+    if joint:
+        parts += ["## Joint metrics, misses and collisions (K=20)",
+                  "JADE/JFDE@20: per scene, the best rank position over all agents together (m); MR@20: agents "
+                  "whose 20 candidates all end over 2 m away; collisions: agents whose top candidate comes "
+                  "within 0.2 m of another agent's at one step. Suite tables: AVG of the folds.", joint]
+    degradation = tables.degradation_table(long)
+    if degradation:
+        parts += ["## Clean -> ego-view degradation (minADE@20)",
+                  "ETH-UCY fold (clean history) → EgoSim-ETH fold of the same name (simulated ego-view "
+                  "history), with the ratio. **The agents differ** (n clean → n ego-view in the header): "
+                  "EgoSim-ETH scores the agents seen by its simulated observer.", degradation]
+        picture("degradation", "clean vs ego-view")
+    strata = tables.strata_tables(long)
     if strata:
-        parts += ["## Strata (K=20)", strata]
-    parts += ["## Runs", _runs_table(frame)]
+        parts += ["## Noise strata (minADE@20 / minFDE@20)",
+                  "Agents binned by the noise of their observed history (bins in numeric order; Agents = "
+                  "agents in the bin).", strata]
+        picture("strata", "error by noise stratum")
+    parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
 
 
-def write(results: Results, path: str | os.PathLike) -> Path:
-    """Write `render(results)` to `path` atomically, so a reader never sees half a file."""
+def runs(results: Results) -> str:
+    long = _long(results)
+    return (f"# Runs behind the leaderboard\n\nOne row per record ({len(long)}): key = job key prefix "
+            "(the record file name ends with it), revision = git commit, data = checksum prefix of the "
+            "test files, per-agent = whether per-agent errors are saved (for `compare`).\n\n"
+            + tables.runs_table(long) + "\n")
+
+
+def write(results: Results, path: str | os.PathLike, pictures: bool = True) -> Path:
+    """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically)."""
     target = Path(path)
-    text = render(results)
-    return atomic_write_text(target, text)
+    long = _long(results)
+    drawn: dict[str, Path] = {}
+    if pictures and not long.empty:
+        folder = target.parent
+        for suite in [s for s in dict.fromkeys(long["suite"].dropna())]:
+            made = figures.fold_bars(long, suite, folder / f"bars_{suite}.png")
+            if made:
+                drawn[f"bars_{suite}"] = made
+        for key, draw in (("by_k", figures.by_k), ("degradation", figures.degradation),
+                          ("strata", figures.by_stratum)):
+            made = draw(long, folder / f"{key}.png")
+            if made:
+                drawn[key] = made
+    atomic_write_text(target.parent / RUNS_FILE, runs(long))
+    return atomic_write_text(target, render(long, pictures=drawn))

@@ -1,270 +1,242 @@
-"""Leaderboard tables against hand-computed values: seed means, suite AVG, marks, files."""
+"""Leaderboard against hand-computed values: cells, suite AVG, settings, seeds, duplicates,
+bin order, significance, exports and table width."""
 
 from __future__ import annotations
 
+import io
 import json
-from pathlib import Path
+import re
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from egotraj_bench.jobs import identity_key
-from egotraj_bench.records import RECORD_SCHEMA
-from leaderboard import (
-    k_table,
-    load_records,
-    load_results,
-    main_table,
-    records_to_frame,
-    render,
-    strata_table,
-    write,
-)
+from egotraj_bench.records import RECORD_SCHEMA, write_per_agent, write_record
+from leaderboard import AggregationError, export_main, long_frame, main_table, render, write
+from leaderboard.aggregate import bin_key, suite_members
+from leaderboard.export import parse_latex_cells
+from leaderboard.significance import CompareError, compare, paired_interval
 
 SUITE = "ETH-UCY-v0"
-ETH, HOTEL, UNIV = "ETH-UCY-Eth-v0", "ETH-UCY-Hotel-v0", "ETH-UCY-Univ-v0"
-TBD = "EgoTraj-TBD-v0"
-
-# (predictor, benchmark) -> K=20 (minADE, minFDE) for seed 0 and seed 1.
-K20 = {
-    ("cv", ETH): [(0.50, 1.00), (0.70, 1.20)],  # mean 0.60/1.10
-    ("lstm", ETH): [(0.40, 0.80), (0.40, 0.80)],  # 0.40/0.80
-    ("sgan", ETH): [(0.30, 0.60), (0.50, 0.80)],  # 0.40/0.70: ties lstm on ADE, wins on FDE
-    ("cv", HOTEL): [(0.20, 0.40), (0.20, 0.40)],  # 0.20/0.40
-    ("lstm", HOTEL): [(0.30, 0.50), (0.10, 0.30)],  # 0.20/0.40: exact tie with cv
-    ("sgan", HOTEL): [(0.30, 0.50), (0.30, 0.50)],  # 0.30/0.50
-    ("cv", UNIV): [(0.80, 1.60), (0.80, 1.60)],
-    ("lstm", UNIV): [(0.60, 1.20), (0.60, 1.20)],  # sgan has no Univ run
-    ("cv", TBD): [(0.90, 1.80), (0.90, 1.80)],
-    ("sgan", TBD): [(0.70, 1.50), (0.70, 1.50)],  # lstm has no TBD run
-}
-# Offsets added to the K=20 values for the smaller K, except where OWN_K says otherwise.
-K_OFFSET = {1: 1.0, 3: 0.5, 5: 0.25}
-OWN_K = {("cv", TBD): {1: (1.00, 2.00)}, ("sgan", TBD): {1: (1.20, 2.20)}}
-STRATA = {
-    ("cv", TBD): [
-        {"occluded=yes": (1.0, 2.0, 10), "occluded=no": (0.8, 1.6, 30)},
-        {"occluded=yes": (1.2, 2.2, 10), "occluded=no": (0.8, 1.6, 30)},
-    ],
-    ("sgan", TBD): [
-        {"occluded=yes": (0.9, 1.9, 10), "occluded=no": (0.7, 1.4, 30)},
-        {"occluded=yes": (0.9, 1.9, 10), "occluded=no": (0.7, 1.4, 30)},
-    ],
-}
+FOLDS = ["ETH-UCY-ETH-v0", "ETH-UCY-Hotel-v0", "ETH-UCY-Univ-v0", "ETH-UCY-Zara1-v0", "ETH-UCY-Zara2-v0"]
+LEARNED = ["vrnn", "vrnn+cofe", "vrnn+cofe-fv", "ac-vrnn", "ac-vrnn+cofe", "ac-vrnn+cofe-fv", "sgnet",
+           "sgnet+cofe", "sgnet+cofe-fv", "tutr", "tutr+cofe", "tutr+cofe-fv", "moflow", "moflow+cofe", "biflow",
+           "biflow+cofe"]
 
 
-def make_record(
-    predictor: str, benchmark: str, seed: int, ade: float, fde: float,
-    suite: str | None = None, strata: dict | None = None, own_k: dict | None = None,
-) -> dict:
-    metrics = {"minADE@20": ade, "minFDE@20": fde, "history_error": 0.0}
-    for k, offset in K_OFFSET.items():
-        metrics[f"minADE@{k}"], metrics[f"minFDE@{k}"] = (own_k or {}).get(k, (ade + offset, fde + offset))
-    strata_dict = {
-        name: {"minADE@20": a, "minFDE@20": f, "num_agents": n}
-        for name, (a, f, n) in (strata or {}).items()
-    }
-    job = {"predictor": predictor, "benchmark": benchmark, "seed": seed, "split": "test"}
-    return {
-        "schema": RECORD_SCHEMA, "job": job, "job_key": identity_key(job),
-        "predictor": predictor, "benchmark": benchmark, "suite": suite,
-        "split": "test", "seed": seed, "budget": None, "num_scenes": 10, "num_agents": 40,
-        "metrics": metrics, "strata": strata_dict, "predictor_config": {},
-        "provenance": {
-            "package_version": "0.1.0", "git_revision": "abc1234",
-            "data_sha256": {f"{benchmark}.npz": "0123456789abcdef" * 4},
-        },
-        "created": "2026-12-12T10:00:00Z", "elapsed_s": 1.0,
-    }
+def make_record(predictor: str, benchmark: str, ade: float, fde: float | None = None, seed: int = 0,
+                budget: str | None = None, config: dict | None = None, agents: int = 40, code: str = "c0",
+                strata: dict | None = None, data: str = "aa", **metrics: float) -> dict:
+    suite = SUITE if benchmark in FOLDS else None
+    job = {"predictor": predictor, "config": config or {}, "budget": budget, "code_sha256": code,
+           "benchmark": benchmark, "benchmark_version": 0, "benchmark_options": {},
+           "data_sha256": {"test": {f"{benchmark}.npz": data}}, "split": "test", "seed": seed,
+           "k_list": [1, 20], "stratify": bool(strata), "package_version": "0.1.0"}
+    values = {"minADE@20": ade, "minFDE@20": 2 * ade if fde is None else fde, **metrics}
+    return {"schema": RECORD_SCHEMA, "job": job, "job_key": identity_key(job), "predictor": predictor,
+            "benchmark": benchmark, "suite": suite, "split": "test", "seed": seed, "budget": budget,
+            "num_agents": agents, "metrics": values, "strata": strata or {},
+            "provenance": {"git_revision": "abcdef1234567"}, "created": "2026-12-12T10:00:00Z", "elapsed_s": 1.5}
 
 
-def all_records() -> list[dict]:
+def parse_tables(text: str) -> list[tuple[list[str], list[list[str]]]]:
+    """Every markdown table of a text as (header, body rows), shapes checked."""
+    found, lines = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            lines.append(line)
+            continue
+        if lines:
+            cells = [[c.strip() for c in row.strip().strip("|").split("|")] for row in lines]
+            assert all(set(c) <= {":", "-"} for c in cells[1]) and all(len(r) == len(cells[0]) for r in cells)
+            found.append((cells[0], cells[2:]))
+            lines = []
+    return found
+
+
+def body(table: tuple[list[str], list[list[str]]]) -> dict[str, list[str]]:
+    return {row[0]: row[1:] for row in table[1]}
+
+
+def unmarked(cell: str) -> str:
+    return cell.replace("*", "")
+
+
+def test_a_partial_suite_has_no_avg_and_a_full_one_is_the_mean_of_fold_means():
+    records = [make_record("cv", fold, 0.1 * (i + 1), agents=10 * (i + 1)) for i, fold in enumerate(FOLDS)]
+    records += [make_record("kalman", fold, 0.5, agents=10 * (i + 2)) for i, fold in enumerate(FOLDS[1:3])]  # 2 folds
+    header, rows = parse_tables(main_table(records))[0]
+    assert header == ["Predictor", "ETH (n=10)", "Hotel (n=20)", "Univ (n=30)", "Zara1 (n=40)", "Zara2 (n=50)", "AVG"]
+    cells = {row[0]: row[1:] for row in rows}
+    assert unmarked(cells["cv"][-1]) == "0.30/0.60"  # (0.1+0.2+0.3+0.4+0.5)/5
+    assert cells["kalman"][-1] == "–" and cells["kalman"][0] == "–"
+    pooled = body(parse_tables(main_table(records))[1])
+    assert pooled["cv"] == ["0.30/0.60", f"{(1 + 4 + 9 + 16 + 25) / 150:.2f}/{2 * 55 / 150:.2f}", "150"]
+    assert "kalman" not in pooled
+    assert suite_members(SUITE, []) == tuple(FOLDS)  # from the registry, not from the records
+
+
+def test_best_and_second_are_marked_per_metric_and_empty_rows_and_columns_are_dropped():
+    records = [make_record("cv", "EgoTraj-TBD-v0", 0.30, 0.90), make_record("kalman", "EgoTraj-TBD-v0", 0.20, 1.00),
+               make_record("biflow", "EgoTraj-TBD-v0", 0.25, 0.80, budget="cpu"),
+               make_record("ghost", "EgoTraj-TBD-v0", float("nan"), float("nan"))]
+    header, rows = parse_tables(main_table(records))[0]
+    assert header == ["Predictor", "EgoTraj-TBD (n=40)"]
+    assert rows == [["cv", "0.30/*0.90*"], ["kalman", "**0.20**/1.00"], ["biflow", "*0.25*/**0.80**"]]
+
+
+def test_two_settings_of_one_predictor_are_two_labelled_rows_never_blended():
+    records = [make_record("biflow", "EgoTraj-TBD-v0", 0.5, budget="cpu"),
+               make_record("biflow", "EgoTraj-TBD-v0", 0.2, budget="paper"),
+               make_record("cv", "EgoTraj-TBD-v0", 0.9, config={"window": 2}),
+               make_record("cv", "EgoTraj-TBD-v0", 0.8, config={"window": 3})]
+    cells = body(parse_tables(main_table(records))[0])
+    assert {k: unmarked(v[0]) for k, v in cells.items()} == {
+        "cv (window=2)": "0.90/1.80", "cv (window=3)": "0.80/1.60",
+        "biflow (cpu)": "0.50/1.00", "biflow (paper)": "0.20/0.40"}
+
+
+def test_three_seeds_give_mean_std_and_count():
+    records = [make_record("cv", "EgoTraj-TBD-v0", ade, 2 * ade, seed=seed)
+               for seed, ade in enumerate([0.5, 0.6, 0.7])]
+    records.append(make_record("kalman", "EgoTraj-TBD-v0", 0.4))
+    text = render(records)
+    spread = text.split("## Seeds and spread")[1].split("##")[0]
+    assert body(parse_tables(spread)[0]) == {"cv": ["EgoTraj-TBD", "0.60 ± 0.10 (3)", "1.20 ± 0.20 (3)"]}
+    assert body(parse_tables(main_table(records))[0])["cv"] == ["*0.60/1.20*"]
+
+
+def test_duplicate_records_of_one_job_are_refused_naming_both(tmp_path):
+    first = make_record("cv", "EgoTraj-TBD-v0", 0.5, code="old")
+    second = make_record("cv", "EgoTraj-TBD-v0", 0.6, code="new")  # same setting and seed, other code
+    for name, rec in (("a.json", first), ("b.json", second)):
+        write_record(rec, tmp_path / "EgoTraj-TBD-v0" / "cv" / name)
+    with pytest.raises(AggregationError, match=r"cv on EgoTraj-TBD-v0 seed 0: 2 records of one setting") as info:
+        long_frame(tmp_path)
+    assert "a.json" in str(info.value) and "b.json" in str(info.value)
+    with pytest.raises(AggregationError, match=first["job_key"]):
+        long_frame([first, second])
+
+
+def test_other_data_under_one_row_is_refused():
+    records = [make_record("cv", "EgoTraj-TBD-v0", 0.5, data="aa"),
+               make_record("cv", "EgoTraj-TBD-v0", 0.6, data="bb", seed=1)]
+    with pytest.raises(AggregationError, match="different benchmark data"):
+        long_frame(records)
+
+
+def test_bins_sort_numerically():
+    labels = ["10-15m", "0-3m", "6+", "3-6m", "yes", "1-2", "no", "0", "2m+", "0.25-0.5m"]
+    assert sorted(["10-15m", "0-3m", "3-6m"], key=bin_key) == ["0-3m", "3-6m", "10-15m"]
+    assert sorted(["6+", "1-2", "0", "3-5"], key=bin_key) == ["0", "1-2", "3-5", "6+"]
+    assert sorted(["yes", "no"], key=bin_key) == ["no", "yes"]
+    assert sorted(["2m+", "0.25-0.5m", "1-2m"], key=bin_key) == ["0.25-0.5m", "1-2m", "2m+"]
+    assert len(sorted(labels, key=bin_key)) == len(labels)
+    strata = {f"range={b}": {"minADE@20": 1.0, "minFDE@20": 2.0, "num_agents": 5} for b in ["10-15m", "0-3m", "3-6m"]}
+    text = render([make_record("cv", "EgoTraj-TBD-v0", 0.5, strata=strata)])
+    section = text.split("## Noise strata")[1].split("\n## ")[0]
+    assert [row[0] for row in parse_tables(section)[0][1]] == ["range=0-3m", "range=3-6m", "range=10-15m"]
+
+
+def test_bootstrap_of_identical_predictions_is_zero_and_of_a_one_metre_shift_is_one():
+    rng = np.random.default_rng(1)
+    errors = np.round(rng.uniform(0, 3, size=500), 2)
+    assert paired_interval(errors, errors) == (0.0, 0.0, 0.0)
+    shifted = errors + 1.0
+    diff, low, high = paired_interval(shifted, errors)
+    assert diff == pytest.approx(1.0, abs=1e-12) and (low, high) == pytest.approx((1.0, 1.0), abs=1e-12)
+    noisy = errors + rng.normal(0.3, 0.5, size=500)
+    diff, low, high = paired_interval(noisy, errors)
+    assert low < diff < high and 0 < low and high < 0.5
+
+
+def _with_agents(folder, rec, errors):
+    path = folder / rec["benchmark"] / rec["predictor"] / f"test-seed{rec['seed']}.json"
+    rec = {**rec, "per_agent": write_per_agent({"minADE@20": errors, "minFDE@20": 2 * errors}, path)}
+    write_record(rec, path)
+
+
+def test_compare_pairs_the_same_agents_and_refuses_other_data(tmp_path):
+    errors = np.linspace(0.1, 2.0, 50)
+    _with_agents(tmp_path, make_record("kalman", "EgoTraj-TBD-v0", float(errors.mean())), errors)
+    _with_agents(tmp_path, make_record("cv", "EgoTraj-TBD-v0", float(errors.mean()) + 1), errors + 1)
+    _with_agents(tmp_path, make_record("cv", "EgoTraj-TBD-v0", float(errors.mean()) + 1, seed=1), errors + 1)
+    [ade, fde] = compare(long_frame(tmp_path), "cv", "kalman", "EgoTraj-TBD-v0")
+    assert (ade.metric, ade.agents, ade.seeds_a, ade.seeds_b) == ("minADE@20", 50, 2, 1)
+    assert (ade.diff, ade.low, ade.high) == pytest.approx((1.0, 1.0, 1.0), abs=1e-9)
+    assert ade.verdict == "kalman lower" and fde.diff == pytest.approx(2.0, abs=1e-9)
+    _with_agents(tmp_path, make_record("interp-cv", "EgoTraj-TBD-v0", 0.5, data="other"), errors)
+    with pytest.raises(CompareError, match="different test data"):
+        compare(long_frame(tmp_path), "interp-cv", "kalman")
+
+
+def _board_records() -> list[dict]:
     records = []
-    for (predictor, benchmark), seeds in K20.items():
-        suite = None if benchmark == TBD else SUITE
-        for seed, (ade, fde) in enumerate(seeds):
-            strata = STRATA[(predictor, benchmark)][seed] if (predictor, benchmark) in STRATA else None
-            records.append(make_record(
-                predictor, benchmark, seed, ade, fde, suite, strata, OWN_K.get((predictor, benchmark))
-            ))
+    for i, name in enumerate(["cv", "interp-cv", "kalman", *LEARNED]):
+        for j, fold in enumerate(FOLDS):
+            records.append(make_record(name, fold, 0.3 + 0.07 * i + 0.01 * j, agents=24334 + j,
+                                       budget=None if i < 3 else "cpu"))
+    records += [make_record(name, "EgoTraj-TBD-v0", 0.2 + 0.01 * i) for i, name in enumerate(["cv", "kalman"])]
+    records.append(make_record("biflow", FOLDS[1], 0.11, budget="paper", agents=24335))
+    records.append(make_record("ac-vrnn+cofe-fv", FOLDS[1], 0.11, budget="paper", agents=24335))
     return records
 
 
-def parse_table(text: str) -> tuple[list[str], list[list[str]]]:
-    """Header and body cells of the first markdown table in text; checks its shape."""
-    lines: list[str] = []
-    for line in text.splitlines():
-        if line.startswith("|"):
-            lines.append(line)
-        elif lines:
-            break
-    cells = [[cell.strip() for cell in line.strip().strip("|").split("|")] for line in lines]
-    header, separator, body = cells[0], cells[1], cells[2:]
-    assert all(set(cell) <= {":", "-"} for cell in separator)
-    assert all(len(row) == len(header) for row in [separator, *body])
-    return header, body
+def test_main_tables_fit_in_140_characters():
+    text = main_table(_board_records())
+    widths = [len(line) for line in text.splitlines() if line.startswith("|")]
+    assert widths and max(widths) <= 140, max(widths)
+    header, rows = parse_tables(text)[0]
+    assert len(header) == 7 and len(rows) == 21  # 19 predictors + two paper-budget rows
 
 
-def test_main_table_seed_means_suite_avg_and_marks():
-    text = main_table(all_records())
-    header, rows = parse_table(text)
-    assert header == ["Benchmark", "cv", "lstm", "sgan"]
-    assert rows == [
-        ["ETH-UCY / Eth", "0.60/1.10", "<u>0.40/0.80</u>", "**0.40/0.70**"],
-        ["ETH-UCY / Hotel", "**0.20/0.40**", "**0.20/0.40**", "<u>0.30/0.50</u>"],
-        ["ETH-UCY / Univ", "<u>0.80/1.60</u>", "**0.60/1.20**", "–"],
-        ["ETH-UCY / AVG", "<u>0.53/1.03</u>", "**0.40/0.80**", "–"],
-        [TBD, "<u>0.90/1.80</u>", "–", "**0.70/1.50**"],
-    ]
-    assert "Values are means over 2 seeds." in text.splitlines()
+def test_csv_and_latex_exports_round_trip_the_main_table():
+    records = _board_records()
+    shown = {}
+    for header, rows in parse_tables(main_table(records)):
+        if header[-1] in ("Agents",):
+            continue
+        for row in rows:
+            for name, cell in zip(header[1:], row[1:], strict=True):
+                if cell != "–":
+                    shown[(row[0], name)] = unmarked(cell)
+    csv = pd.read_csv(io.StringIO(export_main(records, "csv")))
+    from_csv = {(r.row, r.header): f"{r.minADE:.2f}/{r.minFDE:.2f}" for r in csv.itertuples()}
+    assert from_csv == shown
+    assert {(r["row"], r["header"]) for r in json.loads(export_main(records, "json"))} == set(shown)
+    latex = export_main(records, "latex")
+    assert r"\toprule" in latex and r"\textbf{" in latex and r"\underline{" in latex
+    rows = parse_latex_cells(latex)
+    from_latex = {}
+    for header in [r for r in rows if r[0] == "Predictor"]:
+        start = rows.index(header)
+        for row in rows[start + 1:]:
+            if row[0] == "Predictor":
+                break
+            for name, cell in zip(header[1:], row[1:], strict=True):
+                if cell != "--":
+                    from_latex[(row[0], name)] = cell
+    assert from_latex == shown
 
 
-def test_main_table_predictor_order_and_unknown_predictor():
-    header, rows = parse_table(main_table(all_records(), predictors=["sgan", "cv", "ghost"]))
-    assert header == ["Benchmark", "sgan", "cv", "ghost"]
-    assert rows[0] == ["ETH-UCY / Eth", "**0.40/0.70**", "<u>0.60/1.10</u>", "–"]
-    assert [row[3] for row in rows] == ["–"] * 5
+def test_write_makes_the_document_runs_and_pictures(tmp_path):
+    records = _board_records()[:20]
+    path = write(records, tmp_path / "board" / "LEADERBOARD.md")
+    text = path.read_text()
+    assert text.startswith("# EgoTraj-Bench leaderboard") and "## Paper reference" in text
+    runs = (tmp_path / "board" / "RUNS.md").read_text()
+    assert max(len(line) for line in runs.splitlines() if line.startswith("|")) <= 140
+    pictures = re.findall(r"!\[[^]]*\]\(([^)]+)\)", text)
+    assert pictures and all((tmp_path / "board" / p).stat().st_size > 0 for p in pictures)
 
 
-def test_main_table_other_k_and_single_seed_has_no_seed_note():
-    records = [r for r in all_records() if r["seed"] == 0]
-    text = main_table(records, k=1)
-    _, rows = parse_table(text)
-    assert rows[0] == ["ETH-UCY / Eth", "1.50/2.00", "<u>1.40/1.80</u>", "**1.30/1.60**"]
-    assert rows[-1] == [TBD, "**1.00/2.00**", "–", "<u>1.20/2.20</u>"]
-    assert "seeds" not in text
+def test_the_committed_leaderboard_main_tables_fit_in_140_characters():
+    from pathlib import Path
 
-
-def test_tie_break_uses_the_shown_decimals_and_one_cell_is_not_marked():
-    records = [
-        make_record("a", TBD, 0, 0.199, 0.60),  # shows 0.20/0.60
-        make_record("b", TBD, 0, 0.201, 0.50),  # shows 0.20/0.50: same ADE as shown, better FDE
-        make_record("c", TBD, 0, 0.30, 0.10),
-        make_record("a", "Lonely-v0", 0, 0.5, 1.0),
-    ]
-    _, rows = parse_table(main_table(records))
-    assert rows == [
-        [TBD, "<u>0.20/0.60</u>", "**0.20/0.50**", "0.30/0.10"],
-        ["Lonely-v0", "0.50/1.00", "–", "–"],
-    ]
-
-
-def test_suite_avg_needs_every_fold_and_fold_names_without_suite_prefix():
-    records = [
-        make_record("cv", "T2FPV-ETH-Hotel-v0", 0, 0.2, 0.4, suite="T2FPV-ETH-v0"),
-        make_record("cv", "T2FPV-ETH-Zara1-v0", 0, 0.4, 0.8, suite="T2FPV-ETH-v0"),
-        make_record("cv", "Odd-Name-v0", 0, 0.6, 1.2, suite="T2FPV-ETH-v0"),
-        make_record("lstm", "T2FPV-ETH-Hotel-v0", 0, 0.1, 0.2, suite="T2FPV-ETH-v0"),
-    ]
-    _, rows = parse_table(main_table(records))
-    assert [row[0] for row in rows] == [
-        "Odd-Name-v0", "T2FPV-ETH / Hotel", "T2FPV-ETH / Zara1", "T2FPV-ETH / AVG",
-    ]
-    assert rows[-1] == ["T2FPV-ETH / AVG", "0.40/0.80", "–"]
-
-
-def test_k_table_for_benchmark_suite_and_default():
-    tbd = k_table(all_records(), benchmark=TBD)
-    header, rows = parse_table(tbd)
-    assert header == ["Predictor", "K=1", "K=3", "K=5", "K=20"]
-    assert rows == [
-        ["cv", "**1.00/2.00**", "<u>1.40/2.30</u>", "<u>1.15/2.05</u>", "<u>0.90/1.80</u>"],
-        ["lstm", "–", "–", "–", "–"],
-        ["sgan", "<u>1.20/2.20</u>", "**1.20/2.00**", "**0.95/1.75**", "**0.70/1.50**"],
-    ]
-    _, suite_rows = parse_table(k_table(all_records(), benchmark=SUITE, k_list=(20,)))
-    assert suite_rows == [["cv", "<u>0.53/1.03</u>"], ["lstm", "**0.40/0.80**"], ["sgan", "–"]]
-    _, fold_rows = parse_table(k_table(all_records(), benchmark=ETH, k_list=(5,)))
-    assert fold_rows == [["cv", "0.85/1.35"], ["lstm", "<u>0.65/1.05</u>"], ["sgan", "**0.65/0.95**"]]
-    default = k_table(all_records())
-    assert [line for line in default.splitlines() if line.startswith("###")] == [
-        f"### {SUITE}", f"### {TBD}",
-    ]
-    with pytest.raises(ValueError, match="Nope-v0"):
-        k_table(all_records(), benchmark="Nope-v0")
-
-
-def test_strata_table_seed_means_agents_and_empty():
-    text = strata_table(all_records(), benchmark=TBD)
-    header, rows = parse_table(text)
-    assert header == ["Stratum", "Agents", "cv", "lstm", "sgan"]
-    assert rows == [
-        ["occluded=yes", "10", "<u>1.10/2.10</u>", "–", "**0.90/1.90**"],
-        ["occluded=no", "30", "<u>0.80/1.60</u>", "–", "**0.70/1.40**"],
-    ]
-    default = strata_table(all_records())
-    assert [line for line in default.splitlines() if line.startswith("###")] == [f"### {TBD}"]
-    no_strata = [r for r in all_records() if r["benchmark"] != TBD]
-    assert strata_table(no_strata) == ""
-    assert "## Strata" not in render(no_strata)
-
-
-def test_round_trip_through_files_and_write(tmp_path: Path):
-    records = all_records()
-    results_dir = tmp_path / "results"
-    for record in records:
-        path = results_dir / record["benchmark"] / record["predictor"] / f"seed{record['seed']}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(record))
-    assert len(load_records(results_dir)) == len(records)
-    frame = load_results(results_dir)
-    assert len(frame) == len(records)
-    assert {"predictor", "benchmark", "suite", "seed", "minADE@20", "strata"} <= set(frame.columns)
-    assert main_table(frame) == main_table(records)
-    assert render(frame) == render(records_to_frame(records))
-
-    out = write(results_dir, tmp_path / "site" / "docs" / "LEADERBOARD.md")
-    assert out == tmp_path / "site" / "docs" / "LEADERBOARD.md"
-    assert out.read_text(encoding="utf-8") == render(records)
-    assert [p.name for p in out.parent.iterdir()] == ["LEADERBOARD.md"]
-    write(frame, out)  # replaces the file in place
-    assert out.read_text(encoding="utf-8") == render(records)
-
-
-def test_render_document_sections_and_runs():
-    records = all_records()
-    text = render(records, title="Test board")
-    assert text.startswith("# Test board\n")
-    assert "metres" in text and "lower is better" in text and "pooled over agent rows" in text
-    positions = [text.index(h) for h in ("## Main table (K=20)", "## minADE/minFDE by K",
-                                         "## Strata (K=20)", "## Runs")]
-    assert positions == sorted(positions)
-    header, rows = parse_table(text[text.index("## Runs"):])
-    assert header == ["Predictor", "Benchmark", "Split", "Seed", "Budget", "Version",
-                      "Git revision", "Data sha256"]
-    assert len(rows) == len(records)
-    assert rows[0] == ["cv", ETH, "test", "0", "–", "0.1.0", "abc1234", "0123456789ab"]
-
-
-def test_malformed_json_names_the_file(tmp_path: Path):
-    bad = tmp_path / TBD / "cv" / "seed0.json"
-    bad.parent.mkdir(parents=True)
-    bad.write_text("{not json")
-    with pytest.raises(ValueError, match=r"seed0\.json: not valid JSON"):
-        load_results(tmp_path)
-    record = make_record("cv", TBD, 0, 0.1, 0.2)
-    del record["metrics"]
-    bad.write_text(json.dumps(record))
-    with pytest.raises(ValueError, match=r"seed0\.json: missing key 'metrics'"):
-        load_records(tmp_path)
-    bad.write_text(json.dumps([1, 2]))
-    with pytest.raises(ValueError, match="expected a JSON object"):
-        load_records(tmp_path)
-
-
-def test_bad_input_is_an_error():
-    with pytest.raises(ValueError, match=r"record 0 \(cv/EgoTraj-TBD-v0\): key 'seed' should be int"):
-        records_to_frame([{**make_record("cv", TBD, 0, 0.1, 0.2), "seed": "0"}])
-    with pytest.raises(ValueError, match="several splits"):
-        main_table([make_record("cv", TBD, 0, 0.1, 0.2),
-                    {**make_record("cv", TBD, 1, 0.1, 0.2), "split": "val"}])
-    with pytest.raises(ValueError, match="results folder /nonexistent/results does not exist"):
-        load_records("/nonexistent/results")
-
-
-def test_leaderboard_imports_on_its_own():
-    """`import leaderboard` before egotraj_bench must not hit an import cycle."""
-    import subprocess
-    import sys
-
-    done = subprocess.run([sys.executable, "-c", "import leaderboard, egotraj_bench"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    text = (Path(__file__).resolve().parents[1] / "leaderboard" / "LEADERBOARD.md").read_text()
+    main = text.split("## Main tables")[1].split("\n## ")[0]
+    widths = [len(line) for line in main.splitlines() if line.startswith("|")]
+    assert widths and max(widths) <= 140
+    runs = (Path(__file__).resolve().parents[1] / "leaderboard" / "RUNS.md").read_text()
+    assert max(len(line) for line in runs.splitlines() if line.startswith("|")) <= 140

@@ -1,0 +1,380 @@
+"""The leaderboard's tables, all built from `aggregate.aggregate` cells.
+
+A `Grid` is one table of (minADE, minFDE) pairs, predictors as rows and benchmarks (plus a
+suite AVG) as columns; markdown, LaTeX, CSV and JSON are views of the same grids. The other
+tables (spread, K, joint metrics, degradation, strata, paper reference) are small functions
+returning markdown.
+
+Marks: per metric column (ADE and FDE separately) the best value is bold and the second best
+marked, compared at the two decimals shown (ties share a mark), where a column has two
+values. Markdown has no underline syntax (`<u>` would push a suite table past 140
+characters), so the second best is in italics there; the LaTeX export underlines it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from leaderboard import paper
+from leaderboard.aggregate import (
+    aggregate,
+    bin_key,
+    fold_name,
+    group_name,
+    short_name,
+    strata_frame,
+    units,
+)
+
+MISSING = "–"
+BEST, SECOND = "best", "second"
+
+
+# ------------------------------------------------------------------------------ grids
+@dataclass
+class Grid:
+    """One table: `ade`/`fde`/`seeds` are frames indexed by row label, one column per
+    benchmark id (and the suite id for AVG); `headers` maps column ids to shown names."""
+
+    title: str
+    suite: str | None
+    ade: pd.DataFrame
+    fde: pd.DataFrame
+    seeds: pd.DataFrame
+    headers: dict[str, str]
+    groups: dict[str, str] = field(default_factory=dict)
+    members: tuple[str, ...] = ()
+
+
+def _sorted_rows(cells: pd.DataFrame) -> list[str]:
+    firsts = cells.drop_duplicates("row").set_index("row")["order"]
+    return sorted(firsts.index, key=lambda row: (firsts[row], row))
+
+
+def grids(long: pd.DataFrame, ade: str, fde: str) -> list[Grid]:
+    """One grid per unit (suite or the suite-less benchmarks); empty rows and columns dropped."""
+    out = []
+    for title, suite, columns in units(long):
+        part = long[long["benchmark"].isin(columns)]
+        cells = aggregate(part, [ade, fde])
+        chosen = cells[(cells["kind"] == "fold") | (cells["kind"] == "avg")]
+        if chosen.empty:
+            continue
+        order = [*columns, *([suite] if suite else [])]
+        rows = _sorted_rows(chosen)
+
+        a, f, seeds = (chosen.pivot_table(index="row", columns="column", values=value, aggfunc="first",
+                                          dropna=False).reindex(index=rows, columns=order)
+                       for value in (ade, fde, "seeds"))
+        keep_rows = [r for r in rows if a.loc[r].notna().any() or f.loc[r].notna().any()]
+        keep_cols = [c for c in order if a[c].notna().any() or f[c].notna().any()]
+        if not keep_rows or not keep_cols:
+            continue
+        folds = chosen[chosen["kind"] == "fold"]
+        headers = {}
+        for column in keep_cols:
+            if column == suite:
+                headers[column] = "AVG"
+                continue
+            agents = sorted({int(n) for n in folds.loc[folds["column"] == column, "agents"].dropna()})
+            count = f" (n={'/'.join(str(n) for n in agents)})" if agents else ""
+            headers[column] = fold_name(column, suite) + count
+        groups = {row: group_name(chosen.loc[chosen["row"] == row, "predictor"].iloc[0]) for row in keep_rows}
+        members = tuple(c for c in columns) if suite else ()
+        out.append(Grid(title, suite, a.loc[keep_rows, keep_cols], f.loc[keep_rows, keep_cols],
+                        seeds.loc[keep_rows, keep_cols], headers, groups, members))
+    return out
+
+
+def marks(values: Sequence[float]) -> list[str]:
+    """'best' / 'second' / '' per value (lower is better), on the values as shown."""
+    shown = [None if value is None or pd.isna(value) else round(float(value), 2) for value in values]
+    present = sorted({v for v in shown if v is not None})
+    if sum(v is not None for v in shown) < 2:
+        return [""] * len(shown)
+    best, second = present[0], present[1] if len(present) > 1 else None
+    return [BEST if v == best else SECOND if v is not None and v == second else "" for v in shown]
+
+
+def grid_marks(grid: Grid) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The marks of every ADE and FDE value, column by column."""
+    def of(frame: pd.DataFrame) -> pd.DataFrame:
+        return pd.DataFrame({c: marks(list(frame[c])) for c in frame.columns}, index=frame.index)
+
+    return of(grid.ade), of(grid.fde)
+
+
+def number(value: float, digits: int = 2) -> str:
+    return MISSING if value is None or pd.isna(value) else f"{value:.{digits}f}"
+
+
+def md_pair(ade: float, fde: float, ade_mark: str, fde_mark: str) -> str:
+    """`0.53/0.82`, with marks merged when both halves share one (keeps cells narrow)."""
+    if pd.isna(ade) and pd.isna(fde):
+        return MISSING
+    wrap = {BEST: "**", SECOND: "*", "": ""}
+    a, f = number(ade), number(fde)
+    if ade_mark == fde_mark:
+        return f"{wrap[ade_mark]}{a}/{f}{wrap[ade_mark]}"
+    return f"{wrap[ade_mark]}{a}{wrap[ade_mark]}/{wrap[fde_mark]}{f}{wrap[fde_mark]}"
+
+
+def escape(text: object) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    frame = pd.DataFrame([list(r) for r in rows], columns=list(range(len(header))))
+    return frame.to_markdown(index=False, headers=[escape(h) for h in header], disable_numparse=True)
+
+
+def grid_markdown(grid: Grid) -> str:
+    ade_marks, fde_marks = grid_marks(grid)
+    rows = []
+    for row in grid.ade.index:
+        cells = [md_pair(grid.ade.loc[row, c], grid.fde.loc[row, c], ade_marks.loc[row, c], fde_marks.loc[row, c])
+                 for c in grid.ade.columns]
+        rows.append([escape(row), *cells])
+    return markdown(["Predictor", *(grid.headers[c] for c in grid.ade.columns)], rows)
+
+
+def grid_notes(grid: Grid, long: pd.DataFrame) -> list[str]:
+    notes = []
+    if grid.suite:
+        folds = ", ".join(fold_name(m, grid.suite) for m in grid.members)
+        notes.append(f"AVG: the mean of the {len(grid.members)} fold means ({folds}), shown only for rows "
+                     "with every fold; the agent-pooled mean is in the next table.")
+    if (grid.seeds.fillna(0) > 1).any().any():
+        notes.append("Cells with several seeds show the mean; the spread is under *Seeds and spread*.")
+    shown = long[long["row"].isin(grid.ade.index) & long["benchmark"].isin(grid.ade.columns)]
+    budgets = sorted({str(b) for b in shown["budget"].dropna()})
+    if budgets:
+        notes.append(f"Learned predictors: {'/'.join(budgets)} training budget (cpu = a short schedule for "
+                     "2 CPU cores, paper = the published one) unless the row says otherwise.")
+    return notes
+
+
+def pooled_table(long: pd.DataFrame, suite: str, ade: str, fde: str) -> str:
+    """Per row with a full suite: AVG of the fold means next to the agent-pooled mean."""
+    cells = aggregate(long[long["suite"] == suite], [ade, fde])
+    avg = cells[cells["kind"] == "avg"].set_index("row")
+    pooled = cells[cells["kind"] == "pooled"].set_index("row")
+    rows = []
+    for row in _sorted_rows(avg.reset_index()):
+        if pd.isna(avg.loc[row, ade]):
+            continue
+        rows.append([escape(row), f"{number(avg.loc[row, ade])}/{number(avg.loc[row, fde])}",
+                     f"{number(pooled.loc[row, ade])}/{number(pooled.loc[row, fde])}",
+                     str(int(pooled.loc[row, "agents"])) if pd.notna(pooled.loc[row, "agents"]) else MISSING])
+    if not rows:
+        return ""
+    return markdown(["Predictor", "AVG (mean of folds)", "AVG (pooled over agents)", "Agents"], rows)
+
+
+# ----------------------------------------------------------------------------- spread
+def spread_table(long: pd.DataFrame, ade: str, fde: str) -> str:
+    """`mean ± std (n)` of every cell with more than one seed; '' when there is none."""
+    cells = aggregate(long, [ade, fde])
+    cells = cells[(cells["kind"] == "fold") & (cells["seeds"] > 1)]
+    if cells.empty:
+        return ""
+    rows = []
+    for record in cells.sort_values(["order", "row", "column"]).to_dict("records"):
+        rows.append([escape(record["row"]), short_name(record["column"]),
+                     spread(record[ade], record[f"{ade}_std"], record[f"{ade}_n"]),
+                     spread(record[fde], record[f"{fde}_std"], record[f"{fde}_n"])])
+    return markdown(["Predictor", "Benchmark", ade, fde], rows)
+
+
+def spread(mean: float, std: float, n: int) -> str:
+    if pd.isna(mean):
+        return MISSING
+    if n > 1:
+        return f"{mean:.2f} ± {std:.2f} ({int(n)})"
+    return f"{mean:.2f} (1)"
+
+
+# ---------------------------------------------------------------------------------- K
+def k_tables(long: pd.DataFrame, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
+    """Per unit: rows x K of minADE/minFDE (suite AVG for suites); only rows with two or more
+    K values and only K values someone has."""
+    parts = []
+    for title, suite, columns in units(long):
+        part = long[long["benchmark"].isin(columns)]
+        values = [f"min{m}@{k}" for k in k_list for m in ("ADE", "FDE")]
+        for column in ([suite] if suite else columns):
+            cells = aggregate(part, values)
+            cells = cells[(cells["column"] == column) & cells["kind"].isin(["fold", "avg"])].set_index("row")
+            ks = [k for k in k_list if cells[f"minADE@{k}"].notna().any()]
+            rows_kept = [r for r in _sorted_rows(cells.reset_index())
+                         if sum(pd.notna(cells.loc[r, f"minADE@{k}"]) for k in ks) >= 2]
+            if len(ks) < 2 or not rows_kept:
+                continue
+            by_k = {k: (marks([cells.loc[r, f"minADE@{k}"] for r in rows_kept]),
+                        marks([cells.loc[r, f"minFDE@{k}"] for r in rows_kept])) for k in ks}
+            rows = [[escape(r), *(md_pair(cells.loc[r, f"minADE@{k}"], cells.loc[r, f"minFDE@{k}"],
+                                          by_k[k][0][i], by_k[k][1][i]) for k in ks)]
+                    for i, r in enumerate(rows_kept)]
+            name = f"{title} AVG" if column == suite else short_name(column)
+            parts.append(f"### {name}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
+    return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------------------ joint
+JOINT = (("JADE@20", "JADE@20", 2), ("JFDE@20", "JFDE@20", 2), ("MR@20", "MR@20 (%)", 1),
+         ("collision_rate", "Collisions (%)", 1))
+
+
+def joint_tables(long: pd.DataFrame) -> str:
+    """Per unit: JADE/JFDE@20 (m), miss rate and collision rate (% of agents); suite AVG."""
+    parts = []
+    for title, suite, columns in units(long):
+        cells = aggregate(long[long["benchmark"].isin(columns)], [m for m, _, _ in JOINT])
+        for column in ([suite] if suite else columns):
+            chosen = cells[(cells["column"] == column) & cells["kind"].isin(["fold", "avg"])].set_index("row")
+            rows_kept = [r for r in _sorted_rows(chosen.reset_index()) if pd.notna(chosen.loc[r, "JADE@20"])]
+            if not rows_kept:
+                continue
+            rows = []
+            for r in rows_kept:
+                texts = []
+                for metric, _, digits in JOINT:
+                    value = chosen.loc[r, metric]
+                    value = value * 100 if digits == 1 and pd.notna(value) else value
+                    texts.append(number(value, digits))
+                rows.append([escape(r), *texts])
+            name = f"{title} AVG" if column == suite else short_name(column)
+            parts.append(f"### {name}\n\n" + markdown(["Predictor", *(h for _, h, _ in JOINT)], rows))
+    return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------------ degradation
+CLEAN_SUITE, EGO_SUITE = "ETH-UCY-v0", "EgoSim-ETH-v0"
+
+
+def degradation_frame(long: pd.DataFrame, ade: str = "minADE@20") -> pd.DataFrame:
+    """Per row and fold name: clean (ETH-UCY) and ego-view (EgoSim-ETH) seed means and agents."""
+    part = long[long["suite"].isin([CLEAN_SUITE, EGO_SUITE])].copy()
+    cells = aggregate(part, [ade])
+    cells = cells[cells["kind"] == "fold"].copy()
+    cells["fold"] = [fold_name(c, s) for c, s in zip(cells["column"], cells["suite"], strict=True)]
+    clean = cells[cells["suite"] == CLEAN_SUITE].set_index(["row", "fold"])
+    ego = cells[cells["suite"] == EGO_SUITE].set_index(["row", "fold"])
+    both = clean.index.intersection(ego.index)
+    frame = pd.DataFrame({
+        "clean": clean.loc[both, ade], "ego": ego.loc[both, ade],
+        "clean_agents": clean.loc[both, "agents"], "ego_agents": ego.loc[both, "agents"],
+        "order": clean.loc[both, "order"],
+    })
+    return frame.reset_index()
+
+
+def degradation_table(long: pd.DataFrame) -> str:
+    frame = degradation_frame(long)
+    if frame.empty:
+        return ""
+    folds = [f for f in ("ETH", "Hotel", "Univ", "Zara1", "Zara2") if f in set(frame["fold"])]
+    folds += sorted(set(frame["fold"]) - set(folds))
+    rows = []
+    for row in sorted(frame["row"].unique(), key=lambda r: (frame.loc[frame["row"] == r, "order"].iloc[0], r)):
+        texts = []
+        for fold in folds:
+            hit = frame[(frame["row"] == row) & (frame["fold"] == fold)]
+            clean, ego = (hit["clean"].iloc[0], hit["ego"].iloc[0]) if len(hit) else (None, None)
+            texts.append(MISSING if clean is None else f"{clean:.2f} → {ego:.2f} ×{ego / clean:.1f}")
+        rows.append([escape(row), *texts])
+    first = {fold: frame[frame["fold"] == fold].iloc[0] for fold in folds}
+    counts = ", ".join(f"{fold} {int(first[fold]['clean_agents'])} → {int(first[fold]['ego_agents'])}" for fold in folds)
+    return markdown(["Predictor", *folds], rows) + f"\n\nTest agents, clean → ego-view: {counts}."
+
+
+# ----------------------------------------------------------------------------- strata
+def strata_tables(long: pd.DataFrame, k: int = 20) -> str:
+    """Per unit with strata: bins (numeric order) x rows, minADE/minFDE@k, with agents; a
+    suite pools the agents of its folds (rows with every fold only)."""
+    strata = strata_frame(long, k)
+    if strata.empty:
+        return ""
+    ade, fde = f"minADE@{k}", f"minFDE@{k}"
+    parts = []
+    for title, suite, columns in units(strata):
+        cells = aggregate(strata[strata["benchmark"].isin(columns)], [ade, fde], keys=["stratum"])
+        for column in [suite] if suite else columns:
+            chosen = cells[(cells["column"] == column) & cells["kind"].isin(["fold", "pooled"])]
+            chosen = chosen[chosen[ade].notna() | (chosen["agents"] == 0)]
+            if chosen[ade].notna().sum() == 0:
+                continue
+            rows_order = _sorted_rows(chosen)
+            order = sorted(chosen["stratum"].unique(), key=lambda s: (s.partition("=")[0], bin_key(s.partition("=")[2])))
+            a = chosen.pivot_table(index="stratum", columns="row", values=ade, aggfunc="first", dropna=False)
+            f = chosen.pivot_table(index="stratum", columns="row", values=fde, aggfunc="first", dropna=False)
+            a, f = a.reindex(index=order, columns=rows_order), f.reindex(index=order, columns=rows_order)
+            agents = chosen.groupby("stratum")["agents"].max()
+            rows = []
+            for stratum in order:
+                am, fm = marks(list(a.loc[stratum])), marks(list(f.loc[stratum]))
+                texts = [md_pair(a.loc[stratum, r], f.loc[stratum, r], am[i], fm[i]) for i, r in enumerate(rows_order)]
+                count = agents.get(stratum)
+                rows.append([escape(stratum), MISSING if count is None or pd.isna(count) else str(int(count)), *texts])
+            name = f"{title} (agents of its {len(columns)} folds pooled)" if column == suite else short_name(column)
+            parts.append(f"### {name}\n\n" + markdown(["Stratum", "Agents", *rows_order], rows))
+    return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------------------ paper
+def paper_table() -> str:
+    """Table II as rows (marks recomputed the same way as ours)."""
+    models = list(paper.TABLE_II)
+    columns = list(paper.COLUMNS)
+    ade = {c: marks([paper.TABLE_II[m][i][0] for m in models]) for i, c in enumerate(columns)}
+    fde = {c: marks([paper.TABLE_II[m][i][1] for m in models]) for i, c in enumerate(columns)}
+    rows = [[m, *(md_pair(*paper.TABLE_II[m][i], ade[c][j], fde[c][j]) for i, c in enumerate(columns))]
+            for j, m in enumerate(models)]
+    header = [f"{c} (T2FPV)" if c not in ("AVG", "EgoTraj-TBD") else ("T2FPV AVG" if c == "AVG" else c)
+              for c in columns]
+    return markdown(["Model (paper)", *header], rows)
+
+
+def ablation_table() -> str:
+    rows = [[name, *(f"{a:.2f}/{f:.2f}" for a, f in values)] for name, values in paper.ABLATION.items()]
+    return markdown(["Model (paper)", *(f"K={k}" for k in paper.ABLATION_K)], rows)
+
+
+def rank_agreement(long: pd.DataFrame, ade: str = "minADE@20") -> dict | None:
+    """Kendall tau between our EgoSim-ETH AVG and the paper's T2FPV-ETH AVG (minADE@20) over the
+    predictors both have (rows with other settings than the default are left out)."""
+    from scipy.stats import kendalltau
+
+    cells = aggregate(long[long["suite"] == EGO_SUITE], [ade])
+    avg = cells[(cells["kind"] == "avg") & cells[ade].notna()]
+    ours = {row: value for row, value in zip(avg["row"], avg[ade], strict=True)}
+    theirs = paper.t2fpv_avg_ade()
+    common = [name for name in theirs if name in ours]
+    if len(common) < 3:
+        return None
+    tau, p = kendalltau([ours[n] for n in common], [theirs[n] for n in common])
+    return {"tau": float(tau), "p": float(p), "n": len(common), "predictors": common,
+            "ours": {n: ours[n] for n in common}, "paper": {n: theirs[n] for n in common}}
+
+
+# ------------------------------------------------------------------------------- runs
+def runs_table(long: pd.DataFrame) -> str:
+    """One short row per record: what ran, with which code and data, when and how long."""
+    rows = []
+    ordered = long.sort_values(["benchmark", "order", "row", "seed"], kind="stable")
+    for r in ordered.to_dict("records"):
+        revision = r["revision"] if isinstance(r["revision"], str) else ""
+        short = revision[:8] + ("+dirty" if revision.endswith("+dirty") else "") if revision else MISSING
+        elapsed = r["elapsed_s"]
+        budget = r["budget"] if isinstance(r["budget"], str) else MISSING
+        rows.append([escape(r["row"]), short_name(r["benchmark"]), str(r["seed"]), budget,
+                     str(r["job_key"])[:10], short, str(r["created"] or "")[:10] or MISSING,
+                     MISSING if elapsed is None or (isinstance(elapsed, float) and math.isnan(elapsed))
+                     else f"{elapsed:.0f} s" if elapsed >= 1 else f"{elapsed:.2f} s",
+                     (r["data"] or MISSING)[:8], "yes" if r["per_agent"] else "no"])
+    return markdown(["Predictor", "Benchmark", "Seed", "Budget", "Key", "Revision", "Date", "Elapsed",
+                     "Data", "Per-agent"], rows)
