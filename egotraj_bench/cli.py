@@ -139,13 +139,60 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     import leaderboard
 
+    if getattr(args, "format", None):
+        return cmd_leaderboard_export(args)
     results = leaderboard.load_results(args.results_dir)
     if results.empty:
         raise EgoTrajError(f"no result records under {args.results_dir}; run `egotraj-bench evaluate` first")
-    path = leaderboard.write(results, args.out)
-    print(leaderboard.main_table(results))
-    print(f"\nwritten to {path} ({len(results)} records)")
+    long = leaderboard.long_frame(args.results_dir)
+    path = leaderboard.write(long, args.out or DEFAULT_LEADERBOARD)
+    print(leaderboard.main_table(long))
+    print(f"\nwritten to {path} with RUNS.md and the figures beside it ({len(results)} records)")
     return 0
+
+
+def cmd_leaderboard_export(args: argparse.Namespace) -> int:
+    """`leaderboard --format md|csv|latex|json`: the main tables to stdout, or to --out."""
+    import leaderboard
+    from egotraj_bench.fileio import atomic_write_text
+
+    text = leaderboard.export_main(args.results_dir, args.format, k=args.k)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        print(f"written to {atomic_write_text(args.out, text)}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Paired bootstrap of per-agent minADE/minFDE of two predictors on the same agents."""
+    import leaderboard
+    from leaderboard import significance, tables
+
+    long = leaderboard.long_frame(args.results_dir)
+    found = significance.compare(long, args.a, args.b, args.benchmark, k=args.k)
+    print(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
+    print(f"\nA − B per agent, seed means per agent; {significance.CONFIDENCE:.0%} paired percentile bootstrap "
+          f"over agents ({significance.RESAMPLES} resamples, seed {significance.BOOTSTRAP_SEED}); "
+          "an interval containing 0 is a tie.")
+    return 0
+
+
+def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
+    """`leaderboard --format/--k` and the `compare` command."""
+    leaderboard_parser.add_argument("--format", choices=("md", "csv", "latex", "json"), default=None,
+                                    help="print only the main tables in this format (to stdout, or to --out "
+                                         "when given) instead of rewriting the leaderboard")
+    leaderboard_parser.add_argument("--k", type=int, default=20, help="K of the exported tables (default: 20)")
+    p = sub.add_parser("compare", help="is A better than B? paired bootstrap over the same test agents",
+                       description="Paired difference of per-agent minADE/minFDE (A - B) with a 95%% bootstrap "
+                                   "interval; needs records with per-agent files on the same test data.")
+    p.add_argument("a", metavar="A", help="predictor name or leaderboard row label, e.g. 'biflow (paper)'")
+    p.add_argument("b", metavar="B")
+    p.add_argument("-b", "--benchmark", default=None, help="one benchmark id (default: every one both have)")
+    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--k", type=int, default=20)
+    p.set_defaults(func=cmd_compare)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -257,8 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
     p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
-    p.add_argument("--out", type=Path, default=DEFAULT_LEADERBOARD)
+    p.add_argument("--out", type=Path, default=None, help=f"where to write (default: {DEFAULT_LEADERBOARD}; "
+                                                          "with --format: stdout)")
     p.set_defaults(func=cmd_leaderboard)
+    add_board_options(p, sub)
 
     p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
                        description="Rewrite schema-1 records in the current schema and layout (numbers kept).")

@@ -29,7 +29,7 @@ def test_evaluate_prints_a_table_and_writes_records(tmp_path, capsys):
                  "--results-dir", str(results), "--leaderboard", str(board), "--quiet"])
     assert code == 0
     out = capsys.readouterr().out
-    assert "| Benchmark" in out and "EgoTraj-TBD-v0" in out
+    assert "| Predictor" in out and "EgoTraj-TBD" in out
     assert len(list(results.rglob("*.json"))) == 2
     assert board.read_text().startswith("# ")
     assert main(["leaderboard", "--results-dir", str(results), "--out", str(tmp_path / "L2.md")]) == 0
@@ -129,7 +129,7 @@ def test_keep_going_reports_failures_and_exits_1(tmp_path, capsys):
         code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "broken", "cv", "--data-dir", str(data),
                      "--results-dir", str(tmp_path / "r"), "--keep-going", "--quiet"])
         captured = capsys.readouterr()
-        assert code == 1 and "| Benchmark" in captured.out
+        assert code == 1 and "| Predictor" in captured.out
         assert "broken on EgoTraj-TBD-v0/test seed 0: RuntimeError: broken model" in captured.err
         code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "broken", "cv", "--data-dir", str(data),
                      "--results-dir", str(tmp_path / "r2"), "--quiet"])
