@@ -30,6 +30,10 @@ TABLE_II: dict[str, tuple[_T, _T, _T, _T, _T, _T, _T]] = {
     "biflow":       ((0.66, 0.85), (0.49, 0.59), (0.91, 1.08), (0.42, 0.58), (0.50, 0.62), (0.60, 0.74), (0.19, 0.27)),
 }
 
+# As printed. One inconsistency is the paper's own: TUTR's AVG minFDE is 1.12 while its five
+# folds average 1.244 (every other AVG is the fold mean to 0.01).
+KNOWN_AVG_MISMATCH = {("tutr", "minFDE@20")}
+
 ABLATION_K = (1, 5, 10)
 # Table III: (model, components SI/EA/SE) -> (minADE, minFDE) at K = 1, 5, 10 on EgoTraj-TBD.
 ABLATION: dict[str, tuple[_T, _T, _T]] = {

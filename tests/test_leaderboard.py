@@ -240,3 +240,13 @@ def test_the_committed_leaderboard_main_tables_fit_in_140_characters():
     assert widths and max(widths) <= 140
     runs = (Path(__file__).resolve().parents[1] / "leaderboard" / "RUNS.md").read_text()
     assert max(len(line) for line in runs.splitlines() if line.startswith("|")) <= 140
+
+
+def test_the_typed_paper_table_matches_its_own_avg_row():
+    from leaderboard.paper import KNOWN_AVG_MISMATCH, TABLE_II
+
+    for model, row in TABLE_II.items():
+        for index, metric in enumerate(("minADE@20", "minFDE@20")):
+            mean = sum(cell[index] for cell in row[:5]) / 5
+            if (model, metric) not in KNOWN_AVG_MISMATCH:
+                assert abs(mean - row[5][index]) <= 0.01 + 1e-9, (model, metric, mean)
