@@ -39,6 +39,7 @@ from egotraj_bench.records import (
     RecordError,
     read_record,
     records_to_frame,
+    write_per_agent,
     write_record,
 )
 from egotraj_bench.registry import make_predictor
@@ -156,25 +157,49 @@ def run_job(job: Job) -> dict[str, Any]:
     }
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
-    if job.save_predictions:  # taken off the record and written beside it by `evaluate`
+    record[PER_AGENT_KEY] = per_agent_errors(accumulator)
+    if job.save_predictions:  # taken off the record and written beside it by `save_record`
         scores = None if any(p.scores is None for p in kept) else np.concatenate([p.scores for p in kept])
         record[PREDICTIONS_KEY] = (np.concatenate([p.trajectories for p in kept]), scores, used[job.split])
     return record
 
 
-PREDICTIONS_KEY = "_predictions"
+PER_AGENT_KEY = "_per_agent"  # private: `save_record` moves it into a file beside the JSON
+PREDICTIONS_KEY = "_predictions"  # private: likewise, with --save-predictions
+PRIVATE_KEYS = (PER_AGENT_KEY, PREDICTIONS_KEY)
 
 
-def _save_predictions(record: dict[str, Any], path: Path) -> None:
-    """Write the predictions a job kept to `<record stem>.predictions.npz`, named in the record."""
+def per_agent_errors(accumulator: MetricAccumulator) -> dict[str, np.ndarray]:
+    """minADE/minFDE per agent row at K=1 and the largest K (those of the K list), for
+    paired comparisons of two predictors on the same agents (`egotraj-bench compare`)."""
+    rows = accumulator.row_values()
+    ks = sorted({k for k in (1, max(accumulator.k_list)) if k in accumulator.k_list})
+    return {f"min{name}@{k}": rows[f"min{name}@{k}"] for k in ks for name in ("ADE", "FDE")}
+
+
+def save_record(record: dict[str, Any], path: Path, overwrite: bool = False) -> dict[str, Any]:
+    """Write a record from `run_job` and return it as written: its per-agent errors go to
+    `<stem>.agents.npz` (see `records.write_per_agent`), kept predictions to
+    `<stem>.predictions.npz`; the JSON names each file and its sha256."""
+    record = dict(record)
+    arrays = record.pop(PER_AGENT_KEY, None)
+    if arrays:
+        record["per_agent"] = write_per_agent(arrays, path)
+    if PREDICTIONS_KEY in record:
+        record["predictions_file"] = _save_predictions(record.pop(PREDICTIONS_KEY), record, path)
+    write_record(record, path, overwrite=overwrite)
+    return record
+
+
+def _save_predictions(kept: tuple, record: dict[str, Any], path: Path) -> dict[str, str]:
     from egotraj_bench.data.l2 import sha256_of
     from egotraj_bench.predictions import write_predictions
 
-    trajectories, scores, checksums = record.pop(PREDICTIONS_KEY)
+    trajectories, scores, checksums = kept
     target = path.with_name(path.stem + ".predictions.npz")
     write_predictions(target, trajectories, scores, benchmark=record["benchmark"], split=record["split"],
                       data_sha256=checksums)
-    record["predictions_file"] = {"file": target.name, "sha256": sha256_of(target)}
+    return {"file": target.name, "sha256": sha256_of(target)}
 
 
 # ------------------------------------------------------------------------------ evaluate
@@ -348,11 +373,9 @@ def evaluate(
                     break
                 continue
             if folder is not None:
-                if PREDICTIONS_KEY in outcome:
-                    _save_predictions(outcome, job.record_path(folder))
-                write_record(outcome, job.record_path(folder), overwrite=force)
+                outcome = save_record(outcome, job.record_path(folder), overwrite=force)
                 job.failure_path(folder).unlink(missing_ok=True)
-            outcome.pop(PREDICTIONS_KEY, None)
+            outcome = {key: value for key, value in outcome.items() if key not in PRIVATE_KEYS}
             records.append(outcome)
             k = max(job.k_list)
             value = outcome["metrics"].get(f"minADE@{k}")
