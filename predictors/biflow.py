@@ -29,16 +29,8 @@ from torch import nn
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN
 from predictors import transform
-from predictors.moflow import (
-    FLOW_BUDGETS,
-    ContextEncoder,
-    FlowNet,
-    FlowPredictor,
-    FlowStream,
-    euler_update,
-    scale_input,
-    wta_loss,
-)
+from predictors.flow_common import FLOW_BUDGETS, FlowNet, FlowPredictor, euler_update, scale_input, wta_loss
+from predictors.flow_layers import ContextEncoder, FlowStream
 
 
 class EgoAnchor(nn.Module):

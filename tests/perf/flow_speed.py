@@ -23,11 +23,19 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-import predictors.moflow as moflow
+import predictors.flow_common as flow_common
 from predictors import transform
 from predictors.biflow import BiFlow
-from predictors.moflow import MoFlow, time_grid
+from predictors.flow_common import time_grid
+from predictors.moflow import MoFlow
 
+# Measurements behind choices in predictors/flow_layers.py and flow_common.py (2-core CPU):
+# - SAMPLE_CHUNK_TOKENS = 1280 (decoder tokens per sampling pass): at the paper width and
+#   batch 64, BiFlow measured +19% rows/s over one pass on one busy core, +4% on 2 idle cores
+#   (the sampling rows "ours" and "ours, one pass (no scene chunks)" below).
+# - `flow_layers.dropout` (16 random bits per element) is about twice as fast as `F.dropout`.
+# - `TransformerLayer` feeds SDPA contiguous [N, L, d] tokens: 5-D or permuted inputs are
+#   about 4x slower in its fused CPU kernel.
 OFFICIAL_SAMPLING_ROWS_PER_S = 41.0  # spec 8.2-8.3 estimate of the released code on 2 cores
 OFFICIAL_TRAINING_ROWS_PER_S = 56.0
 STATS = {"fut_min": -5.0, "fut_max": 5.0, "past_min": -10.0, "past_max": 10.0, "past_gt_min": -10.0,
@@ -110,12 +118,12 @@ def samplers(model: torch.nn.Module, batch: transform.FlowBatch, steps: int) -> 
 
 def one_pass(model: torch.nn.Module, batch: transform.FlowBatch, grid: list[float], y: torch.Tensor) -> object:
     """Our sampler without splitting the batch into scene chunks (what chunking buys)."""
-    saved = moflow.SAMPLE_CHUNK_TOKENS
-    moflow.SAMPLE_CHUNK_TOKENS = 1 << 30
+    saved = flow_common.SAMPLE_CHUNK_TOKENS
+    flow_common.SAMPLE_CHUNK_TOKENS = 1 << 30
     try:
         return model.sample_future(batch, grid, y)
     finally:
-        moflow.SAMPLE_CHUNK_TOKENS = saved
+        flow_common.SAMPLE_CHUNK_TOKENS = saved
 
 
 def training_step(model: torch.nn.Module, batch: transform.FlowBatch) -> Callable[[], None]:

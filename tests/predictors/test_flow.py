@@ -16,7 +16,9 @@ from predictors import transform  # noqa: E402
 from predictors.base import check_prediction  # noqa: E402
 from predictors.biflow import BiFlow  # noqa: E402
 from predictors.check import round_trip_predictions  # noqa: E402
-from predictors.moflow import MoFlow, TransformerLayer, dropout, time_grid, wta_loss  # noqa: E402
+from predictors.flow_common import time_grid, wta_loss  # noqa: E402
+from predictors.flow_layers import TransformerLayer, dropout  # noqa: E402
+from predictors.moflow import MoFlow  # noqa: E402
 from tests.fixtures import official_arrays  # noqa: E402
 
 TINY = {"d_model": 16, "encoder_social_layers": 1, "encoder_scene_layers": 1, "decoder_blocks": 1, "ff_mult": 2}
@@ -260,7 +262,7 @@ def test_cached_encoder_gives_the_official_recomputed_result(cls):
 @pytest.mark.parametrize("cls", CLASSES)
 def test_sampling_in_scene_chunks_equals_one_pass(cls, monkeypatch):
     """Big batches are sampled a few scenes at a time; each scene's result must not change."""
-    import predictors.moflow as moflow
+    import predictors.flow_common as flow_common
 
     model = untrained(cls).model
     batch = random_batch(5, 4, [4, 3, 1, 4, 2], seed=3)
@@ -268,7 +270,7 @@ def test_sampling_in_scene_chunks_equals_one_pass(cls, monkeypatch):
     grid = time_grid("euler", 3)
     whole = model.sample_future(batch, grid, y_noise)
     both = model.sample_both(batch, grid, y_noise, x_noise) if cls is BiFlow else None
-    monkeypatch.setattr(moflow, "SAMPLE_CHUNK_TOKENS", 2 * model.num_queries * 4)  # 2 scenes per pass
+    monkeypatch.setattr(flow_common, "SAMPLE_CHUNK_TOKENS", 2 * model.num_queries * 4)  # 2 scenes per pass
     assert model.scene_chunk(batch) == 2
     chunked = model.sample_future(batch, grid, y_noise)
     for a, b in zip(whole, chunked, strict=True):
