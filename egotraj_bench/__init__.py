@@ -40,9 +40,9 @@ register_gym_envs()
 
 _LAZY = {
     "PredictorPolicy": ("egotraj_bench.policy", "PredictorPolicy"),
-    "Predictor": ("predictors.base", "Predictor"),
-    "Prediction": ("predictors.base", "Prediction"),
-    "leaderboard": ("leaderboard", None),
+    "Predictor": ("egotraj_bench.predictor", "Predictor"),
+    "Prediction": ("egotraj_bench.predictor", "Prediction"),
+    "leaderboard": ("egotraj_bench.leaderboard", None),
     "metrics": ("egotraj_bench.metrics", None),
 }
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from egotraj_bench.data.scenes import COL_VALID, NUM_COLUMNS, OBS_LEN, SEQ_LEN, SceneSet
 from egotraj_bench.errors import EgoTrajError
-from predictors.base import Predictor, check_prediction
+from egotraj_bench.predictor import Predictor, check_prediction
 
 
 def synthetic_scenes(num_scenes: int = 12, seed: int = 0, max_agents: int = 5) -> SceneSet:

@@ -68,7 +68,7 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import leaderboard
+    from egotraj_bench import leaderboard
     from egotraj_bench.evaluate import evaluate
 
     options = {"data_dir": args.data_dir} if args.data_dir else None
@@ -95,7 +95,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    import leaderboard
+    from egotraj_bench import leaderboard
 
     results = leaderboard.load_results(args.results_dir)
     if results.empty:
@@ -107,7 +107,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from predictors.training import train
+    from egotraj_bench.predictors.training import train
 
     options = {"data_dir": args.data_dir} if args.data_dir else None
     predictor, log = train(args.predictor, args.benchmark, budget=args.budget, seed=args.seed,
@@ -128,7 +128,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     for file in args.files:
         problems += _check_file(Path(file))
     if args.predictor:
-        from predictors.check import check_predictor
+        from egotraj_bench.checker import check_predictor
 
         found = check_predictor(args.predictor)
         for line in found:

@@ -113,7 +113,7 @@ def environment() -> dict[str, str]:
 # ------------------------------------------------------------------------------- a job
 def run_job(job: Job) -> dict[str, Any]:
     """Fit (if learned), predict the split batch by batch, and return the result record."""
-    from predictors.base import check_prediction
+    from egotraj_bench.predictor import check_prediction
 
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
@@ -346,7 +346,9 @@ def evaluate(
             warnings.warn(f"{job} failed: {msg}", stacklevel=2)
     order = {job.key: i for i, job in enumerate(jobs)}
     records.sort(key=lambda r: order.get(r.get("job_key"), len(order)))
-    from leaderboard import records_to_frame  # lazy: leaderboard imports this package's fileio
+    from egotraj_bench.leaderboard import (
+        records_to_frame,  # lazy: leaderboard imports this package's fileio
+    )
 
     frame = records_to_frame(records)
     frame.attrs["records"] = list(records)

@@ -23,8 +23,8 @@ import numpy as np
 from gymnasium import spaces
 
 from egotraj_bench.data.scenes import PRED_LEN, Observation
+from egotraj_bench.predictor import Predictor, check_prediction
 from egotraj_bench.registry import make_predictor
-from predictors.base import Predictor, check_prediction
 
 
 class PredictorPolicy:

@@ -164,7 +164,7 @@ def _load_entry_point_predictors() -> None:
 
 
 def _load_builtin_predictors() -> None:
-    importlib.import_module("predictors")
+    importlib.import_module("egotraj_bench.predictors")
 
 
 def _load_builtin_benchmarks() -> None:
@@ -181,7 +181,7 @@ def register_predictor(name: str, *aliases: str, replace: bool = False, **meta: 
     """Decorator: `@register_predictor("my-model")` on a `Predictor` subclass."""
 
     def decorate(cls):
-        from predictors.base import Predictor
+        from egotraj_bench.predictor import Predictor
 
         if not (isinstance(cls, type) and issubclass(cls, Predictor)):
             raise TypeError(f"@register_predictor({name!r}) needs a Predictor subclass, got {cls!r}")

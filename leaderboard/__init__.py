@@ -1,6 +1,6 @@
 """Markdown leaderboards from result records: load them, tabulate them, write one document."""
 
-from leaderboard.render import (
+from egotraj_bench.leaderboard.render import (
     k_table,
     load_records,
     load_results,

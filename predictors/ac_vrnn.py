@@ -1,4 +1,4 @@
-"""A-VRNN / AC-VRNN: the VRNN of `predictors.vrnn` plus graph-attention refinement (spec 2).
+"""A-VRNN / AC-VRNN: the VRNN of `egotraj_bench.predictors.vrnn` plus graph-attention refinement (spec 2).
 
 Default (`belief_maps=False`) is what T2FPV and EgoTraj ran as "AC-VRNN" (T2FPV's
 `TrajPredEgoAVRNN`): after every GRU update the top hidden layer becomes
@@ -22,11 +22,11 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from egotraj_bench.predictors.recurrent_common import RowBatch
+from egotraj_bench.predictors.vrnn import VRNN, VRNN_BUDGETS, VRNNNet
 from torch import nn
 
 from egotraj_bench.data.scenes import SceneSet
-from predictors.recurrent_common import RowBatch
-from predictors.vrnn import VRNN, VRNN_BUDGETS, VRNNNet
 
 MAP_SIDE = 5  # cells per side of a local belief map
 MAX_MAP_CELLS = 4_000_000  # refuse grids larger than this (coordinates far apart)

@@ -25,12 +25,19 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import torch
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.flow_common import (
+    FLOW_BUDGETS,
+    FlowNet,
+    FlowPredictor,
+    euler_update,
+    scale_input,
+    wta_loss,
+)
+from egotraj_bench.predictors.flow_layers import ContextEncoder, FlowStream
 from torch import nn
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN
-from predictors import transform
-from predictors.flow_common import FLOW_BUDGETS, FlowNet, FlowPredictor, euler_update, scale_input, wta_loss
-from predictors.flow_layers import ContextEncoder, FlowStream
 
 
 class EgoAnchor(nn.Module):

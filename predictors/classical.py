@@ -14,7 +14,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, Observation
-from predictors.base import Prediction, Predictor
+from egotraj_bench.predictor import Prediction, Predictor
 
 DT = 0.4  # seconds per step
 STATIONARY_DIRECTIONS = 8  # candidates per ring of the fan for a (nearly) stationary agent

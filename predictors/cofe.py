@@ -36,13 +36,18 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
+from egotraj_bench.predictors.recurrent_common import (
+    RowBatch,
+    SequencePredictor,
+    displacements,
+    mlp,
+)
+from egotraj_bench.predictors.torch_base import TorchPredictor
 from torch import nn
 
 from egotraj_bench import metrics
 from egotraj_bench.data.scenes import COL_X, COL_Y, Observation, SceneSet
-from predictors.base import Prediction, Predictor
-from predictors.recurrent_common import RowBatch, SequencePredictor, displacements, mlp
-from predictors.torch_base import TorchPredictor
+from egotraj_bench.predictor import Prediction, Predictor
 
 MODES = ("e2e", "pre", "pre_raw")
 ANCHORS = ("first", "first_valid")
@@ -367,7 +372,7 @@ def cofe_variants(registry: Any = None, names: list[str] | None = None) -> list[
         if not (isinstance(target, type) and issubclass(target, TorchPredictor)) or issubclass(target, CoFE):
             continue
         mode = "e2e" if getattr(target, "accepts_corrected_history", False) else "pre"
-        out.append((f"{name}+cofe", "predictors.cofe:CoFE", {"base": name, "mode": mode}))
+        out.append((f"{name}+cofe", "egotraj_bench.predictors.cofe:CoFE", {"base": name, "mode": mode}))
     return out
 
 

@@ -20,13 +20,13 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.flow_layers import mlp, sinusoidal
+from egotraj_bench.predictors.torch_base import TorchPredictor
 from torch import nn
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, Observation, SceneSet
-from predictors import transform
-from predictors.base import Prediction
-from predictors.flow_layers import mlp, sinusoidal
-from predictors.torch_base import TorchPredictor
+from egotraj_bench.predictor import Prediction
 
 SOLVERS = ("euler", "lin_poly")
 

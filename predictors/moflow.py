@@ -15,11 +15,11 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import torch
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.flow_common import FLOW_BUDGETS, FlowNet, FlowPredictor, wta_loss
+from egotraj_bench.predictors.flow_layers import ContextEncoder, FlowStream
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN
-from predictors import transform
-from predictors.flow_common import FLOW_BUDGETS, FlowNet, FlowPredictor, wta_loss
-from predictors.flow_layers import ContextEncoder, FlowStream
 
 
 class MoFlowNet(FlowNet):

@@ -23,12 +23,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.torch_base import TorchPredictor
 from torch import nn
 
 from egotraj_bench.data.scenes import PRED_LEN, Observation, SceneSet
-from predictors import transform
-from predictors.base import Prediction
-from predictors.torch_base import TorchPredictor
+from egotraj_bench.predictor import Prediction
 
 
 # ------------------------------------------------------------------------------ layers

@@ -21,10 +21,16 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import torch
+from egotraj_bench.predictors.recurrent_common import (
+    RowBatch,
+    SceneNoise,
+    SequencePredictor,
+    gaussian_kl,
+    mlp,
+)
 from torch import nn
 
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
-from predictors.recurrent_common import RowBatch, SceneNoise, SequencePredictor, gaussian_kl, mlp
 
 REDUCTIONS = ("sum", "mean")
 

@@ -1,4 +1,4 @@
-"""`TorchPredictor`: the base of every learned predictor that trains with `predictors.training`.
+"""`TorchPredictor`: the base of every learned predictor that trains with `egotraj_bench.predictors.training`.
 
 A subclass provides four things: `default_config` (model hyper-parameters), `build(train,
 model_config)` (make `self.model`, an `nn.Module` with `loss(batch) -> (loss, parts)`, and
@@ -18,11 +18,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
+from egotraj_bench.predictors import training
 
 from egotraj_bench import metrics
 from egotraj_bench.data.scenes import SceneSet
-from predictors import training
-from predictors.base import Predictor
+from egotraj_bench.predictor import Predictor
 
 
 class TorchPredictor(Predictor):

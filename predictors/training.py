@@ -1,6 +1,6 @@
 """The shared trainer of every learned (torch) predictor: one loop, one checkpoint format.
 
-A predictor plugs in through `predictors.torch_base.TorchPredictor`: its model exposes
+A predictor plugs in through `egotraj_bench.predictors.torch_base.TorchPredictor`: its model exposes
 `loss(batch) -> (loss tensor, dict of floats)`, the predictor yields training batches and
 implements `predict`. The loop is the official BiFlow recipe (spec section 4): AdamW, a
 linear warmup from 1% of the LR followed by cosine annealing (stepped every iteration),
@@ -40,7 +40,7 @@ from egotraj_bench import settings
 from egotraj_bench.data.scenes import SceneSet
 
 if TYPE_CHECKING:
-    from predictors.torch_base import TorchPredictor
+    from egotraj_bench.predictors.torch_base import TorchPredictor
 
 CHECKPOINT_FORMAT = 1  # bump when the checkpoint layout or training semantics change
 LAST = "last.pt"

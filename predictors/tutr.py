@@ -25,17 +25,17 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from scipy.cluster.vq import kmeans2
-from torch import nn
-
-from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
-from predictors.recurrent_common import (
+from egotraj_bench.predictors.recurrent_common import (
     RowBatch,
     SceneNoise,
     SequencePredictor,
     apply_rotation,
     rotation,
 )
+from scipy.cluster.vq import kmeans2
+from torch import nn
+
+from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
 
 # Per-fold settings of the official configs (spec section 4). Unknown folds use "default".
 FOLD_MODES = {"eth": 50, "hotel": 90, "univ": 50, "zara1": 70, "zara2": 50, "sdd": 100, "default": 50}

@@ -24,10 +24,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import torch
-from torch import nn
-
-from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
-from predictors.recurrent_common import (
+from egotraj_bench.predictors.recurrent_common import (
     RowBatch,
     SceneNoise,
     SequencePredictor,
@@ -37,6 +34,9 @@ from predictors.recurrent_common import (
     mlp,
     training_noise,
 )
+from torch import nn
+
+from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
 
 FUTURE_LOSSES = ("none", "teacher", "variety")
 DECODES = ("mean", "sample")

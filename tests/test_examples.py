@@ -19,7 +19,6 @@ def run_example(name: str, *args: str, cwd: Path) -> subprocess.CompletedProcess
     """`python examples/<name> ...` in a fresh interpreter with a private cache."""
     env = dict(os.environ)
     env["EGOTRAJ_BENCH_CACHE"] = str(cwd / "cache")
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     env["MPLBACKEND"] = "Agg"
     done = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True,
                           timeout=300, env=env, cwd=cwd)

@@ -6,8 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-
-from leaderboard import (
+from egotraj_bench.leaderboard import (
     k_table,
     load_records,
     load_results,
@@ -257,10 +256,11 @@ def test_bad_input_is_an_error():
         load_records("/nonexistent/results")
 
 
-def test_leaderboard_imports_on_its_own():
-    """`import leaderboard` before egotraj_bench must not hit an import cycle."""
+def test_leaderboard_imports_on_its_own(tmp_path):
+    """`import egotraj_bench.leaderboard` in a fresh interpreter must not hit an import cycle."""
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-c", "import leaderboard, egotraj_bench"], capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-c", "import egotraj_bench.leaderboard"], capture_output=True, text=True,
+                          cwd=tmp_path)
     assert done.returncode == 0, done.stderr

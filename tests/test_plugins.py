@@ -40,7 +40,7 @@ MODULE = '''\
 
 import numpy as np
 
-from predictors.base import Prediction, Predictor
+from egotraj_bench.predictor import Prediction, Predictor
 
 
 class Tiny(Predictor):
@@ -84,7 +84,7 @@ def plugin_path(tmp_path_factory) -> Path:
 
 def run_cli(plugin_path: Path, *args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(plugin_path), str(REPO_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join([str(plugin_path), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return subprocess.run([sys.executable, "-m", "egotraj_bench.cli", *args], capture_output=True, text=True,
                           timeout=120, env=env, cwd=plugin_path.parent)
 

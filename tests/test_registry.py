@@ -72,7 +72,7 @@ def test_register_predictor_decorator_and_errors():
 
 
 def test_entry_point_plugins_are_found(monkeypatch):
-    point = metadata.EntryPoint("plugin-cv", "predictors.classical:ConstantVelocity", "egotraj_bench.predictors")
+    point = metadata.EntryPoint("plugin-cv", "egotraj_bench.predictors.classical:ConstantVelocity", "egotraj_bench.predictors")
 
     def fake_entry_points(group=None, **_):
         return [point] if group == "egotraj_bench.predictors" else []

@@ -44,7 +44,7 @@ def main() -> None:
 
     for name, switches in VARIANTS.items():
         if switches:
-            predictor_registry.register(name, "predictors.biflow:BiFlow", kwargs=switches, replace=True,
+            predictor_registry.register(name, "egotraj_bench.predictors.biflow:BiFlow", kwargs=switches, replace=True,
                                         summary=f"BiFlow ablation: {switches}")
     options = {"data_dir": args.data_dir}
     if not args.table_only:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from egotraj_bench.checker import synthetic_scenes
 from egotraj_bench.data.scenes import Observation, concatenate
-from predictors.check import synthetic_scenes
 
 
 def test_observation_carries_no_future_or_clean_past():

@@ -19,15 +19,14 @@ import os
 import time
 from collections.abc import Callable
 
+import egotraj_bench.predictors.flow_common as flow_common
 import numpy as np
 import torch
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.biflow import BiFlow
+from egotraj_bench.predictors.flow_common import time_grid
+from egotraj_bench.predictors.moflow import MoFlow
 from torch.utils.flop_counter import FlopCounterMode
-
-import predictors.flow_common as flow_common
-from predictors import transform
-from predictors.biflow import BiFlow
-from predictors.flow_common import time_grid
-from predictors.moflow import MoFlow
 
 # Measurements behind choices in predictors/flow_layers.py and flow_common.py (2-core CPU):
 # - SAMPLE_CHUNK_TOKENS = 1280 (decoder tokens per sampling pass): at the paper width and

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import egotraj_bench as eb
-from predictors.check import check_predictor
+from egotraj_bench.checker import check_predictor
 
 NAMES = eb.list_predictors()
 
@@ -23,8 +23,8 @@ def test_predictor_passes_the_checker(name):
 
 def test_cofe_table_matches_the_classes():
     """The static `+cofe` table of predictors/__init__.py is what `cofe_variants` derives."""
-    import predictors
-    from predictors.cofe import cofe_variants
+    import egotraj_bench.predictors as predictors
+    from egotraj_bench.predictors.cofe import cofe_variants
 
     bases = [name for name in predictors.BUILTIN if "+cofe" not in name]
     derived = {name: kwargs["mode"] for name, _, kwargs in cofe_variants(names=bases)}

@@ -12,14 +12,14 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from egotraj_bench.checker import check_predictor, synthetic_scenes  # noqa: E402
 from egotraj_bench.registry import make_predictor  # noqa: E402
-from predictors.check import check_predictor, synthetic_scenes  # noqa: E402
 
 BASELINES = {
-    "vrnn": "predictors.vrnn:VRNN",
-    "ac-vrnn": "predictors.ac_vrnn:ACVRNN",
-    "sgnet": "predictors.sgnet:SGNet",
-    "tutr": "predictors.tutr:TUTR",
+    "vrnn": "egotraj_bench.predictors.vrnn:VRNN",
+    "ac-vrnn": "egotraj_bench.predictors.ac_vrnn:ACVRNN",
+    "sgnet": "egotraj_bench.predictors.sgnet:SGNet",
+    "tutr": "egotraj_bench.predictors.tutr:TUTR",
 }
 # Spec section 8 (counted analytically from the configs); ours are counted from the modules.
 SPEC_PARAMS = {"vrnn": 234_000, "ac-vrnn": 259_000, "sgnet": 247_000, "tutr": 441_000}
@@ -53,7 +53,7 @@ def test_tutr_small_width_matches_the_spec():
 
 
 def test_sampling_noise_depends_on_scene_not_batch():
-    from predictors.recurrent_common import SceneNoise
+    from egotraj_bench.predictors.recurrent_common import SceneNoise
 
     alone = SceneNoise(3, np.array([7]), np.array([2])).draw("gaussian", 4, 5)
     mixed = SceneNoise(3, np.array([1, 7]), np.array([3, 2])).draw("gaussian", 4, 5)
@@ -96,7 +96,7 @@ def test_vrnn_samples_differ_across_k_and_start_at_the_last_position():
 
 
 def test_acvrnn_gat_keeps_scenes_apart_and_uses_neighbours():
-    from predictors.ac_vrnn import SceneGAT
+    from egotraj_bench.predictors.ac_vrnn import SceneGAT
 
     gat = SceneGAT(6, 2, 2, 0.2).eval()
     x = torch.randn(2, 3, 6)
@@ -112,7 +112,7 @@ def test_acvrnn_gat_keeps_scenes_apart_and_uses_neighbours():
 
 
 def test_acvrnn_belief_maps_train_and_predict():
-    from predictors.ac_vrnn import build_belief_grid
+    from egotraj_bench.predictors.ac_vrnn import build_belief_grid
 
     tracks = np.cumsum(np.full((4, 20, 2), 0.3), axis=1)
     maps = build_belief_grid(tracks, cell=0.25, smoothing=1.0)
@@ -124,7 +124,7 @@ def test_acvrnn_belief_maps_train_and_predict():
 
 
 def test_sgnet_targets_and_features():
-    from predictors.sgnet import motion_features, step_targets
+    from egotraj_bench.predictors.sgnet import motion_features, step_targets
 
     track = torch.arange(20, dtype=torch.float32)[None, :, None].repeat(1, 1, 2) * torch.tensor([1.0, 2.0])
     targets = step_targets(track[:, :8], track[:, 8:])
@@ -144,7 +144,7 @@ def test_sgnet_training_uses_the_posterior_and_kl():
 
 
 def test_tutr_modes_fold_settings_and_scores():
-    from predictors.tutr import fold_of, motion_modes
+    from egotraj_bench.predictors.tutr import fold_of, motion_modes
 
     assert fold_of("ETH-UCY-Hotel-v0") == "hotel"
     assert fold_of("T2FPV-ETH-ETH-v0") == "eth"

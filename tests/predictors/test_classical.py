@@ -6,15 +6,15 @@ import json
 
 import numpy as np
 import pytest
-
-from egotraj_bench.data.scenes import Observation
-from predictors.base import Predictor, check_prediction
-from predictors.classical import (
+from egotraj_bench.predictors.classical import (
     ConstantVelocity,
     InterpolatedConstantVelocity,
     KalmanCV,
     interpolate_history,
 )
+
+from egotraj_bench.data.scenes import Observation
+from egotraj_bench.predictor import Predictor, check_prediction
 
 DT = 0.4
 FUTURE = np.arange(1, 13, dtype=np.float64)

@@ -7,10 +7,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from egotraj_bench.checker import check_predictor, round_trip_predictions, synthetic_scenes  # noqa: E402
 from egotraj_bench.metrics import MetricAccumulator  # noqa: E402
+from egotraj_bench.predictor import check_prediction  # noqa: E402
 from egotraj_bench.registry import Registry, make_predictor, predictor_registry  # noqa: E402
-from predictors.base import check_prediction  # noqa: E402
-from predictors.check import check_predictor, round_trip_predictions, synthetic_scenes  # noqa: E402
 
 # Variants beyond the registered `<name>+cofe` entries (which the shared predictor tests
 # cover): CoFE pretrained and frozen in front of a model that could train end to end.
@@ -23,7 +23,7 @@ VARIANTS = {
 @pytest.fixture(scope="module", autouse=True)
 def registered():
     for name, kwargs in VARIANTS.items():
-        predictor_registry.register(name, "predictors.cofe:CoFE", kwargs=kwargs, replace=True)
+        predictor_registry.register(name, "egotraj_bench.predictors.cofe:CoFE", kwargs=kwargs, replace=True)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -38,7 +38,7 @@ def test_variant_passes_the_checker(name):
 
 
 def test_parameter_count_matches_the_spec():
-    from predictors.cofe import CoFENet
+    from egotraj_bench.predictors.cofe import CoFENet
 
     count = sum(p.numel() for p in CoFENet().parameters())
     assert abs(count - 278_000) / 278_000 < 0.01, count
@@ -71,7 +71,7 @@ def test_history_error_after_correction_is_reported():
 
 @pytest.mark.parametrize("detach", [True, False])
 def test_detach_correction_stops_the_prediction_gradient(detach):
-    from predictors.cofe import CoFEJoint
+    from egotraj_bench.predictors.cofe import CoFEJoint
 
     scenes = synthetic_scenes(4, seed=3)
     model = make_predictor("vrnn+cofe", detach_correction=detach)
@@ -89,7 +89,7 @@ def test_detach_correction_stops_the_prediction_gradient(detach):
 
 
 def test_supervision_learns_the_clean_past():
-    from predictors.cofe import CoFEModule
+    from egotraj_bench.predictors.cofe import CoFEModule
 
     scenes = synthetic_scenes(12, seed=4)
     module = CoFEModule(hidden=16, mid=8)
@@ -117,18 +117,18 @@ def test_config_forwards_unknown_keys_to_the_base():
 
 
 def test_e2e_needs_a_history_hook():
-    from predictors.cofe import CoFE
+    from egotraj_bench.predictors.cofe import CoFE
 
     with pytest.raises(ValueError, match="mode='pre'"):
         CoFE(base="tests.predictors.test_cofe:NoHook", mode="e2e")
 
 
 def test_cofe_variants_cover_learned_predictors_only():
-    from predictors.cofe import cofe_variants, register_cofe_variants
+    from egotraj_bench.predictors.cofe import cofe_variants, register_cofe_variants
 
     registry = Registry("predictor", versioned=False)
-    registry.register("cv", "predictors.classical:ConstantVelocity")
-    registry.register("vrnn", "predictors.vrnn:VRNN")
+    registry.register("cv", "egotraj_bench.predictors.classical:ConstantVelocity")
+    registry.register("vrnn", "egotraj_bench.predictors.vrnn:VRNN")
     registry.register("nohook", "tests.predictors.test_cofe:NoHook")
     variants = {name: kwargs for name, _, kwargs in cofe_variants(registry)}
     assert variants == {"vrnn+cofe": {"base": "vrnn", "mode": "e2e"},
@@ -139,7 +139,7 @@ def test_cofe_variants_cover_learned_predictors_only():
 
 
 def _no_hook_class():
-    from predictors.sgnet import SGNet
+    from egotraj_bench.predictors.sgnet import SGNet
 
     class NoHook(SGNet):
         """A learned predictor whose batches CoFE may not rewrite."""
@@ -153,7 +153,7 @@ NoHook = _no_hook_class()
 
 
 def test_anchors():
-    from predictors.cofe import CoFENet
+    from egotraj_bench.predictors.cofe import CoFENet
 
     history = torch.zeros(2, 8, 2)
     history[:, :, 0] = torch.arange(8.0) + 10.0

@@ -11,14 +11,15 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from egotraj_bench.predictors import transform  # noqa: E402
+from egotraj_bench.predictors.biflow import BiFlow  # noqa: E402
+from egotraj_bench.predictors.flow_common import time_grid, wta_loss  # noqa: E402
+from egotraj_bench.predictors.flow_layers import TransformerLayer, dropout  # noqa: E402
+from egotraj_bench.predictors.moflow import MoFlow  # noqa: E402
+
+from egotraj_bench.checker import round_trip_predictions  # noqa: E402
 from egotraj_bench.data.scenes import SceneSet  # noqa: E402
-from predictors import transform  # noqa: E402
-from predictors.base import check_prediction  # noqa: E402
-from predictors.biflow import BiFlow  # noqa: E402
-from predictors.check import round_trip_predictions  # noqa: E402
-from predictors.flow_common import time_grid, wta_loss  # noqa: E402
-from predictors.flow_layers import TransformerLayer, dropout  # noqa: E402
-from predictors.moflow import MoFlow  # noqa: E402
+from egotraj_bench.predictor import check_prediction  # noqa: E402
 from tests.fixtures import official_arrays  # noqa: E402
 
 TINY = {"d_model": 16, "encoder_social_layers": 1, "encoder_scene_layers": 1, "decoder_blocks": 1, "ff_mult": 2}
@@ -262,7 +263,7 @@ def test_cached_encoder_gives_the_official_recomputed_result(cls):
 @pytest.mark.parametrize("cls", CLASSES)
 def test_sampling_in_scene_chunks_equals_one_pass(cls, monkeypatch):
     """Big batches are sampled a few scenes at a time; each scene's result must not change."""
-    import predictors.flow_common as flow_common
+    import egotraj_bench.predictors.flow_common as flow_common
 
     model = untrained(cls).model
     batch = random_batch(5, 4, [4, 3, 1, 4, 2], seed=3)
@@ -352,9 +353,10 @@ def test_scenes_beyond_the_agent_table_still_predict():
 @pytest.mark.parametrize("cls", CLASSES)
 def test_cpu_budget_beats_constant_velocity_on_hotel(cls, eth_ucy_dir, tmp_path):
     """Minutes on 2 cores: `pytest -m slow tests/predictors/test_flow.py`."""
+    from egotraj_bench.predictors.classical import ConstantVelocity
+
     import egotraj_bench as eb
     from egotraj_bench import metrics
-    from predictors.classical import ConstantVelocity
 
     train, val, test = (eb.load("ETH-UCY-Hotel-v0", s, data_dir=eth_ucy_dir) for s in ("train", "val", "test"))
     predictor = cls().fit(train, val, budget="cpu", seed=0, checkpoint_dir=tmp_path, progress=False)

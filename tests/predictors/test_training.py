@@ -10,10 +10,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from egotraj_bench.predictors import training  # noqa: E402
+from egotraj_bench.predictors.moflow import MoFlow  # noqa: E402
+
 from egotraj_bench import benchmarks, settings  # noqa: E402
 from egotraj_bench.registry import benchmark_registry, predictor_registry  # noqa: E402
-from predictors import training  # noqa: E402
-from predictors.moflow import MoFlow  # noqa: E402
 from tests.predictors.test_flow import TINY, synthetic  # noqa: E402
 
 RUN = {"epochs": 3, "max_steps_per_epoch": 2, "batch_size": 8, "val_max_scenes": 4}
@@ -156,8 +157,8 @@ def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
 
 def test_cache_key_changes_with_the_training_data():
     """A benchmark whose files changed (same id) must not reuse a checkpoint of the old data."""
-    from predictors import training
-    from predictors.moflow import MoFlow
+    from egotraj_bench.predictors import training
+    from egotraj_bench.predictors.moflow import MoFlow
 
     model = MoFlow()
     config = training.TrainConfig.from_budget(model.budget_settings("test"))

@@ -17,10 +17,10 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 TARGETS = {
-    "vrnn": "predictors.vrnn:VRNN",
-    "ac-vrnn": "predictors.ac_vrnn:ACVRNN",
-    "sgnet": "predictors.sgnet:SGNet",
-    "tutr": "predictors.tutr:TUTR",
+    "vrnn": "egotraj_bench.predictors.vrnn:VRNN",
+    "ac-vrnn": "egotraj_bench.predictors.ac_vrnn:ACVRNN",
+    "sgnet": "egotraj_bench.predictors.sgnet:SGNet",
+    "tutr": "egotraj_bench.predictors.tutr:TUTR",
 }
 COLUMNS = ["minADE@1", "minADE@3", "minADE@5", "minADE@20", "minFDE@1", "minFDE@3", "minFDE@5", "minFDE@20",
            "history_error", "pred_history_error"]
@@ -29,9 +29,9 @@ COLUMNS = ["minADE@1", "minADE@3", "minADE@5", "minADE@20", "minFDE@1", "minFDE@
 def parameter_counts(budget: str) -> dict[str, int]:
     """Parameters of each model at a budget's widths (TUTR with the Hotel fold's 90 modes)."""
     import numpy as np
+    from egotraj_bench.predictors.cofe import CoFENet
 
     from egotraj_bench.registry import make_predictor
-    from predictors.cofe import CoFENet
 
     out = {}
     for name in TARGETS:
