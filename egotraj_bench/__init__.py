@@ -4,8 +4,9 @@
     results = eb.evaluate(benchmarks="ETH-UCY-v0", predictors=["cv", "kalman"])
     eb.leaderboard.write(results, "leaderboard/LEADERBOARD.md")
 
-The predictor base classes live in the top-level `predictors` package and are re-exported
-here lazily (`eb.Predictor`, `eb.Prediction`), so importing the core stays light.
+The predictor contract (`eb.Predictor`, `eb.Prediction`) is part of the core; the models in
+`egotraj_bench.predictors` are imported by name on first use (see `egotraj_bench/builtin.py`),
+so importing the core needs no torch.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 __version__ = "0.1.0"
 
+from egotraj_bench import builtin  # noqa: F401  (registers the built-in benchmarks and predictors)
 from egotraj_bench.benchmarks import (
     Benchmark,
     expand,
@@ -34,14 +36,13 @@ from egotraj_bench.errors import (
     UnknownIdError,
 )
 from egotraj_bench.evaluate import evaluate
+from egotraj_bench.predictor import Prediction, Predictor
 from egotraj_bench.registry import list_predictors, make_predictor, register_predictor
 
 register_gym_envs()
 
 _LAZY = {
     "PredictorPolicy": ("egotraj_bench.policy", "PredictorPolicy"),
-    "Predictor": ("egotraj_bench.predictor", "Predictor"),
-    "Prediction": ("egotraj_bench.predictor", "Prediction"),
     "leaderboard": ("egotraj_bench.leaderboard", None),
     "metrics": ("egotraj_bench.metrics", None),
 }

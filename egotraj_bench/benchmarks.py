@@ -16,13 +16,11 @@ from typing import Any
 
 from egotraj_bench import settings
 from egotraj_bench.data import eth_ucy
+from egotraj_bench.data.eth_ucy import FOLD_NAMES
 from egotraj_bench.data.l2 import read_l2
-from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.data.scenes import SPLITS, SceneSet
 from egotraj_bench.errors import DataNotFoundError
 from egotraj_bench.registry import benchmark_registry
-
-SPLITS = ("train", "val", "test")
-FOLD_NAMES = {"eth": "ETH", "hotel": "Hotel", "univ": "Univ", "zara1": "Zara1", "zara2": "Zara2"}
 
 
 @dataclass
@@ -80,9 +78,9 @@ def is_suite(benchmark_id: str) -> bool:
 
 
 def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str, /, *, replace: bool = False,
-                       **defaults: Any) -> None:
+                       exist_ok: bool = False, **defaults: Any) -> None:
     """Register a benchmark factory (called with keyword options, returns a Benchmark)."""
-    benchmark_registry.register(benchmark_id, factory, replace=replace, kwargs=defaults)
+    benchmark_registry.register(benchmark_id, factory, replace=replace, exist_ok=exist_ok, kwargs=defaults)
 
 
 def expand(ids: str | Sequence[str]) -> list[Benchmark]:
@@ -102,15 +100,11 @@ def _cached_fold(root: str, fold: str, split: str) -> SceneSet:
     return eth_ucy.load_fold(root, fold, split)
 
 
-def _eth_ucy_root(data_dir: str | os.PathLike | None) -> Path:
-    return Path(data_dir) if data_dir else settings.source_dir("eth_ucy")
-
-
 def eth_ucy_fold(fold: str, data_dir: str | os.PathLike | None = None) -> Benchmark:
     name = FOLD_NAMES[fold]
 
     def loader(split: str) -> SceneSet:
-        scenes = _cached_fold(str(_eth_ucy_root(data_dir)), fold, split)
+        scenes = _cached_fold(str(eth_ucy.data_root(data_dir)), fold, split)
         return SceneSet(scenes.all_obs, scenes.all_pred, scenes.seq_start_end, scenes.is_ego,
                         dict(scenes.strata), dict(scenes.provenance))
 
@@ -148,35 +142,3 @@ def suite(benchmark_id: str, members: Sequence[str], description: str, source: s
     """A suite: its options (e.g. data_dir) are passed on to every member."""
     return Benchmark(id=benchmark_id, description=description, source=source, members=tuple(members),
                      options=dict(options))
-
-
-def _register_builtins() -> None:
-    for fold, name in FOLD_NAMES.items():
-        register_benchmark(f"ETH-UCY-{name}-v0", eth_ucy_fold, fold=fold)
-        register_benchmark(
-            f"T2FPV-ETH-{name}-v0", l2_benchmark, benchmark_id=f"T2FPV-ETH-{name}-v0", source="t2fpv",
-            pattern=f"t2fpv_{fold}_{{split}}.npz", max_agents=32, suite="T2FPV-ETH-v0",
-            description=f"T2FPV-ETH fold {name}: real FPV-derived histories (L2 npz, downloaded)",
-        )
-    register_benchmark(
-        "ETH-UCY-v0", suite, benchmark_id="ETH-UCY-v0", source="eth_ucy",
-        members=[f"ETH-UCY-{n}-v0" for n in FOLD_NAMES.values()],
-        description="clean ETH-UCY, average of the five leave-one-out folds",
-    )
-    register_benchmark(
-        "T2FPV-ETH-v0", suite, benchmark_id="T2FPV-ETH-v0", source="t2fpv",
-        members=[f"T2FPV-ETH-{n}-v0" for n in FOLD_NAMES.values()],
-        description="T2FPV-ETH, average of the five folds (the paper's AVG row)",
-    )
-    register_benchmark(
-        "EgoTraj-TBD-v0", l2_benchmark, benchmark_id="EgoTraj-TBD-v0", source="egotraj",
-        pattern="egotraj_tbd_{split}.npz", max_agents=16,
-        description="EgoTraj-TBD: real robot ego-view histories (L2 npz, downloaded)",
-    )
-
-
-_register_builtins()
-
-from egotraj_bench.egosim.benchmarks import register_all as _register_egosim  # noqa: E402
-
-_register_egosim()

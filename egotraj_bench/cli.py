@@ -12,6 +12,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from egotraj_bench.data.scenes import SPLITS
 from egotraj_bench.errors import EgoTrajError
 
 DEFAULT_BENCHMARKS = ["EgoSim-Crowd-v0"]
@@ -182,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--split", default="test", choices=SPLITS)
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
     p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
                    help=f"where result records go (default: {DEFAULT_RESULTS})")

@@ -1,10 +1,12 @@
 """One registry pattern for benchmarks and predictors: versioned ids, lazy targets, plugins.
 
-An entry is registered under an id (`Name-v0` for benchmarks, a short lower-case name for
-predictors) with a target: a class or function, or a `"module:attribute"` string that is
-imported only when the entry is first made. Unknown ids raise an error that lists close
-matches; registering an id twice raises unless `replace=True`. Third-party predictors are
-found through the `egotraj_bench.predictors` entry-point group, loaded on first lookup.
+An id (`Name-v0` for benchmarks, a short lower-case name for predictors) is registered with
+a target: a class or function, or a `"module:attribute"` string that is imported only when
+the id is first made. Unknown ids raise an error that lists close matches; registering an id
+twice raises unless `exist_ok=True` (keep the first) or `replace=True` (override it). A
+registry with a `base_cls` checks every target against it, a lazy one when it is loaded.
+The built-in ids are registered in `egotraj_bench/builtin.py`; third-party predictors are
+found through the `egotraj_bench.predictors` entry-point group, read on first lookup.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from importlib import metadata
 from typing import Any
 
 from egotraj_bench.errors import DuplicateIdError, UnknownIdError
+from egotraj_bench.predictor import Predictor
 
 ENTRY_POINT_GROUP = "egotraj_bench.predictors"
 VERSIONED_ID = re.compile(r"^(?P<name>[A-Za-z0-9][A-Za-z0-9_.+-]*?)-v(?P<version>\d+)$")
@@ -47,13 +50,17 @@ def load_target(target: str | Callable) -> Callable:
 
 
 @dataclass
-class Entry:
-    """What a registry knows of one id: target, default keyword arguments and metadata."""
+class Spec:
+    """What a registry knows of one id: target, default keyword arguments and metadata.
+
+    `base_cls` (the registry's) is what a loaded target must subclass, if set.
+    """
 
     id: str
     target: str | Callable
     kwargs: dict[str, Any] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
+    base_cls: type | None = None
 
     @property
     def name(self) -> str:
@@ -64,33 +71,51 @@ class Entry:
         return parse_id(self.id)[1]
 
     def load(self) -> Callable:
-        self.target = load_target(self.target)
-        return self.target
+        """The target, imported on first use and checked against `base_cls`."""
+        target = load_target(self.target)
+        check_base(self.id, target, self.base_cls)
+        self.target = target
+        return target
+
+
+def check_base(entry_id: str, target: Callable, base_cls: type | None) -> None:
+    """Raise a TypeError naming the id when `target` is not a subclass of `base_cls`."""
+    if base_cls is not None and not (isinstance(target, type) and issubclass(target, base_cls)):
+        raise TypeError(f"{entry_id!r} is registered with {target!r}, which is not a subclass of {base_cls.__name__}")
 
 
 class Registry:
-    """A named collection of entries with make/spec/list and did-you-mean errors."""
+    """A named collection of specs with make/spec/list and did-you-mean errors.
 
-    def __init__(self, kind: str, *, versioned: bool, loaders: tuple[Callable[[], None], ...] = ()):
+    `loaders` register more ids on the first lookup (the entry-point plugins).
+    """
+
+    def __init__(self, kind: str, *, versioned: bool, base_cls: type | None = None,
+                 loaders: tuple[Callable[[], None], ...] = ()):
         self.kind = kind
         self.versioned = versioned
-        self._entries: dict[str, Entry] = {}
+        self.base_cls = base_cls
+        self._entries: dict[str, Spec] = {}
         self._loaders = list(loaders)
         self._loaded = False
 
     # ------------------------------------------------------------ register
     def register(
-        self, entry_id: str, target: str | Callable, *, replace: bool = False,
+        self, entry_id: str, target: str | Callable, *, replace: bool = False, exist_ok: bool = False,
         kwargs: dict[str, Any] | None = None, **meta: Any,
-    ) -> Entry:
+    ) -> Spec:
         if self.versioned and parse_id(entry_id)[1] is None:
             raise ValueError(f"{self.kind} id {entry_id!r} needs a version suffix, e.g. '{entry_id}-v0'")
+        if entry_id in self._entries and exist_ok and not replace:
+            return self._entries[entry_id]
         if entry_id in self._entries and not replace:
             raise DuplicateIdError(
-                f"{self.kind} {entry_id!r} is already registered "
-                f"(target {self._entries[entry_id].target!r}); pass replace=True to override it"
+                f"{self.kind} {entry_id!r} is already registered (target {self._entries[entry_id].target!r}); "
+                f"pass exist_ok=True to keep it or replace=True to override it"
             )
-        entry = Entry(entry_id, target, dict(kwargs or {}), dict(meta))
+        if not isinstance(target, str):
+            check_base(entry_id, target, self.base_cls)
+        entry = Spec(entry_id, target, dict(kwargs or {}), dict(meta), self.base_cls)
         self._entries[entry_id] = entry
         return entry
 
@@ -110,7 +135,7 @@ class Registry:
             loader()
 
     # --------------------------------------------------------------- query
-    def spec(self, entry_id: str) -> Entry:
+    def spec(self, entry_id: str) -> Spec:
         self._ensure_loaded()
         if entry_id in self._entries:
             return self._entries[entry_id]
@@ -142,7 +167,7 @@ class Registry:
         return list(self._entries)
 
     def __contains__(self, entry_id: object) -> bool:
-        self._ensure_loaded()
+        """Whether the id is registered now (runs no loaders: use `ids()` for the full list)."""
         return entry_id in self._entries
 
     def __iter__(self) -> Iterator[str]:
@@ -155,34 +180,22 @@ class Registry:
 def _load_entry_point_predictors() -> None:
     """Register predictors that installed packages declare in the entry-point group."""
     for point in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if point.name in predictor_registry._entries:
-            continue
         try:
-            predictor_registry.register(point.name, point.value, plugin=point.dist.name if point.dist else None)
+            predictor_registry.register(point.name, point.value, exist_ok=True,
+                                        plugin=point.dist.name if point.dist else None)
         except Exception as exc:  # a broken plugin must not break the built-ins
             warnings.warn(f"skipping predictor plugin {point.name!r}: {exc}", stacklevel=2)
 
 
-def _load_builtin_predictors() -> None:
-    importlib.import_module("egotraj_bench.predictors")
-
-
-def _load_builtin_benchmarks() -> None:
-    importlib.import_module("egotraj_bench.benchmarks")
-
-
-predictor_registry = Registry(
-    "predictor", versioned=False, loaders=(_load_builtin_predictors, _load_entry_point_predictors)
-)
-benchmark_registry = Registry("benchmark", versioned=True, loaders=(_load_builtin_benchmarks,))
+predictor_registry = Registry("predictor", versioned=False, base_cls=Predictor,
+                              loaders=(_load_entry_point_predictors,))
+benchmark_registry = Registry("benchmark", versioned=True)
 
 
 def register_predictor(name: str, *aliases: str, replace: bool = False, **meta: Any):
     """Decorator: `@register_predictor("my-model")` on a `Predictor` subclass."""
 
     def decorate(cls):
-        from egotraj_bench.predictor import Predictor
-
         if not (isinstance(cls, type) and issubclass(cls, Predictor)):
             raise TypeError(f"@register_predictor({name!r}) needs a Predictor subclass, got {cls!r}")
         for entry_id in (name, *aliases):

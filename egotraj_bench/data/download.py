@@ -32,7 +32,9 @@ from typing import Any
 from tqdm import tqdm
 
 from egotraj_bench import settings
+from egotraj_bench.data.eth_ucy import FOLDS, data_root
 from egotraj_bench.data.l2 import sha256_of
+from egotraj_bench.data.scenes import SPLITS
 from egotraj_bench.errors import DownloadError, UnknownIdError
 from egotraj_bench.fileio import atomic_open, atomic_write_bytes
 from egotraj_bench.registry import parse_id
@@ -43,8 +45,6 @@ SOURCES: dict[str, str] = {
     "t2fpv": "T2FPV-ETH L2 npz files, 5 folds x train/val/test (Hugging Face ZoeyLIU1999/EgoTraj-Bench)",
 }
 
-FOLDS = ("eth", "hotel", "univ", "zara1", "zara2")
-SPLITS = ("train", "val", "test")
 DEFAULT_TIMEOUT = 30.0
 SUMS_NAME = "SHA256SUMS"
 
@@ -125,7 +125,7 @@ def download_eth_ucy(
     `base_url` (else env `EGOTRAJ_BENCH_ETH_UCY_URL`, else the pinned MoFlow commit) is the
     root that the repository paths (`data/eth_ucy/original/...`) are appended to.
     """
-    folder = Path(dest) if dest is not None else settings.source_dir("eth_ucy")
+    folder = data_root(dest)
     base = base_url or os.environ.get(ETH_UCY_URL_ENV) or ETH_UCY_URL
     if not base.endswith("/"):
         base += "/"

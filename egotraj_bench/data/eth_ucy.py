@@ -13,15 +13,22 @@ from pathlib import Path
 
 import numpy as np
 
-from egotraj_bench.data.scenes import SEQ_LEN, SceneSet, concatenate, from_clean_windows
+from egotraj_bench import settings
+from egotraj_bench.data.scenes import SEQ_LEN, SPLITS, SceneSet, concatenate, from_clean_windows
 from egotraj_bench.errors import DataFormatError, DataNotFoundError
 
-FOLDS = ("eth", "hotel", "univ", "zara1", "zara2")
-SPLITS = ("train", "val", "test")
+# The leave-one-out folds: file name -> the name benchmark ids use (ETH-UCY-Hotel-v0, ...).
+FOLD_NAMES = {"eth": "ETH", "hotel": "Hotel", "univ": "Univ", "zara1": "Zara1", "zara2": "Zara2"}
+FOLDS = tuple(FOLD_NAMES)
 SCENES = (
     "biwi_eth", "biwi_hotel", "crowds_zara01", "crowds_zara02", "crowds_zara03",
     "students001", "students003", "uni_examples",
 )
+
+
+def data_root(data_dir: str | os.PathLike | None = None) -> Path:
+    """The ETH-UCY folder: `data_dir` if given, else `<data root>/eth_ucy`."""
+    return Path(data_dir) if data_dir else settings.source_dir("eth_ucy")
 
 
 def read_trajectory_file(path: str | os.PathLike) -> np.ndarray:

@@ -16,6 +16,7 @@ import numpy as np
 OBS_LEN = 8
 PRED_LEN = 12
 SEQ_LEN = OBS_LEN + PRED_LEN
+SPLITS = ("train", "val", "test")  # the splits every benchmark has
 NUM_COLUMNS = 7
 # Columns of the last axis of `all_obs` / `all_pred` (PROTOCOL.md).
 COL_X, COL_Y, COL_YAW, COL_IMG_X, COL_IMG_Y, COL_VALID, COL_ID = range(NUM_COLUMNS)

@@ -9,7 +9,7 @@ come out as L2 scenes with validity masks and per-row noise labels (see
     scenes = simulate(recording_from_file("crowds_zara01.txt"), "t2fpv-like", seed=0)
     noise_statistics(scenes)["non_ego"]["noisy_rate"]
 
-Benchmarks (`register_all`): EgoSim-ETH-{ETH,Hotel,Univ,Zara1,Zara2}-v0, the suite
+Benchmarks (`egosim.benchmarks`, registered in `egotraj_bench/builtin.py`): EgoSim-ETH-{ETH,Hotel,Univ,Zara1,Zara2}-v0, the suite
 EgoSim-ETH-v0, and the embedded default EgoSim-Crowd-v0 (a synthetic crowd, `crowd.py`).
 Names are imported on first use, so `import egotraj_bench` does not load OpenCV.
 """
@@ -20,7 +20,7 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "register_all": "benchmarks", "egosim_crowd": "benchmarks", "egosim_eth_fold": "benchmarks",
+    "egosim_crowd": "benchmarks", "egosim_eth_fold": "benchmarks",
     "ROBOT": "pipeline", "SceneIndex": "pipeline", "Stages": "pipeline", "simulate": "pipeline",
     "simulate_with_index": "pipeline",
     "PRESETS": "presets", "T2FPV_LIKE": "presets", "TBD_LIKE": "presets", "Preset": "presets",

@@ -13,8 +13,7 @@ Splits are generated on first use and cached as L2 files under
 the same seed regenerates the same bytes. Loaders return SceneSets with the sha256 of the
 file they read (`provenance["sha256"] = {"<split>.npz": sha}`) and the suite name.
 
-`register_all()` registers them all (called by `egotraj_bench.benchmarks`). Options of
-every EgoSim benchmark: `seed`, `preset` (name or Preset), `overrides` (dict of
+They are registered in `egotraj_bench/builtin.py`. Options of every EgoSim benchmark: `seed`, `preset` (name or Preset), `overrides` (dict of
 `section.field` -> value); the ETH ones also take `data_dir`, `train_fraction` and
 `val_fraction`, the crowd `crowd_seed` (default: `seed`).
 """
@@ -31,8 +30,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from egotraj_bench import settings
+from egotraj_bench.data.eth_ucy import FOLD_NAMES, data_root
 from egotraj_bench.data.l2 import read_l2, sha256_of, write_l2
-from egotraj_bench.data.scenes import SEQ_LEN, SceneSet, concatenate
+from egotraj_bench.data.scenes import SEQ_LEN, SPLITS, SceneSet, concatenate
 from egotraj_bench.errors import DataNotFoundError
 
 if TYPE_CHECKING:
@@ -41,8 +41,6 @@ if TYPE_CHECKING:
 # The simulator itself (OpenCV, SciPy) is imported when a benchmark is first generated, so
 # registering these benchmarks costs nothing at `import egotraj_bench`.
 
-SPLITS = ("train", "val", "test")
-FOLDS = {"eth": "ETH", "hotel": "Hotel", "univ": "Univ", "zara1": "Zara1", "zara2": "Zara2"}
 ETH_SUITE = "EgoSim-ETH-v0"
 CROWD_ID = "EgoSim-Crowd-v0"
 ETH_PRESET = "t2fpv-like"
@@ -55,7 +53,7 @@ CROWD_DENSITY = {"target_population": 28, "max_population": 44, "arrival_rate": 
 
 
 def eth_id(fold: str) -> str:
-    return f"EgoSim-ETH-{FOLDS[fold]}-v0"
+    return f"EgoSim-ETH-{FOLD_NAMES[fold]}-v0"
 
 
 def resolve_preset(preset: str | Preset | None, default: str, overrides: Mapping[str, Any] | None) -> Preset:
@@ -101,10 +99,6 @@ def write_sidecar(path: Path, sources: Mapping[str, str], preset: Preset, seed: 
 
 
 # ------------------------------------------------------------------------- ETH-UCY
-def eth_root(data_dir: str | os.PathLike | None) -> Path:
-    return Path(data_dir) if data_dir else settings.source_dir("eth_ucy")
-
-
 def split_files(root: Path, fold: str, split: str) -> list[Path]:
     """The fold's Social-GAN files of one split, with an error naming the download command."""
     folder = root / "splits" / fold / split
@@ -160,17 +154,17 @@ def egosim_eth_fold(fold: str, data_dir: str | os.PathLike | None = None, seed: 
 
     def loader(split: str) -> SceneSet:
         def generate() -> None:
-            scenes = simulate_eth_split(eth_root(data_dir), fold, split, chosen, seed, fractions[split])
+            scenes = simulate_eth_split(data_root(data_dir), fold, split, chosen, seed, fractions[split])
             write_sidecar(folder / f"{split}.json", scenes.provenance.get("source_sha256", {}), chosen, seed)
             write_l2(folder / f"{split}.npz", scenes)
 
-        root = eth_root(data_dir)
+        root = data_root(data_dir)
         sources = {f"splits/{fold}/{split}/{f.name}": sha256_of(f) for f in split_files(root, fold, split)}
         return load_cached(folder, split, generate, _provenance(chosen, seed, ETH_SUITE, fractions[split]), sources)
 
     return Benchmark(
         id=benchmark_id,
-        description=f"ETH-UCY fold {FOLDS[fold]} through EgoSim ({chosen.tag}): every pedestrian an observer",
+        description=f"ETH-UCY fold {FOLD_NAMES[fold]} through EgoSim ({chosen.tag}): every pedestrian an observer",
         source="eth_ucy", loader=loader, suite=ETH_SUITE, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
     )
@@ -243,25 +237,10 @@ def _provenance(preset: Preset, seed: int, suite: str | None, fraction: float) -
     return info
 
 
-# ------------------------------------------------------------------------ register
-def register_all() -> None:
-    """Register every EgoSim benchmark and the suite (safe to call more than once)."""
-    from egotraj_bench.benchmarks import register_benchmark, suite
-
-    for fold in FOLDS:
-        register_benchmark(eth_id(fold), egosim_eth_fold, replace=True, fold=fold)
-    register_benchmark(
-        ETH_SUITE, suite, replace=True, benchmark_id=ETH_SUITE, source="eth_ucy",
-        members=[eth_id(fold) for fold in FOLDS],
-        description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds",
-    )
-    register_benchmark(CROWD_ID, egosim_crowd, replace=True)
-
-
 def generate_all(seed: int = 0, data_dir: str | os.PathLike | None = None) -> dict[str, dict[str, Path]]:
     """Generate (or find) every split of every EgoSim benchmark; the cache files by id."""
     out: dict[str, dict[str, Path]] = {}
-    benches = [egosim_eth_fold(fold, data_dir=data_dir, seed=seed) for fold in FOLDS] + [egosim_crowd(seed=seed)]
+    benches = [egosim_eth_fold(fold, data_dir=data_dir, seed=seed) for fold in FOLD_NAMES] + [egosim_crowd(seed=seed)]
     for bench in benches:
         out[bench.id] = {}
         for split in SPLITS:

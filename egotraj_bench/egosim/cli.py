@@ -21,11 +21,9 @@ from typing import Any
 import numpy as np
 
 from egotraj_bench.data.l2 import read_l2, write_l2
-from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.data.scenes import SPLITS, SceneSet
 from egotraj_bench.egosim.presets import PRESETS, Preset, get_preset
 from egotraj_bench.egosim.stats import format_statistics, noise_statistics
-
-SPLITS = ("train", "val", "test")
 
 
 def add_simulate_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -87,7 +85,7 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
     """Simulate `source` (see the module docstring); the files written and their scenes."""
     from egotraj_bench.egosim.benchmarks import (
         CROWD_ID,
-        FOLDS,
+        FOLD_NAMES,
         egosim_crowd,
         egosim_eth_fold,
         eth_id,
@@ -101,7 +99,7 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
         target = folder / f"{path.stem}.npz"
         write_l2(target, scenes)
         return [(target, scenes)]
-    egosim = {eth_id(fold): fold for fold in FOLDS}
+    egosim = {eth_id(fold): fold for fold in FOLD_NAMES}
     folder = out or Path(f"egosim-{source}")
     written = []
     if source in egosim or source == CROWD_ID:
@@ -156,10 +154,7 @@ def load_for_show(benchmark: str, split: str) -> SceneSet:
     if path.suffix == ".npz" and path.is_file():
         return read_l2(path)
     from egotraj_bench.benchmarks import get
-    from egotraj_bench.egosim.benchmarks import register_all
 
-    if benchmark.startswith("EgoSim-"):
-        register_all()
     return get(benchmark).load(split)
 
 

@@ -75,8 +75,6 @@ def test_overrides_and_presets_change_the_cache_folder(tmp_path, monkeypatch, st
 def test_registered_ids_and_suite():
     import egotraj_bench.benchmarks as core
 
-    egobench.register_all()
-    egobench.register_all()  # idempotent
     ids = core.list_benchmarks()
     for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2"):
         assert f"EgoSim-ETH-{fold}-v0" in ids

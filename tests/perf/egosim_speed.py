@@ -65,7 +65,7 @@ def main() -> int:
             print("ETH-UCY data not found: set EGOTRAJ_BENCH_DATA; skipping EgoSim-ETH")
             return 0
         total = time.perf_counter()
-        for fold in egobench.FOLDS:
+        for fold in egobench.FOLD_NAMES:
             bench = egobench.egosim_eth_fold(fold, data_dir=root, seed=args.seed)
             for split in egobench.SPLITS:
                 start = time.perf_counter()

@@ -22,13 +22,17 @@ def test_predictor_passes_the_checker(name):
 
 
 def test_cofe_table_matches_the_classes():
-    """The static `+cofe` table of predictors/__init__.py is what `cofe_variants` derives."""
-    import egotraj_bench.predictors as predictors
+    """The `+cofe` / `+cofe-fv` entries of egotraj_bench/builtin.py are what the classes imply."""
     from egotraj_bench.predictors.cofe import cofe_variants
 
-    bases = [name for name in predictors.BUILTIN if "+cofe" not in name]
+    from egotraj_bench.registry import predictor_registry
+
+    table = {name: predictor_registry.spec(name).kwargs["mode"] for name in NAMES if name.endswith("+cofe")}
+    bases = [name for name in NAMES if "+cofe" not in name]
     derived = {name: kwargs["mode"] for name, _, kwargs in cofe_variants(names=bases)}
-    assert derived == {f"{base}+cofe": mode for base, mode in predictors.COFE_MODES.items()}
+    assert derived == table
+    first_valid = {name for name in NAMES if name.endswith("+cofe-fv")}
+    assert first_valid == {f"{name}-fv" for name, mode in table.items() if mode == "e2e"}
 
 
 def test_checker_catches_padding_dependence():

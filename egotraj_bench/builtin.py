@@ -1,0 +1,114 @@
+"""Every built-in benchmark and predictor: one flat table of `register(id, "module:attr", ...)`.
+
+As in gymnasium's `envs/__init__.py`, each id is one line with a lazy target, so registering
+imports nothing (no simulator, no torch), `grep <id>` lands here, and the registry itself
+imports no plugins. `import egotraj_bench` runs this module once; third-party predictors come
+from entry points (see `egotraj_bench.registry`).
+"""
+
+from __future__ import annotations
+
+from egotraj_bench.registry import benchmark_registry, predictor_registry
+
+BENCH = "egotraj_bench.benchmarks"
+EGOSIM = "egotraj_bench.egosim.benchmarks"
+MODELS = "egotraj_bench.predictors"
+
+
+# ----------------------------------------------------------------------------- benchmarks
+def benchmark(benchmark_id: str, target: str, /, **defaults: object) -> None:
+    benchmark_registry.register(benchmark_id, target, kwargs=defaults)
+
+
+# Clean ETH-UCY, leave-one-out folds and their suite.
+benchmark("ETH-UCY-ETH-v0", f"{BENCH}:eth_ucy_fold", fold="eth")
+benchmark("ETH-UCY-Hotel-v0", f"{BENCH}:eth_ucy_fold", fold="hotel")
+benchmark("ETH-UCY-Univ-v0", f"{BENCH}:eth_ucy_fold", fold="univ")
+benchmark("ETH-UCY-Zara1-v0", f"{BENCH}:eth_ucy_fold", fold="zara1")
+benchmark("ETH-UCY-Zara2-v0", f"{BENCH}:eth_ucy_fold", fold="zara2")
+benchmark("ETH-UCY-v0", f"{BENCH}:suite", benchmark_id="ETH-UCY-v0", source="eth_ucy",
+          members=["ETH-UCY-ETH-v0", "ETH-UCY-Hotel-v0", "ETH-UCY-Univ-v0", "ETH-UCY-Zara1-v0", "ETH-UCY-Zara2-v0"],
+          description="clean ETH-UCY, average of the five leave-one-out folds")
+
+
+# T2FPV-ETH: real FPV-derived histories, downloaded L2 files.
+def t2fpv(fold: str, name: str) -> None:
+    benchmark(f"T2FPV-ETH-{name}-v0", f"{BENCH}:l2_benchmark", benchmark_id=f"T2FPV-ETH-{name}-v0",
+              source="t2fpv", pattern=f"t2fpv_{fold}_{{split}}.npz", max_agents=32, suite="T2FPV-ETH-v0",
+              description=f"T2FPV-ETH fold {name}: real FPV-derived histories (L2 npz, downloaded)")
+
+
+t2fpv("eth", "ETH")
+t2fpv("hotel", "Hotel")
+t2fpv("univ", "Univ")
+t2fpv("zara1", "Zara1")
+t2fpv("zara2", "Zara2")
+benchmark("T2FPV-ETH-v0", f"{BENCH}:suite", benchmark_id="T2FPV-ETH-v0", source="t2fpv",
+          members=["T2FPV-ETH-ETH-v0", "T2FPV-ETH-Hotel-v0", "T2FPV-ETH-Univ-v0", "T2FPV-ETH-Zara1-v0",
+                   "T2FPV-ETH-Zara2-v0"],
+          description="T2FPV-ETH, average of the five folds (the paper's AVG row)")
+
+benchmark("EgoTraj-TBD-v0", f"{BENCH}:l2_benchmark", benchmark_id="EgoTraj-TBD-v0", source="egotraj",
+          pattern="egotraj_tbd_{split}.npz", max_agents=16,
+          description="EgoTraj-TBD: real robot ego-view histories (L2 npz, downloaded)")
+
+# EgoSim: ETH-UCY folds and a synthetic crowd seen through the simulator (generated, cached).
+benchmark("EgoSim-ETH-ETH-v0", f"{EGOSIM}:egosim_eth_fold", fold="eth")
+benchmark("EgoSim-ETH-Hotel-v0", f"{EGOSIM}:egosim_eth_fold", fold="hotel")
+benchmark("EgoSim-ETH-Univ-v0", f"{EGOSIM}:egosim_eth_fold", fold="univ")
+benchmark("EgoSim-ETH-Zara1-v0", f"{EGOSIM}:egosim_eth_fold", fold="zara1")
+benchmark("EgoSim-ETH-Zara2-v0", f"{EGOSIM}:egosim_eth_fold", fold="zara2")
+benchmark("EgoSim-ETH-v0", f"{BENCH}:suite", benchmark_id="EgoSim-ETH-v0", source="eth_ucy",
+          members=["EgoSim-ETH-ETH-v0", "EgoSim-ETH-Hotel-v0", "EgoSim-ETH-Univ-v0", "EgoSim-ETH-Zara1-v0",
+                   "EgoSim-ETH-Zara2-v0"],
+          description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds")
+benchmark("EgoSim-Crowd-v0", f"{EGOSIM}:egosim_crowd")
+
+
+# ----------------------------------------------------------------------------- predictors
+def predictor(name: str, target: str, summary: str, /, **defaults: object) -> None:
+    predictor_registry.register(name, target, kwargs=defaults, summary=summary)
+
+
+predictor("cv", f"{MODELS}.classical:ConstantVelocity", "constant velocity from the last two valid steps")
+predictor("interp-cv", f"{MODELS}.classical:InterpolatedConstantVelocity",
+          "linear interpolation of invalid steps, then constant velocity")
+predictor("kalman", f"{MODELS}.classical:KalmanCV", "constant-velocity Kalman filter that skips invalid steps")
+predictor("moflow", f"{MODELS}.moflow:MoFlow", "MoFlow: single-stream flow matching, K learned query slots (torch)")
+predictor("biflow", f"{MODELS}.biflow:BiFlow",
+          "BiFlow: dual-stream flow matching with history reconstruction and EgoAnchor (torch)")
+predictor("vrnn", f"{MODELS}.vrnn:VRNN", "VRNN: variational recurrent network, T2FPV baseline (torch)")
+predictor("ac-vrnn", f"{MODELS}.ac_vrnn:ACVRNN", "A-VRNN / AC-VRNN: VRNN with graph attention over the scene (torch)")
+predictor("sgnet", f"{MODELS}.sgnet:SGNet", "SGNet-CVAE: stepwise goal-driven network with a CVAE (torch)")
+predictor("tutr", f"{MODELS}.tutr:TUTR", "TUTR: motion modes from k-means + social transformer (torch)")
+
+# `<name>+cofe`: the learned predictor behind T2FPV's CoFE history correction. Models whose
+# batches carry the history are trained end-to-end with it (e2e), the flow models get a
+# pretrained, frozen CoFE (pre). Written out here so that listing needs no torch; a test checks
+# these modes against `egotraj_bench.predictors.cofe.cofe_variants`, which reads the classes.
+COFE = f"{MODELS}.cofe:CoFE"
+
+
+def cofe(base: str, mode: str) -> None:
+    predictor(f"{base}+cofe", COFE, f"{base} behind CoFE history correction ({mode})", base=base, mode=mode)
+
+
+cofe("vrnn", "e2e")
+cofe("ac-vrnn", "e2e")
+cofe("sgnet", "e2e")
+cofe("tutr", "e2e")
+cofe("moflow", "pre")
+cofe("biflow", "pre")
+
+
+# `<name>+cofe-fv`: the same, with CoFE's reconstruction anchored at the first *valid* history
+# step rather than at the first (possibly extrapolated) point as T2FPV does; end-to-end only.
+def cofe_first_valid(base: str) -> None:
+    predictor(f"{base}+cofe-fv", COFE, f"{base} behind CoFE anchored at the first valid step (e2e)",
+              base=base, mode="e2e", anchor="first_valid")
+
+
+cofe_first_valid("vrnn")
+cofe_first_valid("ac-vrnn")
+cofe_first_valid("sgnet")
+cofe_first_valid("tutr")
