@@ -1,15 +1,18 @@
-"""`check_predictor`: the checks every predictor must pass, like gymnasium's env checker.
+"""The checks every predictor must pass, one function each, composed by `check_predictor`.
 
-Runs a predictor on small synthetic scenes with padding-sized differences, invalid steps
-and ego rows, and reports problems as readable lines (empty list = all good): output shape
-and finiteness for several K, determinism after `seed`, independence from scene batching and
-from padding beside a larger scene (for `batch_invariant` predictors), and save/load identity.
+Like gymnasium's `utils/env_checker.py`: each `check_*` function runs one property on small
+synthetic scenes (padding-sized differences, invalid steps, ego rows) and returns its
+problems as readable lines (empty list = passed), so a failing property is easy to rerun on
+its own. `run_checks` runs them in order and says which ran, passed or were skipped;
+`check_predictor` returns just the problems (what the tests assert is empty).
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -55,57 +58,135 @@ def round_trip_predictions(model: Predictor, obs: Any, k: int, folder: str | os.
     return model.predict(obs, k), loaded.predict(obs, k)
 
 
-def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
-                    k_list: tuple[int, ...] = (1, 20)) -> list[str]:
-    """Problems found with a predictor (a registered name or an instance); [] when it passes."""
-    from egotraj_bench.registry import make_predictor
+def check_fit(model: Predictor, scenes: SceneSet) -> list[str]:
+    """A learned predictor trains on the scenes with its `test` budget (a few steps)."""
+    try:
+        model.fit(scenes, scenes, seed=0, budget="test")
+    except Exception as exc:  # report, don't crash: this is a checker
+        return [f"fit failed on synthetic scenes: {exc!r}"]
+    return []
 
-    problems: list[str] = []
-    model = make_predictor(predictor) if isinstance(predictor, str) else predictor
-    name = getattr(model, "name", type(model).__name__)
-    scenes = scenes or synthetic_scenes()
-    if model.learned:
-        try:
-            model.fit(scenes, scenes, seed=0, budget="test")
-        except Exception as exc:  # report, don't crash: this is a checker
-            return [f"fit failed on synthetic scenes: {exc!r}"]
+
+def check_shapes(model: Predictor, scenes: SceneSet, k_list: Sequence[int] = (1, 20)) -> list[str]:
+    """For every K: a `Prediction` of the right shapes, without NaN or inf (`check_prediction`)."""
+    problems = []
     obs = scenes.observation()
-    outputs = {}
     for k in k_list:
         try:
             model.seed(0)
-            outputs[k] = check_prediction(model.predict(obs, k), obs, k, name)
+            check_prediction(model.predict(obs, k), obs, k, _name(model))
         except EgoTrajError as exc:
             problems.append(str(exc))
         except Exception as exc:
             problems.append(f"predict(obs, k={k}) raised {exc!r}")
-    if problems:
-        return problems
-    k = max(k_list)
-    model.seed(0)
-    again = model.predict(obs, k)
-    if not np.array_equal(np.asarray(again.trajectories), outputs[k].trajectories):
-        problems.append("not deterministic: two predictions after seed(0) differ")
+    return problems
+
+
+def check_determinism(model: Predictor, scenes: SceneSet, k: int = 20) -> list[str]:
+    """Two predictions after `seed(0)` are identical."""
+    first, again = _predict(model, scenes, None, k), _predict(model, scenes, None, k)
+    if not np.array_equal(again, first):
+        return ["not deterministic: two predictions after seed(0) differ"]
+    return []
+
+
+def check_batch_invariance(model: Predictor, scenes: SceneSet, k: int = 20) -> list[str]:
+    """Predicting the scenes in two batches gives what one batch gives (`batch_invariant` models)."""
     half = scenes.num_scenes // 2
+    whole = _predict(model, scenes, None, k)
     model.seed(0)
     parts = [model.predict(scenes.observation(np.arange(half)), k),
              model.predict(scenes.observation(np.arange(half, scenes.num_scenes)), k)]
     joined = np.concatenate([np.asarray(p.trajectories) for p in parts])
-    if model.batch_invariant and not np.allclose(joined, outputs[k].trajectories, atol=1e-6):
-        problems.append("predictions of a scene depend on which other scenes share its batch")
-    if model.batch_invariant:
-        small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
-        model.seed(0)
-        alone = np.asarray(model.predict(scenes.observation([small]), k).trajectories)
-        model.seed(0)
-        padded = np.asarray(model.predict(scenes.observation([small, large]), k).trajectories)
-        if not np.allclose(padded[: scenes.num_peds[small]], alone, atol=1e-5):
-            problems.append("a scene's predictions change when it is padded beside a larger scene")
+    if not np.allclose(joined, whole, atol=1e-6):
+        return ["predictions of a scene depend on which other scenes share its batch"]
+    return []
+
+
+def check_padding_invariance(model: Predictor, scenes: SceneSet, k: int = 20) -> list[str]:
+    """A scene predicted alone or padded beside the largest scene gets the same predictions."""
+    small, large = int(np.argmin(scenes.num_peds)), int(np.argmax(scenes.num_peds))
+    alone = _predict(model, scenes, [small], k)
+    padded = _predict(model, scenes, [small, large], k)
+    if not np.allclose(padded[: scenes.num_peds[small]], alone, atol=1e-5):
+        return ["a scene's predictions change when it is padded beside a larger scene"]
+    return []
+
+
+def check_save_load(model: Predictor, scenes: SceneSet, k: int = 20) -> list[str]:
+    """A saved and loaded copy predicts what the original predicts."""
     try:
         with tempfile.TemporaryDirectory() as folder:
-            first, second = round_trip_predictions(model, obs, k, folder)
+            first, second = round_trip_predictions(model, scenes.observation(), k, folder)
         if not np.allclose(np.asarray(first.trajectories), np.asarray(second.trajectories), atol=1e-6):
-            problems.append("save/load changes the predictions")
+            return ["save/load changes the predictions"]
     except Exception as exc:
-        problems.append(f"save/load failed: {exc!r}")
-    return problems
+        return [f"save/load failed: {exc!r}"]
+    return []
+
+
+@dataclass
+class CheckResult:
+    """One check's outcome: its problems, or why it was skipped."""
+
+    name: str
+    problems: list[str] = field(default_factory=list)
+    skipped: str | None = None
+
+    @property
+    def status(self) -> str:
+        if self.skipped is not None:
+            return f"skipped ({self.skipped})"
+        return "ok" if not self.problems else f"{len(self.problems)} problem(s)"
+
+
+# The checks after `fit` and `shapes`, in order; True: only for `batch_invariant` predictors.
+CHECKS: tuple[tuple[str, Callable[[Predictor, SceneSet, int], list[str]], bool], ...] = (
+    ("determinism", check_determinism, False),
+    ("batch_invariance", check_batch_invariance, True),
+    ("padding_invariance", check_padding_invariance, True),
+    ("save_load", check_save_load, False),
+)
+
+
+def run_checks(predictor: str | Predictor, scenes: SceneSet | None = None,
+               k_list: tuple[int, ...] = (1, 20)) -> list[CheckResult]:
+    """Every check on a predictor (a registered name or an instance), in order.
+
+    A learned predictor is fitted first; when fitting or the output shapes fail, the later
+    checks are skipped (they compare outputs that are not there).
+    """
+    from egotraj_bench.registry import make_predictor
+
+    model = make_predictor(predictor) if isinstance(predictor, str) else predictor
+    scenes = scenes or synthetic_scenes()
+    k = max(k_list)
+    results = [CheckResult("fit", check_fit(model, scenes)) if model.learned
+               else CheckResult("fit", skipped="not a learned predictor")]
+    if not results[0].problems:
+        results.append(CheckResult("shapes", check_shapes(model, scenes, k_list)))
+    else:
+        results.append(CheckResult("shapes", skipped="fit failed"))
+    failed = "fit failed" if results[0].problems else "shapes failed" if results[1].problems else None
+    for name, check, needs_batch_invariance in CHECKS:
+        why = failed or ("batch_invariant is False: one noise draw per batch"
+                         if needs_batch_invariance and not model.batch_invariant else None)
+        results.append(CheckResult(name, skipped=why) if why else CheckResult(name, check(model, scenes, k)))
+    return results
+
+
+def check_predictor(predictor: str | Predictor, scenes: SceneSet | None = None,
+                    k_list: tuple[int, ...] = (1, 20)) -> list[str]:
+    """Problems found with a predictor (a registered name or an instance); [] when it passes."""
+    return [problem for result in run_checks(predictor, scenes, k_list) for problem in result.problems]
+
+
+def _name(model: Predictor) -> str:
+    return getattr(model, "name", type(model).__name__)
+
+
+def _predict(model: Predictor, scenes: SceneSet, index: Sequence[int] | None, k: int) -> np.ndarray:
+    """Trajectories of the scenes at `index` (all when None), predicted right after `seed(0)`."""
+    model.seed(0)
+    obs = scenes.observation() if index is None else scenes.observation(index)
+    return np.asarray(model.predict(obs, k).trajectories)

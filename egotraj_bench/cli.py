@@ -129,13 +129,16 @@ def cmd_check(args: argparse.Namespace) -> int:
     for file in args.files:
         problems += _check_file(Path(file))
     if args.predictor:
-        from egotraj_bench.checker import check_predictor
+        from egotraj_bench.checker import run_checks
 
-        found = check_predictor(args.predictor)
-        for line in found:
-            print(f"{args.predictor}: {line}")
-        print(f"{args.predictor}: {'OK' if not found else f'{len(found)} problem(s)'}")
-        problems += len(found)
+        results = run_checks(args.predictor)
+        for result in results:
+            print(f"{args.predictor}: {result.name:<18} {result.status}")
+            for line in result.problems:
+                print(f"{args.predictor}:   {line}")
+        found = sum(len(result.problems) for result in results)
+        print(f"{args.predictor}: {'OK' if not found else f'{found} problem(s)'}")
+        problems += found
     return 1 if problems else 0
 
 

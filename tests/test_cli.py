@@ -50,7 +50,11 @@ def test_check_validates_files(tmp_path, capsys):
 
 def test_check_predictor(capsys):
     assert main(["check", "--predictor", "cv"]) == 0
-    assert "cv: OK" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "cv: OK" in out
+    for check in ("shapes", "determinism", "batch_invariance", "padding_invariance", "save_load"):
+        assert f"cv: {check:<18} ok" in out
+    assert "fit                skipped (not a learned predictor)" in out
 
 
 def test_help_and_no_command(capsys):

@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 import egotraj_bench as eb
-from egotraj_bench.checker import check_predictor
+from egotraj_bench.checker import (
+    check_batch_invariance,
+    check_determinism,
+    check_predictor,
+    check_save_load,
+    run_checks,
+    synthetic_scenes,
+)
 
 NAMES = eb.list_predictors()
 
@@ -45,3 +52,33 @@ def test_checker_catches_padding_dependence():
 
     problems = check_predictor(PaddingLeak())
     assert any("padded beside a larger scene" in p for p in problems)
+
+
+class Jitter(eb.Predictor):
+    """Candidates from an unseeded global random source: not deterministic."""
+
+    def predict(self, obs, k):
+        last = np.asarray(obs.history, dtype=np.float64)[:, -1]
+        paths = np.repeat(last[:, None, None], 12, axis=2) + np.random.normal(size=(obs.num_agents, 1, 12, 2))
+        return eb.Prediction(np.repeat(paths, k, axis=1))
+
+
+def test_each_check_runs_alone():
+    scenes = synthetic_scenes(6)
+    cv = eb.make_predictor("cv")
+    assert check_determinism(cv, scenes) == [] and check_batch_invariance(cv, scenes) == []
+    assert check_save_load(cv, scenes, k=3) == []
+    assert check_determinism(Jitter(), scenes) == ["not deterministic: two predictions after seed(0) differ"]
+
+
+def test_run_checks_names_every_check_and_skips_what_does_not_apply():
+    results = {result.name: result for result in run_checks("cv")}
+    assert list(results) == ["fit", "shapes", "determinism", "batch_invariance", "padding_invariance", "save_load"]
+    assert results["fit"].skipped and all(r.status == "ok" for name, r in results.items() if name != "fit")
+
+    class PerBatchNoise(Jitter):
+        batch_invariant = False
+
+    results = {result.name: result for result in run_checks(PerBatchNoise())}
+    assert results["batch_invariance"].skipped and results["padding_invariance"].skipped
+    assert results["determinism"].problems and results["shapes"].status == "ok"
