@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from egotraj_bench import metrics as M
+from tests import metric_tester
 
 
 def straight(n_steps: int = 12, dx: float = 1.0, y: float = 0.0) -> np.ndarray:
@@ -188,3 +189,30 @@ def test_rank_candidates_matches_a_sort_loop(problem):
     for i in range(len(cands)):
         order = sorted(range(k), key=lambda j: -scores[i, j])
         np.testing.assert_array_equal(ranked[i], cands[i, order])
+
+
+# --------------------------------------------------- shared metric test (metric_tester.py)
+@pytest.mark.parametrize("options", [
+    {"seed": 0},
+    {"seed": 1, "scores": False},
+    {"seed": 2, "tied_scores": True, "predicted_history": True},
+    {"seed": 3, "num_scenes": 1, "k": 3},
+])
+@pytest.mark.parametrize("k_list", [(1, 3, 5), (2,)])
+def test_every_metric_matches_its_reference_loop(options, k_list):
+    split = metric_tester.random_split(**options)
+    if max(k_list) <= split.trajectories.shape[1]:
+        metric_tester.check_against_reference(split, k_list)
+
+
+@pytest.mark.parametrize("cuts", [(1,), (2, 3), (1, 2, 3, 4, 5, 6)])
+def test_metrics_do_not_depend_on_how_the_split_is_batched(cuts):
+    split = metric_tester.random_split(seed=4, predicted_history=True)
+    metric_tester.check_batch_split_invariance(split, (1, 3, 5), cuts)
+
+
+def test_a_metric_without_a_reference_fails_the_shared_test(monkeypatch):
+    compute = M.MetricAccumulator.compute
+    monkeypatch.setattr(M.MetricAccumulator, "compute", lambda self: {**compute(self), "new_metric": 0.0})
+    with pytest.raises(AssertionError, match="without a reference loop.*new_metric"):
+        metric_tester.check_against_reference(metric_tester.random_split(seed=0), (1,))
