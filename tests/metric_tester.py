@@ -205,9 +205,9 @@ def random_split(seed: int, num_scenes: int = 7, k: int = 6, scores: bool = True
     sse = np.stack([ends - counts, ends], axis=1).astype(np.int64)
     future = rng.normal(size=(n, 12, 2)) * 2
     trajectories = future[:, None] + rng.normal(size=(n, k, 12, 2)) * rng.uniform(0.2, 3.0, size=(n, 1, 1, 1))
-    for lo, hi in sse:  # the second agent of a scene walks right beside the first
+    for lo, hi in sse:  # the second agent of a scene walks beside the first, about 0.2 m away
         if hi - lo > 1:
-            trajectories[lo + 1] = trajectories[lo] + rng.normal(size=(k, 12, 2)) * 0.05
+            trajectories[lo + 1] = trajectories[lo] + rng.normal(size=(k, 12, 2)) * rng.uniform(0.02, 0.15)
     score = rng.normal(size=(n, k)) if scores else None
     if tied_scores and score is not None:
         score = np.round(score)  # many ties: the stable order decides
