@@ -411,7 +411,7 @@ class EgoTrajVectorEnv(VectorEnv):
         return self.env.episode_strata(k)
 
     def _next_batch(self) -> list[int]:
-        return [int(i) for i in self.env._order[self._cursor : self._cursor + self.num_envs]]
+        return [int(i) for i in self.env.order[self._cursor : self._cursor + self.num_envs]]
 
     def _observe(self, batch: list[int]) -> dict[str, np.ndarray]:
         slots = [self.env.scene_observation(batch[b] if b < len(batch) else None) for b in range(self.num_envs)]
@@ -442,51 +442,10 @@ def _stack_infos(slots: list[dict[str, Any]], num_envs: int) -> dict[str, np.nda
 # ------------------------------------------------------------------------ rendering
 def render_scene(scenes: SceneSet, index: int, candidates: np.ndarray | None = None,
                  size: tuple[int, int] = RENDER_SIZE) -> np.ndarray:
-    """A bird's-eye view of one scene as an RGB uint8 array [H, W, 3].
+    """A bird's-eye view of one scene as an RGB uint8 array [H, W, 3] (EgoSim's renderer)."""
+    from egotraj_bench.egosim.render import render_scene as egosim_render_scene
 
-    Uses EgoSim's renderer when it is installed with the package, else a small matplotlib plot.
-    """
-    try:
-        from egotraj_bench.egosim.render import render_scene as egosim_render_scene
-    except ImportError:
-        return draw_scene(scenes, index, candidates, size)
     return egosim_render_scene(scenes, index, candidates=candidates, size=size)
-
-
-def draw_scene(scenes: SceneSet, index: int, candidates: np.ndarray | None = None,
-               size: tuple[int, int] = RENDER_SIZE) -> np.ndarray:
-    """Matplotlib (Agg) plot: noisy history (hollow = invalid step), clean past and future, candidates."""
-    try:
-        from matplotlib import colormaps
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as exc:
-        raise ImportError("rendering needs matplotlib: pip install 'egotraj-bench[plot]'") from exc
-    width, height = size
-    figure = Figure(figsize=(width / 100.0, height / 100.0), dpi=100)
-    canvas = FigureCanvasAgg(figure)
-    axes = figure.add_axes((0.12, 0.1, 0.84, 0.82))
-    rows = scenes.scene_rows(index)
-    history, valid = scenes.history[rows], scenes.valid[rows]
-    past, future, is_ego = scenes.past[rows], scenes.future[rows], scenes.is_ego[rows]
-    palette = colormaps["tab10"]
-    for agent in range(rows.stop - rows.start):
-        color = "black" if is_ego[agent] else palette(agent % 10)
-        if candidates is not None:
-            for path in candidates[agent]:
-                axes.plot(path[:, 0], path[:, 1], color=color, alpha=0.25, linewidth=0.7)
-        truth = np.concatenate([past[agent], future[agent]])
-        axes.plot(truth[:, 0], truth[:, 1], color=color, linestyle="--", linewidth=1.0, alpha=0.8)
-        axes.plot(history[agent, :, 0], history[agent, :, 1], color=color, linewidth=1.6)
-        seen, unseen = valid[agent], ~valid[agent]
-        axes.scatter(history[agent, seen, 0], history[agent, seen, 1], s=14, color=color)
-        axes.scatter(history[agent, unseen, 0], history[agent, unseen, 1], s=14, facecolors="none", edgecolors=color)
-    axes.set_aspect("equal", adjustable="datalim")
-    axes.set_xlabel("x (m)")
-    axes.set_ylabel("y (m)")
-    axes.set_title(f"scene {index}: {rows.stop - rows.start} agents (dashed = truth, hollow = invalid)", fontsize=8)
-    canvas.draw()
-    return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
 
 # ------------------------------------------------------------------ make / register

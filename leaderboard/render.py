@@ -1,6 +1,6 @@
 """Markdown leaderboard tables from result records (one JSON file per predictor/benchmark/seed).
 
-Records live at `<results_dir>/<benchmark>/<predictor>/seed<seed>.json`. Every table first
+Records live at `<results_dir>/<benchmark>/<predictor>/<split>-seed<seed>.json`. Every table first
 averages a (predictor, benchmark) cell over its seeds; a suite (e.g. `ETH-UCY-v0`) is shown
 as its folds followed by an AVG row, the plain mean over folds, given only where every fold
 has a value. The best cell of a row (lowest minADE, ties broken by minFDE, compared at the two

@@ -25,7 +25,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
@@ -38,6 +37,7 @@ from tqdm.auto import tqdm
 
 from egotraj_bench import settings
 from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.fileio import atomic_write_bytes
 
 if TYPE_CHECKING:
     from egotraj_bench.predictors.torch_base import TorchPredictor
@@ -147,19 +147,6 @@ def restore_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> N
 
 
 # ---------------------------------------------------------------------- file helpers
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and rename: never a half file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def atomic_torch_save(obj: Any, path: Path) -> None:
     buffer = io.BytesIO()
     torch.save(obj, buffer)
