@@ -7,6 +7,7 @@ the `shared/data` folder beside the repository; tests that need it skip without 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -47,3 +48,12 @@ def private_cache(tmp_path_factory, monkeypatch):
         monkeypatch.setenv("EGOTRAJ_BENCH_DATA", str(root))
     else:
         monkeypatch.setenv("EGOTRAJ_BENCH_DATA", str(tmp_path_factory.getbasetemp() / "no-data"))
+
+
+@pytest.fixture(autouse=True)
+def no_top_level_model_packages():
+    """`predictors/` and `leaderboard/` install as `egotraj_bench.predictors` / `.leaderboard`:
+    a top-level `predictors` or `leaderboard` module means some code still uses the old names."""
+    yield
+    leaked = [name for name in ("predictors", "leaderboard") if name in sys.modules]
+    assert not leaked, f"imported under the old top-level names: {leaked}"
