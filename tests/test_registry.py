@@ -85,3 +85,49 @@ def test_entry_point_plugins_are_found(monkeypatch):
         assert type(eb.make_predictor("plugin-cv")).__name__ == "ConstantVelocity"
     finally:
         predictor_registry.unregister("plugin-cv")
+
+
+def test_exist_ok_keeps_the_first_registration():
+    reg = Registry("thing", versioned=False)
+    first = reg.register("a", dict, summary="first")
+    assert reg.register("a", list, exist_ok=True) is first
+    assert reg.make("a") == {}
+    with pytest.raises(DuplicateIdError, match="exist_ok=True"):
+        reg.register("a", list)
+
+
+def test_contains_runs_no_loaders():
+    calls = []
+    reg = Registry("thing", versioned=False, loaders=(lambda: calls.append(1) or reg.register("late", dict),))
+    assert "late" not in reg and calls == []
+    assert "late" in reg.ids() and calls == [1]
+    assert "late" in reg
+
+
+def test_targets_must_subclass_the_base_class():
+    reg = Registry("predictor", versioned=False, base_cls=eb.Predictor)
+    with pytest.raises(TypeError, match="'eager' is registered with .*not a subclass of Predictor"):
+        reg.register("eager", dict)
+    reg.register("lazy", "collections:OrderedDict")  # checked when it is loaded, not before
+    with pytest.raises(TypeError, match="'lazy' is registered with .*OrderedDict.*not a subclass of Predictor"):
+        reg.make("lazy")
+    reg.register("cv", "egotraj_bench.predictors.classical:ConstantVelocity")
+    assert isinstance(reg.make("cv"), eb.Predictor)
+
+
+def test_spec_is_what_the_registry_knows_of_an_id():
+    from egotraj_bench.registry import Spec
+
+    spec = predictor_registry.spec("vrnn+cofe")
+    assert isinstance(spec, Spec) and spec.kwargs == {"base": "vrnn", "mode": "e2e"}
+
+
+def test_listing_everything_imports_no_model_code(tmp_path):
+    """The built-in table holds lazy targets: `import egotraj_bench` and listing need no torch."""
+    import subprocess
+    import sys
+
+    code = ("import sys, egotraj_bench as eb; eb.list_predictors(); eb.list_benchmarks(); "
+            "assert 'torch' not in sys.modules and 'egotraj_bench.predictors.classical' not in sys.modules")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert done.returncode == 0, done.stderr
