@@ -12,6 +12,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from egotraj_bench.data.scenes import SPLITS
 from egotraj_bench.errors import EgoTrajError
 
 DEFAULT_BENCHMARKS = ["EgoSim-Crowd-v0"]
@@ -69,7 +70,7 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import leaderboard
+    from egotraj_bench import leaderboard
     from egotraj_bench.evaluate import EvaluationError, JobFailedWarning, evaluate, plan_frame
     from egotraj_bench.jobs import plan_jobs
 
@@ -130,7 +131,7 @@ def _plan_text(plan) -> str:
 
 
 def cmd_score(args: argparse.Namespace) -> int:
-    import leaderboard
+    from egotraj_bench import leaderboard
     from egotraj_bench.predictions import score
 
     results = score(args.benchmark, args.predictions, args.name, split=args.split, results_dir=args.results_dir,
@@ -150,7 +151,7 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    import leaderboard
+    from egotraj_bench import leaderboard
 
     if getattr(args, "format", None):
         return cmd_leaderboard_export(args)
@@ -166,7 +167,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 def cmd_leaderboard_export(args: argparse.Namespace) -> int:
     """`leaderboard --format md|csv|latex|json`: the main tables to stdout, or to --out."""
-    import leaderboard
+    from egotraj_bench import leaderboard
     from egotraj_bench.fileio import atomic_write_text
 
     text = leaderboard.export_main(args.results_dir, args.format, k=args.k)
@@ -179,8 +180,8 @@ def cmd_leaderboard_export(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Paired bootstrap of per-agent minADE/minFDE of two predictors on the same agents."""
-    import leaderboard
-    from leaderboard import significance, tables
+    from egotraj_bench import leaderboard
+    from egotraj_bench.leaderboard import significance, tables
 
     long = leaderboard.long_frame(args.results_dir)
     found = significance.compare(long, args.a, args.b, args.benchmark, k=args.k)
@@ -210,8 +211,8 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from egotraj_bench.custom import resolve_benchmark_ids
+    from egotraj_bench.predictors.training import train
     from egotraj_bench.registry import make_predictor
-    from predictors.training import train
 
     config = predictor_settings(args.set) or {}
     unknown = sorted(set(config) - {args.predictor})
@@ -237,13 +238,16 @@ def cmd_check(args: argparse.Namespace) -> int:
     for file in args.files:
         problems += _check_file(Path(file))
     if args.predictor:
-        from predictors.check import check_predictor
+        from egotraj_bench.checker import run_checks
 
-        found = check_predictor(args.predictor)
-        for line in found:
-            print(f"{args.predictor}: {line}")
-        print(f"{args.predictor}: {'OK' if not found else f'{len(found)} problem(s)'}")
-        problems += len(found)
+        results = run_checks(args.predictor)
+        for result in results:
+            print(f"{args.predictor}: {result.name:<18} {result.status}")
+            for line in result.problems:
+                print(f"{args.predictor}:   {line}")
+        found = sum(len(result.problems) for result in results)
+        print(f"{args.predictor}: {'OK' if not found else f'{found} problem(s)'}")
+        problems += found
     return 1 if problems else 0
 
 
@@ -358,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--split", default="test", choices=SPLITS)
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
     p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
                    help=f"where result records go (default: ./{DEFAULT_RESULTS}; the committed records are "

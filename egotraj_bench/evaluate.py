@@ -92,7 +92,7 @@ def environment() -> dict[str, str]:
 # ------------------------------------------------------------------------------- a job
 def run_job(job: Job) -> dict[str, Any]:
     """Fit (if learned), predict the split batch by batch, and return the result record."""
-    from predictors.base import check_prediction
+    from egotraj_bench.predictor import check_prediction
 
     if not job.identity:
         job = resolve(job)

@@ -30,7 +30,7 @@ from egotraj_bench.data.l2 import sha256_of
 from egotraj_bench.data.scenes import PRED_LEN, Observation
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_open
-from predictors.base import Prediction, Predictor
+from egotraj_bench.predictor import Prediction, Predictor
 
 
 class PredictionsFileError(EgoTrajError, ValueError):

@@ -1,7 +1,7 @@
 """Leaderboards from result records: one long frame, one aggregation, tables, figures, exports."""
 
-from leaderboard.aggregate import AggregationError, aggregate, long_frame
-from leaderboard.render import (
+from egotraj_bench.leaderboard.aggregate import AggregationError, aggregate, long_frame
+from egotraj_bench.leaderboard.render import (
     export_main,
     k_table,
     load_records,

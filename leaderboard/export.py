@@ -11,8 +11,7 @@ from __future__ import annotations
 import json
 
 import pandas as pd
-
-from leaderboard.tables import BEST, SECOND, Grid, grid_marks, number
+from egotraj_bench.leaderboard.tables import BEST, SECOND, Grid, grid_marks, number
 
 FORMATS = ("md", "csv", "latex", "json")
 TIDY_COLUMNS = ["table", "row", "group", "column", "header", "minADE", "minFDE", "seeds"]

@@ -9,9 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
-from leaderboard.aggregate import aggregate, bin_key, fold_name, short_name, strata_frame, units
-from leaderboard.tables import degradation_frame
+from egotraj_bench.leaderboard.aggregate import (
+    aggregate,
+    bin_key,
+    fold_name,
+    short_name,
+    strata_frame,
+    units,
+)
+from egotraj_bench.leaderboard.tables import degradation_frame
 
 DPI = 90
 

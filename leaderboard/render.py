@@ -1,8 +1,8 @@
 """The leaderboard document: records -> one long frame -> cells -> tables, figures, RUNS.md.
 
-Records are read through `egotraj_bench.records`; `leaderboard.aggregate` says what a cell
+Records are read through `egotraj_bench.records`; `egotraj_bench.leaderboard.aggregate` says what a cell
 is (seeds pooled, settings never blended, duplicates refused, suite AVG only when complete);
-`leaderboard.tables`, `figures` and `export` are views of those cells.
+`egotraj_bench.leaderboard.tables`, `figures` and `export` are views of those cells.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
+from egotraj_bench.leaderboard import export, figures, paper, significance, tables
+from egotraj_bench.leaderboard.aggregate import Results, long_frame
 
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.records import load_records, records_to_frame
-from leaderboard import export, figures, paper, significance, tables
-from leaderboard.aggregate import Results, long_frame
 
 DEFAULT_TITLE = "EgoTraj-Bench leaderboard"
 RUNS_FILE = "RUNS.md"

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from egotraj_bench.leaderboard.aggregate import AggregationError, short_name
 
 from egotraj_bench.records import read_per_agent
-from leaderboard.aggregate import AggregationError, short_name
 
 CONFIDENCE = 0.95
 RESAMPLES = 2000

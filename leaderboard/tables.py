@@ -18,9 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import pandas as pd
-
-from leaderboard import paper
-from leaderboard.aggregate import (
+from egotraj_bench.leaderboard import paper
+from egotraj_bench.leaderboard.aggregate import (
     aggregate,
     bin_key,
     fold_name,

@@ -1,6 +1,6 @@
 """The shared trainer of every learned (torch) predictor: one loop, one checkpoint format.
 
-A predictor plugs in through `predictors.torch_base.TorchPredictor`: its model exposes
+A predictor plugs in through `egotraj_bench.predictors.torch_base.TorchPredictor`: its model exposes
 `loss(batch) -> (loss tensor, dict of floats)`, the predictor yields training batches and
 implements `predict`. The loop is the official BiFlow recipe (docs/predictors.md#the-shared-trainer): AdamW, a
 linear warmup from 1% of the LR followed by cosine annealing (stepped every iteration),
@@ -25,7 +25,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 import warnings
 from collections.abc import Callable
@@ -40,9 +39,10 @@ from tqdm.auto import tqdm
 from egotraj_bench import settings
 from egotraj_bench.data.scenes import SceneSet
 from egotraj_bench.errors import CheckpointError
+from egotraj_bench.fileio import atomic_write_bytes
 
 if TYPE_CHECKING:
-    from predictors.torch_base import TorchPredictor
+    from egotraj_bench.predictors.torch_base import TorchPredictor
 
 CHECKPOINT_FORMAT = 1  # bump when the checkpoint layout or training semantics change
 LAST = "last.pt"
@@ -149,19 +149,6 @@ def restore_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> N
 
 
 # ---------------------------------------------------------------------- file helpers
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and rename: never a half file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def atomic_torch_save(obj: Any, path: Path) -> None:
     """Save a checkpoint that `torch.load(weights_only=True)` reads back (see `to_checkpoint`)."""
     buffer = io.BytesIO()

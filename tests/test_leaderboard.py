@@ -10,13 +10,20 @@ import re
 import numpy as np
 import pandas as pd
 import pytest
+from egotraj_bench.leaderboard import (
+    AggregationError,
+    export_main,
+    long_frame,
+    main_table,
+    render,
+    write,
+)
+from egotraj_bench.leaderboard.aggregate import bin_key, suite_members
+from egotraj_bench.leaderboard.export import parse_latex_cells
+from egotraj_bench.leaderboard.significance import CompareError, compare, paired_interval
 
 from egotraj_bench.jobs import identity_key
 from egotraj_bench.records import RECORD_SCHEMA, write_per_agent, write_record
-from leaderboard import AggregationError, export_main, long_frame, main_table, render, write
-from leaderboard.aggregate import bin_key, suite_members
-from leaderboard.export import parse_latex_cells
-from leaderboard.significance import CompareError, compare, paired_interval
 
 SUITE = "ETH-UCY-v0"
 FOLDS = ["ETH-UCY-ETH-v0", "ETH-UCY-Hotel-v0", "ETH-UCY-Univ-v0", "ETH-UCY-Zara1-v0", "ETH-UCY-Zara2-v0"]
@@ -243,7 +250,7 @@ def test_the_committed_leaderboard_main_tables_fit_in_140_characters():
 
 
 def test_the_typed_paper_table_matches_its_own_avg_row():
-    from leaderboard.paper import KNOWN_AVG_MISMATCH, TABLE_II
+    from egotraj_bench.leaderboard.paper import KNOWN_AVG_MISMATCH, TABLE_II
 
     for model, row in TABLE_II.items():
         for index, metric in enumerate(("minADE@20", "minFDE@20")):

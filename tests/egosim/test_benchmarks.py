@@ -75,8 +75,6 @@ def test_overrides_and_presets_change_the_cache_folder(tmp_path, monkeypatch, st
 def test_registered_ids_and_suite():
     import egotraj_bench.benchmarks as core
 
-    egobench.register_all()
-    egobench.register_all()  # idempotent
     ids = core.list_benchmarks()
     for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2"):
         assert f"EgoSim-ETH-{fold}-v0" in ids
@@ -142,8 +140,8 @@ def _load_warning(split):
 
 
 def _substitute_other_l2(path):
+    from egotraj_bench.checker import synthetic_scenes
     from egotraj_bench.data.l2 import write_l2
-    from predictors.check import synthetic_scenes
 
     write_l2(path, synthetic_scenes(5))
 

@@ -11,8 +11,16 @@ import numpy as np
 import pytest
 
 import egotraj_bench as eb
-from predictors.base import Predictor, pack_state
-from predictors.check import check_predictor, round_trip_predictions, synthetic_scenes
+from egotraj_bench.checker import (
+    check_batch_invariance,
+    check_determinism,
+    check_predictor,
+    check_save_load,
+    round_trip_predictions,
+    run_checks,
+    synthetic_scenes,
+)
+from egotraj_bench.predictor import Predictor, pack_state
 
 NAMES = eb.list_predictors()
 
@@ -49,13 +57,17 @@ def test_save_load_round_trip_is_exact_and_pickle_free(name, tmp_path):
 
 
 def test_cofe_table_matches_the_classes():
-    """The static `+cofe` table of predictors/__init__.py is what `cofe_variants` derives."""
-    import predictors
-    from predictors.cofe import cofe_variants
+    """The `+cofe` / `+cofe-fv` entries of egotraj_bench/builtin.py are what the classes imply."""
+    from egotraj_bench.predictors.cofe import cofe_variants
 
-    bases = [name for name in predictors.BUILTIN if "+cofe" not in name]
+    from egotraj_bench.registry import predictor_registry
+
+    table = {name: predictor_registry.spec(name).kwargs["mode"] for name in NAMES if name.endswith("+cofe")}
+    bases = [name for name in NAMES if "+cofe" not in name]
     derived = {name: kwargs["mode"] for name, _, kwargs in cofe_variants(names=bases)}
-    assert derived == {f"{base}+cofe": mode for base, mode in predictors.COFE_MODES.items()}
+    assert derived == table
+    first_valid = {name for name in NAMES if name.endswith("+cofe-fv")}
+    assert first_valid == {f"{name}-fv" for name, mode in table.items() if mode == "e2e"}
 
 
 def test_checker_catches_padding_dependence():
@@ -68,3 +80,33 @@ def test_checker_catches_padding_dependence():
 
     problems = check_predictor(PaddingLeak())
     assert any("padded beside a larger scene" in p for p in problems)
+
+
+class Jitter(eb.Predictor):
+    """Candidates from an unseeded global random source: not deterministic."""
+
+    def predict(self, obs, k):
+        last = np.asarray(obs.history, dtype=np.float64)[:, -1]
+        paths = np.repeat(last[:, None, None], 12, axis=2) + np.random.normal(size=(obs.num_agents, 1, 12, 2))
+        return eb.Prediction(np.repeat(paths, k, axis=1))
+
+
+def test_each_check_runs_alone():
+    scenes = synthetic_scenes(6)
+    cv = eb.make_predictor("cv")
+    assert check_determinism(cv, scenes) == [] and check_batch_invariance(cv, scenes) == []
+    assert check_save_load(cv, scenes, k=3) == []
+    assert check_determinism(Jitter(), scenes) == ["not deterministic: two predictions after seed(0) differ"]
+
+
+def test_run_checks_names_every_check_and_skips_what_does_not_apply():
+    results = {result.name: result for result in run_checks("cv")}
+    assert list(results) == ["fit", "shapes", "determinism", "batch_invariance", "padding_invariance", "save_load"]
+    assert results["fit"].skipped and all(r.status == "ok" for name, r in results.items() if name != "fit")
+
+    class PerBatchNoise(Jitter):
+        batch_invariant = False
+
+    results = {result.name: result for result in run_checks(PerBatchNoise())}
+    assert results["batch_invariance"].skipped and results["padding_invariance"].skipped
+    assert results["determinism"].problems and results["shapes"].status == "ok"

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from egotraj_bench.predictors.classical import ConstantVelocity, KalmanCV
 
 from egotraj_bench.data.scenes import Observation
 from egotraj_bench.errors import CheckpointError, PredictionError
-from predictors.base import (
+from egotraj_bench.predictor import (
     MAX_ABS_METRES,
     Prediction,
     Predictor,
@@ -19,7 +20,6 @@ from predictors.base import (
     pack_state,
     unpack_state,
 )
-from predictors.classical import ConstantVelocity, KalmanCV
 
 
 class Plant:
@@ -134,7 +134,7 @@ def test_save_writes_no_pickle_and_round_trips(tmp_path):
 
 @pytest.mark.parametrize("cls", [ConstantVelocity, KalmanCV])
 def test_classical_predictors_round_trip_exactly(tmp_path, cls):
-    from predictors.check import round_trip_predictions, synthetic_scenes
+    from egotraj_bench.checker import round_trip_predictions, synthetic_scenes
 
     obs = synthetic_scenes(4).observation()
     first, second = round_trip_predictions(cls(), obs, 5, tmp_path)
@@ -199,7 +199,7 @@ def test_a_pickle_where_a_saved_predictor_should_be_is_never_executed(tmp_path, 
     (lambda f: f.joinpath("state.npz").unlink(), "state.npz", "missing"),
     (lambda f: f.joinpath("config.json").write_text("{not json"), "config.json", "not readable JSON"),
     (lambda f: f.joinpath("config.json").unlink(), "config.json", "missing"),
-    (lambda f: f.joinpath("config.json").write_text('{"class": "predictors.classical:NoSuch", "config": {}}'),
+    (lambda f: f.joinpath("config.json").write_text('{"class": "egotraj_bench.predictors.classical:NoSuch", "config": {}}'),
      "config.json", "cannot be imported"),
     (lambda f: np.savez(f / "state.npz", other=np.zeros(3)), "state.npz", "no __tree__ entry"),
 ])
@@ -226,7 +226,7 @@ def test_a_state_of_another_class_is_refused(tmp_path):
     model = Stateful()
     folder = model.save(tmp_path / "saved")
     config = json.loads(folder.joinpath("config.json").read_text())
-    config["class"] = "predictors.classical:ConstantVelocity"
+    config["class"] = "egotraj_bench.predictors.classical:ConstantVelocity"
     folder.joinpath("config.json").write_text(json.dumps(config))
     with pytest.raises(CheckpointError, match="state.npz: does not hold a ConstantVelocity state"):
         Predictor.load(folder)
