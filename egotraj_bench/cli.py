@@ -78,7 +78,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
-        benchmark_options=options, stratify=args.stratify,
+        benchmark_options=options, stratify=args.stratify, shard=args.shard,
     )
     if args.dry_run:
         print(_plan_text(plan_frame(plan_jobs(**selection), args.results_dir, args.force)))
@@ -89,7 +89,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         try:
             results = evaluate(**selection, results_dir=args.results_dir, executor=args.executor,
                                force=args.force, on_error="skip" if args.keep_going else "raise",
-                               timeout=args.timeout, progress=not args.quiet)
+                               timeout=args.timeout, progress=not args.quiet, workers=args.workers,
+                               threads_per_worker=args.threads_per_worker, ray_address=args.ray_address)
         except EvaluationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
@@ -232,7 +233,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--leaderboard", type=Path, default=None, metavar="PATH",
                    help="also write the markdown leaderboard here")
     p.add_argument("--data-dir", default=None, help="folder of this benchmark's data (overrides the data root)")
-    p.add_argument("--executor", default="sequential", choices=("sequential", "process"))
+    p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"),
+                   help="how jobs run: one after another, in local worker processes, or as Ray tasks "
+                        "(pip install 'egotraj-bench[ray]')")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="process: worker processes (default: one per core); ray: CPUs of the local "
+                        "cluster it starts, in tasks")
+    p.add_argument("--threads-per-worker", type=int, default=None, metavar="T",
+                   help="torch/BLAS threads per worker, i.e. CPUs per Ray task (default: cores // workers "
+                        "for process, 1 for ray)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="Ray cluster to connect to (default: $RAY_ADDRESS, else start a local one)")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="run only the I-th of N disjoint slices of the jobs (0-based: 0/N .. N-1/N; "
+                        "assigned by job key, so every machine agrees)")
     p.add_argument("--stratify", action="store_true", help="also report metrics per noise label")
     p.add_argument("--force", action="store_true", help="rerun jobs that already have a record")
     p.add_argument("--keep-going", action="store_true",

@@ -9,6 +9,7 @@ skips them; a job with other settings writes a new record beside the old one.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import platform
@@ -29,7 +30,7 @@ from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.executors import Executor, JobFailure, get_executor
+from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, get_executor
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.jobs import Job, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
@@ -108,7 +109,8 @@ def run_job(job: Job) -> dict[str, Any]:
         raise EgoTrajError(f"the data of {job.benchmark} changed since the run was planned "
                            f"(planned {job.identity['data_sha256']}, found {used}); rerun to plan again")
     if predictor.learned:
-        predictor = predictor.fit(train, val, seed=job.seed, budget=job.budget or "cpu") or predictor
+        quiet = {"progress": False} if os.environ.get(JOB_BARS_ENV) == "0" and _takes_progress(predictor) else {}
+        predictor = predictor.fit(train, val, seed=job.seed, budget=job.budget or "cpu", **quiet) or predictor
     predictor.seed(job.seed)
     accumulator = MetricAccumulator(job.k_list)
     k_max = max(job.k_list)
@@ -153,6 +155,15 @@ def run_job(job: Job) -> dict[str, Any]:
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
     return record
+
+
+def _takes_progress(predictor: Any) -> bool:
+    """Whether the predictor's fit takes `progress` (the shared trainer's do)."""
+    try:
+        parameters = inspect.signature(predictor.fit).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "progress" or p.kind is p.VAR_KEYWORD for p in parameters)
 
 
 # ------------------------------------------------------------------------------ evaluate
@@ -261,6 +272,10 @@ def evaluate(
     timeout: float | None = None,
     batch_size: int = 256,
     progress: bool = True,
+    shard: tuple[int, int] | str | None = None,
+    workers: int | None = None,
+    threads_per_worker: int | None = None,
+    ray_address: str | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -271,14 +286,22 @@ def evaluate(
     `<results_dir>/failed/`: `on_error="raise"` stops after the first failure (finished
     jobs stay saved) and raises `EvaluationError`; `"skip"` runs every other job and
     warns at the end. `timeout` (seconds) stops a job that runs longer.
+
+    `executor`: "sequential", "process" (`workers` processes with `threads_per_worker`
+    threads each) or "ray" (`ray_address`, else $RAY_ADDRESS, else a local cluster of
+    `workers` x `threads_per_worker` CPUs; one task of `threads_per_worker` CPUs per job),
+    or an `Executor`. `shard=(i, n)` runs only the i-th (0-based) of n disjoint slices of
+    the plan, chosen by job key, so n machines sharing `results_dir` split one run.
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
     if timeout is not None and not timeout > 0:
         raise EgoTrajError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    runner = get_executor(executor, timeout=timeout, workers=workers, threads_per_worker=threads_per_worker,
+                          ray_address=ray_address)  # a missing ray fails here, before planning
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
-                     stratify=stratify, batch_size=batch_size)
+                     stratify=stratify, batch_size=batch_size, shard=shard)
     folder = Path(results_dir) if results_dir is not None else None
     if folder is None:
         warnings.warn("evaluate() without results_dir saves nothing; pass results_dir to keep the records "
@@ -304,7 +327,7 @@ def evaluate(
     failures: dict[str, JobFailure] = {}
     finished = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
-    outcomes = get_executor(executor, timeout=timeout).map(run_job, todo)
+    outcomes = runner.map(run_job, todo)
     try:
         for job, outcome in outcomes:
             bar.update(1)

@@ -1,10 +1,13 @@
-"""How jobs run: in this process, or each in its own worker process.
+"""How jobs run: in this process, each in its own worker process, or as Ray tasks.
 
 An executor yields `(job, record)` or `(job, JobFailure)` as each job ends; any exception
 inside a job becomes a failure of that job only, with its traceback. The process executor
 runs every job in a fresh forked process, so a worker killed from outside (the out-of-memory
 killer, a segfault in native code) costs one job, which is retried once; an optional
-per-job timeout kills a hanging job. Another engine plugs in by implementing `Executor.map`.
+per-job timeout kills a hanging job. The Ray executor does the same with one Ray task per
+job, on a local or remote cluster (ray is imported only when it is used). Executors never
+write records: `evaluate` does, in the driver, whatever ran the job. Another engine plugs
+in by implementing `Executor.map`.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import time
 import traceback
 from collections import deque
@@ -24,6 +28,13 @@ from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.jobs import Job
 
 Outcome = dict[str, Any]
+
+# Thread pools of torch and the BLAS libraries read these when they start.
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+# "0" in a worker: learned jobs train without their own tqdm bar (read by `evaluate.run_job`),
+# so parallel jobs do not interleave bars; the driver keeps its one summary bar.
+JOB_BARS_ENV = "EGOTRAJ_BENCH_JOB_BARS"
+RAY_MISSING = "ray is not installed; pip install 'egotraj-bench[ray]'"
 
 
 @dataclass
@@ -50,6 +61,30 @@ def capture(fn: Callable[[Job], Outcome], job: Job) -> Outcome | JobFailure:
         return JobFailure(job, "error", message, traceback.format_exc())
 
 
+def limit_threads(threads: int) -> None:
+    """Give this worker process `threads` CPU threads, so parallel jobs do not oversubscribe
+    the cores. torch is set directly if it is loaded; if it is imported later, it reads
+    OMP_NUM_THREADS (importing it here would cost every classical job a second)."""
+    for name in THREAD_ENV:
+        os.environ[name] = str(threads)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(threads)
+
+
+def prepare_worker(threads: int | None, job_bars: bool) -> None:
+    """Set up a worker (forked child or Ray task) before its job runs."""
+    if threads is not None:
+        limit_threads(threads)
+    os.environ[JOB_BARS_ENV] = "1" if job_bars else "0"
+
+
+def _positive(value: int | None, what: str) -> int | None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise EgoTrajError(f"{what} must be a whole number >= 1, got {value!r}")
+    return value
+
+
 class Executor:
     """Runs jobs; yields (job, record or JobFailure) as each finishes, in any order."""
 
@@ -65,13 +100,16 @@ class SequentialExecutor(Executor):
 
     def map(self, fn, jobs):
         if self.timeout is not None:
-            yield from ProcessExecutor(workers=1, timeout=self.timeout).map(fn, jobs)
+            runner = ProcessExecutor(workers=1, timeout=self.timeout)
+            runner.threads = None  # one job at a time keeps torch's default, as without a timeout
+            yield from runner.map(fn, jobs)
             return
         for job in jobs:
             yield job, capture(fn, job)
 
 
-def _child(fn: Callable[[Job], Outcome], job: Job, conn: Any) -> None:
+def _child(fn: Callable[[Job], Outcome], job: Job, conn: Any, threads: int | None, job_bars: bool) -> None:
+    prepare_worker(threads, job_bars)
     outcome = capture(fn, job)
     try:
         conn.send(outcome)
@@ -92,10 +130,20 @@ class _Running:
 
 class ProcessExecutor(Executor):
     """Each job in its own forked process, `workers` at a time (fork on Linux, so
-    predictors registered in the caller are seen). A dead worker's job is retried once."""
+    predictors registered in the caller are seen). A dead worker's job is retried once.
 
-    def __init__(self, workers: int | None = None, timeout: float | None = None, retries: int = 1):
-        self.workers = max(1, workers or os.cpu_count() or 1)
+    Each worker gets `threads_per_worker` torch/BLAS threads, so that workers x threads
+    stays within the cores: by default one worker per core with one thread each, or
+    cores // workers threads when `workers` is given. With several workers the learned
+    jobs' training bars are off (they would interleave); `evaluate` keeps its summary bar.
+    """
+
+    def __init__(self, workers: int | None = None, timeout: float | None = None, retries: int = 1,
+                 threads_per_worker: int | None = None):
+        cores = os.cpu_count() or 1
+        self.workers = _positive(workers, "workers") or cores
+        self.threads: int | None = _positive(threads_per_worker, "threads per worker") \
+            or max(1, cores // self.workers)
         self.timeout = timeout
         self.retries = retries
 
@@ -109,7 +157,8 @@ class ProcessExecutor(Executor):
                 while pending and len(running) < self.workers:
                     job, attempt = pending.popleft()
                     receive, send = context.Pipe(duplex=False)
-                    process = context.Process(target=_child, args=(fn, job, send), daemon=True)
+                    process = context.Process(target=_child, daemon=True,
+                                              args=(fn, job, send, self.threads, self.workers == 1))
                     process.start()
                     send.close()
                     running.append(_Running(process, receive, job, attempt, time.monotonic()))
@@ -169,12 +218,173 @@ class ProcessExecutor(Executor):
                           f"after {tries} attempt{'s' if tries > 1 else ''}")
 
 
-EXECUTORS: dict[str, Callable[..., Executor]] = {"sequential": SequentialExecutor, "process": ProcessExecutor}
+def import_ray() -> Any:
+    """ray, imported only when the Ray executor is used (it is an optional extra)."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise EgoTrajError(RAY_MISSING) from exc
+    return ray
 
 
-def get_executor(executor: str | Executor, *, timeout: float | None = None) -> Executor:
+STARTED = "started"
+
+
+def _ray_task(fn: Callable[[Job], Outcome], job: Job, threads: int) -> Iterator[str | Outcome | JobFailure]:
+    """One job inside a Ray worker: torch gets the CPUs the task declared, no training bar.
+    A generator task: it first says it started (the driver's timeout clock starts then,
+    not while the task waits for a worker), then yields the outcome."""
+    yield STARTED
+    prepare_worker(threads, job_bars=False)
+    yield capture(fn, job)
+
+
+@dataclass
+class _RayRunning:
+    job: Job
+    attempt: int
+    started: float | None = None  # when the task began running in its worker
+
+
+class RayExecutor(Executor):
+    """Each job is one Ray task declaring `cpus_per_task` CPUs (and the GPUs `resources`
+    gives it); every task is handed to Ray at once, which schedules (and autoscales), and
+    the results come back to the driver, which writes the records.
+
+    Connects to `address` (or $RAY_ADDRESS) if given, else uses Ray if this process has
+    already initialised it, else starts a local cluster of `local_cpus` CPUs (default: all
+    cores) and shuts it down at the end. An exception in a job is its failure ("error",
+    with the remote traceback); a worker or node that dies is retried `retries` times, then
+    is a "crash"; with `timeout`, a task running longer (counted from when it started in its
+    worker) is cancelled with force and is a "timeout".
+    """
+
+    def __init__(self, address: str | None = None, timeout: float | None = None, retries: int = 1,
+                 cpus_per_task: int | None = None, local_cpus: int | None = None):
+        self.ray = import_ray()
+        self.address = address or os.environ.get("RAY_ADDRESS") or None
+        if self.address and local_cpus is not None:
+            raise EgoTrajError("the number of workers sizes a local Ray cluster; a cluster you connect to "
+                               "(--ray-address / RAY_ADDRESS) has its own size")
+        self.cpus_per_task = _positive(cpus_per_task, "threads per worker") or 1
+        self.local_cpus = _positive(local_cpus, "workers")
+        self.timeout = timeout
+        self.retries = retries
+
+    def resources(self, job: Job) -> dict[str, Any]:
+        """The Ray resources one job's task declares. Jobs carry no device yet, so no GPU;
+        when they do, return num_gpus=1 here for a job on a CUDA device."""
+        return {"num_cpus": self.cpus_per_task, "num_gpus": 0}
+
+    def _start(self) -> bool:
+        """Connect or start a cluster; True when this call started it (and must shut it down)."""
+        ray = self.ray
+        if ray.is_initialized():
+            return False
+        if self.address:
+            ray.init(address=self.address)
+        else:
+            ray.init(num_cpus=self.local_cpus or os.cpu_count() or 1, include_dashboard=False)
+        return True
+
+    def _submit(self, task: Any, fn: Callable[[Job], Outcome], job: Job) -> Any:
+        return task.options(**self.resources(job), max_retries=0, retry_exceptions=False) \
+            .remote(fn, job, self.cpus_per_task)
+
+    def map(self, fn, jobs):
+        jobs = list(jobs)
+        if not jobs:
+            return  # nothing to run: no cluster to start
+        ray = self.ray
+        started_here = self._start()
+        task = ray.remote(_ray_task)
+        running = {self._submit(task, fn, job): _RayRunning(job, 0) for job in jobs}  # generator -> job
+        try:
+            while running:
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=self._wait_time(running))
+                for gen in ready:
+                    item = running[gen]
+                    outcome = self._next(gen, item)
+                    if isinstance(outcome, str):  # STARTED
+                        item.started = time.monotonic()
+                        continue
+                    del running[gen]
+                    if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries:
+                        running[self._submit(task, fn, item.job)] = _RayRunning(item.job, item.attempt + 1)
+                        continue
+                    yield item.job, outcome
+                for gen, item in list(running.items()):
+                    if self.timeout is not None and item.started is not None \
+                            and time.monotonic() - item.started > self.timeout:
+                        ray.cancel(gen, force=True)
+                        del running[gen]
+                        yield item.job, JobFailure(item.job, "timeout", f"timed out after {self.timeout:g} s "
+                                                   "(--timeout); the Ray task was cancelled")
+        finally:
+            for gen in running:  # the caller stopped early: end what is still running
+                ray.cancel(gen, force=True)
+            if started_here:
+                ray.shutdown()
+
+    def _wait_time(self, running: dict[Any, _RayRunning]) -> float | None:
+        """Until the first running task is overdue; None (until something happens) if none can be."""
+        began = [item.started for item in running.values() if item.started is not None]
+        if self.timeout is None or not began:
+            return None
+        return max(0.0, min(began) + self.timeout - time.monotonic()) + 0.01
+
+    def _next(self, gen: Any, item: _RayRunning) -> str | Outcome | JobFailure:
+        """The task's next value (STARTED, then its outcome), or why there is none."""
+        errors = self.ray.exceptions
+        lost = tuple(getattr(errors, name) for name in (
+            "WorkerCrashedError", "NodeDiedError", "LocalRayletDiedError", "OutOfMemoryError",
+            "ObjectLostError", "OwnerDiedError", "TaskUnschedulableError") if hasattr(errors, name))
+        job = item.job
+        tries = f"after {item.attempt + 1} attempt{'s' if item.attempt else ''}"
+        try:
+            return self.ray.get(next(gen))
+        except StopIteration:
+            return JobFailure(job, "error", "the Ray task ended without a result")
+        except lost as exc:
+            return JobFailure(job, "crash", f"the Ray worker running the job was lost {tries} "
+                              f"({type(exc).__name__}: {_first_line(exc)})", str(exc))
+        except errors.RayTaskError as exc:  # the task raised past `capture`: a system exit or the like
+            if isinstance(getattr(exc, "cause", None), (SystemExit, KeyboardInterrupt)):
+                return JobFailure(job, "crash", f"the Ray worker exited {tries} "
+                                  f"({type(exc.cause).__name__}: {exc.cause})", str(exc))
+            return JobFailure(job, "error", f"{type(exc).__name__}: {_first_line(exc)}", str(exc))
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else ""
+
+
+EXECUTORS: dict[str, Callable[..., Executor]] = {
+    "sequential": SequentialExecutor, "process": ProcessExecutor, "ray": RayExecutor,
+}
+
+
+def get_executor(executor: str | Executor, *, timeout: float | None = None, workers: int | None = None,
+                 threads_per_worker: int | None = None, ray_address: str | None = None) -> Executor:
+    """An executor by name with its resources: `workers` x `threads_per_worker` for the
+    process executor (and the size of a local Ray cluster, in CPUs per task), `ray_address`
+    for Ray. The sequential executor keeps torch's default threads."""
     if isinstance(executor, Executor):
+        if workers is not None or threads_per_worker is not None or ray_address is not None:
+            raise EgoTrajError("workers, threads_per_worker and ray_address configure a named executor; "
+                               "set them on the Executor you pass instead")
         return executor
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)} or pass an Executor")
-    return EXECUTORS[executor](timeout=timeout)
+    if executor == "ray":
+        local = None if workers is None else workers * (threads_per_worker or 1)
+        return RayExecutor(ray_address, timeout=timeout, cpus_per_task=threads_per_worker, local_cpus=local)
+    if ray_address is not None:
+        raise EgoTrajError("--ray-address needs --executor ray")
+    if executor == "sequential":
+        if workers is not None or threads_per_worker is not None:
+            raise EgoTrajError("--workers and --threads-per-worker need --executor process or ray "
+                               "(the sequential executor runs one job at a time with torch's default threads)")
+        return SequentialExecutor(timeout=timeout)
+    return ProcessExecutor(workers=workers, timeout=timeout, threads_per_worker=threads_per_worker)

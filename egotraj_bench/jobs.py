@@ -39,7 +39,8 @@ NON_SEMANTIC: dict[str, str] = {
     "batch_size": "prediction batching; part of the key only for predictors that are not "
                   "batch_invariant (their samplers draw noise per batch)",
     "data_dir": "where the files are; their content is in the key as data_sha256",
-    "executor / workers / timeout / progress": "how jobs run, not what they compute",
+    "executor / workers / threads / ray address / timeout / progress": "how jobs run, not what they compute",
+    "shard": "which machine runs a job, not what it computes",
 }
 LOCATION_OPTIONS = ("data_dir",)
 
@@ -244,6 +245,29 @@ def check_options(benchmark_id: str, options: dict[str, Any]) -> None:
                         f"(its options: {', '.join(known) or 'none'})")
 
 
+def parse_shard(value: Any) -> tuple[int, int] | None:
+    """`"I/N"` or `(I, N)`, 0-based (0 <= I < N, as Slurm's `--array=0-(N-1)`), or None."""
+    if value is None:
+        return None
+    parts = value.split("/") if isinstance(value, str) else list(value) if isinstance(value, (tuple, list)) else []
+    try:
+        if len(parts) != 2 or any(isinstance(p, (bool, float)) for p in parts):
+            raise ValueError
+        index, count = (int(p) for p in parts)
+    except (TypeError, ValueError):
+        index, count = -1, 0
+    if not 0 <= index < count:
+        raise PlanError(f"shard must be I/N with 0 <= I < N (0-based: 0/4, 1/4, 2/4 and 3/4 are the four "
+                        f"shards of four), got {value!r}")
+    return index, count
+
+
+def shard_of(job: Job, count: int) -> int:
+    """The shard of `count` a job belongs to: from its key alone, so every machine agrees
+    whatever the order of the ids it was given."""
+    return int(job.key, 16) % count
+
+
 def plan_jobs(
     benchmarks: Any = "all",
     predictors: Any = "all",
@@ -257,10 +281,14 @@ def plan_jobs(
     stratify: bool = False,
     batch_size: int = 256,
     skip_unavailable: bool | None = None,
+    shard: tuple[int, int] | str | None = None,
 ) -> list[Job]:
     """The resolved job list, checked before any work. With benchmarks="all", benchmarks
-    whose data is absent are skipped with a warning; otherwise missing data is an error."""
+    whose data is absent are skipped with a warning; otherwise missing data is an error.
+    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key."""
     import warnings
+
+    shard = parse_shard(shard)
 
     bench_names = _names(benchmarks, "benchmarks")
     pred_names = _names(predictors, "predictors")
@@ -292,11 +320,14 @@ def plan_jobs(
                           stacklevel=2)
             continue
         runnable.append(bench.id)
-    return [
+    jobs = [
         resolve(Job(name, bench_id, seed, split, k_values, budget, dict(config.get(name, {})), dict(options),
                     stratify, batch_size), memo)
         for bench_id in runnable for name in names for seed in seeds
     ]
+    if shard is not None:
+        jobs = [job for job in jobs if shard_of(job, shard[1]) == shard[0]]
+    return jobs
 
 
 def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None,

@@ -148,3 +148,59 @@ def test_migrate_records_upgrades_a_folder(tmp_path, capsys):
     assert main(["migrate-records", str(tmp_path)]) == 0
     assert "1 record(s) upgraded" in capsys.readouterr().out
     assert main(["leaderboard", "--results-dir", str(tmp_path), "--out", str(tmp_path / "L.md")]) == 0
+
+
+# ------------------------------------------------------------------------- scale-out
+def _tbd_args(tmp_path, *extra):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=12)
+    return ["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "kalman", "interp-cv", "--seeds", "0", "1",
+            "--data-dir", str(data), "--results-dir", str(tmp_path / "r"), "--quiet", *extra]
+
+
+def test_shards_run_disjoint_slices_into_one_folder(tmp_path, capsys):
+    planned = []
+    for index in range(2):
+        assert main(_tbd_args(tmp_path, "--shard", f"{index}/2", "--dry-run")) == 0
+        planned.append(capsys.readouterr().out.split("job(s) planned")[0].rsplit("\n", 1)[-1])
+        assert main(_tbd_args(tmp_path, "--shard", f"{index}/2")) == 0
+    assert sum(int(n) for n in planned) == 6  # the dry runs list each shard's jobs only
+    assert len(list((tmp_path / "r").rglob("*.json"))) == 6
+    capsys.readouterr()
+    assert main(_tbd_args(tmp_path)[:-1]) == 0  # without --quiet: says what it skipped
+    assert "6 job(s) skipped: their records exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("shard", ["2/2", "1", "x/4"])
+def test_a_bad_shard_is_a_one_line_error(tmp_path, capsys, shard):
+    assert main(_tbd_args(tmp_path, "--shard", shard)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: shard must be I/N with 0 <= I < N (0-based") and len(err.splitlines()) == 1
+
+
+def test_process_workers_and_threads(tmp_path, capsys):
+    assert main(_tbd_args(tmp_path, "--executor", "process", "--workers", "2", "--threads-per-worker", "1")) == 0
+    assert len(list((tmp_path / "r").rglob("*.json"))) == 6
+
+
+def test_workers_need_a_parallel_executor(tmp_path, capsys):
+    assert main(_tbd_args(tmp_path, "--workers", "2")) == 2
+    assert capsys.readouterr().err.startswith("error: --workers and --threads-per-worker need --executor process")
+
+
+def test_executor_ray_without_ray_is_one_error_line(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    assert main(_tbd_args(tmp_path, "--executor", "ray")) == 2
+    assert capsys.readouterr().err == "error: ray is not installed; pip install 'egotraj-bench[ray]'\n"
+    assert not (tmp_path / "r").exists()  # refused before any work
+
+
+def test_executor_ray_starts_a_local_cluster_and_shuts_it_down(tmp_path, capsys, monkeypatch):
+    ray = pytest.importorskip("ray", reason="the Ray executor needs ray: pip install 'egotraj-bench[ray]'")
+    if ray.is_initialized():
+        pytest.skip("another test's Ray cluster is running in this process")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert main(_tbd_args(tmp_path, "--executor", "ray", "--workers", "2")) == 0
+    assert len(list((tmp_path / "r").rglob("*.json"))) == 6
+    assert not ray.is_initialized()  # the cluster it started is gone

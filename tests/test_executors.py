@@ -1,0 +1,263 @@
+"""Executors and scale-out: sharding partitions a plan by job key, process workers get
+their thread budget and no training bars, and the Ray executor (where ray is installed)
+gives the same records as the sequential one, with the same fault isolation and resumption."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import pytest
+import torch
+
+import egotraj_bench as eb
+from egotraj_bench.jobs import PlanError, parse_shard, plan_jobs
+from egotraj_bench.records import read_record
+from egotraj_bench.registry import predictor_registry
+from predictors.classical import ConstantVelocity
+from tests.fixtures import write_tbd
+
+TBD = "EgoTraj-TBD-v0"
+CLASSICAL = ["cv", "kalman", "interp-cv"]
+
+
+@pytest.fixture
+def tbd_options(tmp_path):
+    return {"data_dir": str(write_tbd(tmp_path / "egotraj", num_scenes=12))}
+
+
+# ------------------------------------------------------------ predictors used by the tests
+class Raises(ConstantVelocity):
+    def predict(self, obs, k):
+        raise RuntimeError("boom in predict")
+
+
+class Killed(ConstantVelocity):
+    """Kills its own worker; counts its attempts in the file `config["marker"]`."""
+
+    def predict(self, obs, k):
+        with open(self.config["marker"], "a") as handle:
+            handle.write("x")
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+class Hangs(ConstantVelocity):
+    """Writes its process id to `config["marker"]`, then hangs."""
+
+    def predict(self, obs, k):
+        with open(self.config["marker"], "w") as handle:
+            handle.write(str(os.getpid()))
+        time.sleep(600)
+
+
+class Threads(ConstantVelocity):
+    """Writes the threads torch has and OMP_NUM_THREADS, once per predict call."""
+
+    def predict(self, obs, k):
+        with open(self.config["marker"], "a") as handle:
+            handle.write(f"{torch.get_num_threads()} {os.environ.get('OMP_NUM_THREADS')}\n")
+        return super().predict(obs, k)
+
+
+class Learns(ConstantVelocity):
+    """A 'learned' predictor that writes the `progress` its fit was given."""
+
+    learned = True
+
+    def fit(self, train, val=None, *, seed=0, budget="cpu", progress=True, **options):
+        with open(self.config["marker"], "a") as handle:
+            handle.write(f"{progress}\n")
+        return super().fit(train, val, seed=seed, budget=budget)
+
+
+TEST_PREDICTORS = {"raises": Raises, "killed": Killed, "hangs": Hangs, "threads": Threads, "learns": Learns}
+
+
+def register_test_predictors() -> None:
+    """Runs in the driver and, as Ray's worker setup hook, in every Ray worker (imported
+    here, not at the top, so a worker registers into its own registry, not a pickled copy)."""
+    from egotraj_bench.registry import predictor_registry
+
+    for name, cls in TEST_PREDICTORS.items():
+        predictor_registry.register(name, cls, replace=True)
+
+
+@pytest.fixture
+def test_predictors():
+    register_test_predictors()
+    yield
+    for name in TEST_PREDICTORS:
+        predictor_registry.unregister(name)
+
+
+# ------------------------------------------------------------------------------ sharding
+def keys(jobs):
+    return [job.key for job in jobs]
+
+
+def test_shards_partition_the_plan_whatever_the_order_of_ids(tbd_options):
+    full = plan_jobs(TBD, CLASSICAL, seeds=[0, 1, 2, 3], benchmark_options=tbd_options)
+    assert len(full) == 12
+    for count in (1, 2, 3, 5):
+        shards = [keys(plan_jobs(TBD, CLASSICAL, seeds=[0, 1, 2, 3], benchmark_options=tbd_options,
+                                 shard=(index, count))) for index in range(count)]
+        assert sorted(k for shard in shards for k in shard) == sorted(keys(full))  # union, no overlap
+        if count == 3:
+            assert sum(bool(shard) for shard in shards) > 1  # really split, not all in one
+        reordered = [set(keys(plan_jobs(TBD, CLASSICAL[::-1], seeds=[3, 1, 2, 0], benchmark_options=tbd_options,
+                                        shard=f"{index}/{count}"))) for index in range(count)]
+        assert reordered == [set(shard) for shard in shards]
+
+
+@pytest.mark.parametrize("bad", ["2/2", "-1/2", "1", "a/b", "0/0", "1/2/3", (3, 2), (0.5, 2)])
+def test_a_bad_shard_is_refused(bad, tbd_options):
+    with pytest.raises(PlanError, match=r"shard must be I/N with 0 <= I < N \(0-based"):
+        plan_jobs(TBD, ["cv"], benchmark_options=tbd_options, shard=bad)
+
+
+def test_parse_shard():
+    assert parse_shard("0/4") == (0, 4) and parse_shard((3, 4)) == (3, 4) and parse_shard(None) is None
+
+
+def test_shards_write_into_one_folder_and_add_up_to_the_full_run(tbd_options, tmp_path):
+    results = tmp_path / "results"
+    for index in range(3):
+        eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options, results_dir=results,
+                    shard=(index, 3), progress=False)
+    assert len(list(results.rglob("*.json"))) == 6
+    frame = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options, results_dir=results,
+                        executor=FailsIfUsed(), progress=False)
+    assert len(frame) == 6  # every job was done by some shard: nothing runs, nothing to merge
+
+
+class FailsIfUsed(eb.executors.Executor):
+    def map(self, fn, jobs):
+        assert not list(jobs), "a job ran that a shard had already done"
+        yield from ()
+
+
+# ------------------------------------------------------------------- local resources
+def test_process_workers_get_their_threads(tbd_options, tmp_path, test_predictors):
+    marker = tmp_path / "threads"
+    config = {"threads": {"marker": str(marker)}}
+    eb.evaluate(TBD, ["threads", "cv"], seeds=[0, 1], benchmark_options=tbd_options, predictor_config=config,
+                results_dir=tmp_path / "r1", executor="process", workers=2, threads_per_worker=1, progress=False)
+    assert set(marker.read_text().splitlines()) == {"1 1"}
+    marker.unlink()
+    eb.evaluate(TBD, ["threads"], benchmark_options=tbd_options, predictor_config=config,
+                results_dir=tmp_path / "r2", executor="process", workers=1, threads_per_worker=2, progress=False)
+    assert set(marker.read_text().splitlines()) == {"2 2"}
+
+
+def test_process_workers_default_to_one_thread_per_core():
+    executor = eb.executors.ProcessExecutor()
+    assert executor.workers == (os.cpu_count() or 1) and executor.threads == 1
+    assert eb.executors.ProcessExecutor(workers=1).threads == (os.cpu_count() or 1)
+
+
+def test_parallel_workers_train_without_their_own_bars(tbd_options, tmp_path, test_predictors):
+    marker = tmp_path / "progress"
+    config = {"learns": {"marker": str(marker)}}
+    eb.evaluate(TBD, ["learns"], seeds=[0, 1], benchmark_options=tbd_options, predictor_config=config,
+                results_dir=tmp_path / "r1", executor="process", workers=2, progress=False)
+    assert marker.read_text().splitlines() == ["False", "False"]
+    marker.unlink()
+    eb.evaluate(TBD, ["learns"], benchmark_options=tbd_options, predictor_config=config,
+                results_dir=tmp_path / "r2", progress=False)
+    assert marker.read_text().splitlines() == ["True"]  # one job at a time keeps its bar
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"executor": "sequential", "workers": 2}, "need --executor process or ray"),
+    ({"executor": "process", "workers": 0}, "workers must be a whole number >= 1"),
+    ({"executor": "process", "threads_per_worker": -1}, "threads per worker must be a whole number >= 1"),
+    ({"executor": "process", "ray_address": "auto"}, "--ray-address needs --executor ray"),
+])
+def test_bad_resources_are_refused_before_any_work(kwargs, message, tbd_options):
+    with pytest.raises(eb.EgoTrajError, match=message):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, **kwargs)
+
+
+def test_without_ray_the_ray_executor_says_how_to_install_it(monkeypatch, tbd_options):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    with pytest.raises(eb.EgoTrajError, match=r"^ray is not installed; pip install 'egotraj-bench\[ray\]'$"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, executor="ray", progress=False)
+
+
+# ----------------------------------------------------------------------------------- ray
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A local 2-CPU Ray cluster whose workers know the test predictors."""
+    ray = pytest.importorskip("ray", reason="the Ray executor needs ray: pip install 'egotraj-bench[ray]'")
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests/
+    ray.init(num_cpus=2, include_dashboard=False,
+             runtime_env={"worker_process_setup_hook": register_test_predictors})
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_gives_the_same_records_as_sequential(ray_cluster, tbd_options, tmp_path):
+    seq = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options,
+                      results_dir=tmp_path / "seq", progress=False)
+    par = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options,
+                      results_dir=tmp_path / "ray", executor="ray", progress=False)
+    assert len(par) == 6
+    assert {r["job_key"]: r["metrics"] for r in par.attrs["records"]} == \
+        {r["job_key"]: r["metrics"] for r in seq.attrs["records"]}
+    for record in par.attrs["records"]:
+        path = tmp_path / "ray" / record["benchmark"] / record["predictor"]
+        assert read_record(next(path.glob(f"*seed{record['seed']}-*.json")))["metrics"] == record["metrics"]
+
+
+def test_ray_failures_are_isolated_and_reruns_skip(ray_cluster, tbd_options, tmp_path, test_predictors):
+    results = tmp_path / "results"
+    frame = eb.evaluate(TBD, ["cv", "raises", "kalman"], benchmark_options=tbd_options, results_dir=results,
+                        executor="ray", on_error="skip", progress=False)
+    assert sorted(frame["predictor"]) == ["cv", "kalman"]
+    assert frame.attrs["failures"] == {f"raises on {TBD}/test seed 0": "RuntimeError: boom in predict"}
+    log = next((results / "failed").rglob("*.log")).read_text()
+    assert "kind: error" in log and "Traceback" in log and "in predict" in log  # the remote traceback
+    before = {p: p.stat().st_mtime_ns for p in results.rglob("*.json")}
+    assert len(before) == 2
+    frame = eb.evaluate(TBD, ["cv", "kalman"], benchmark_options=tbd_options, results_dir=results,
+                        executor=FailsIfUsed(), progress=False)
+    assert len(frame) == 2 and {p: p.stat().st_mtime_ns for p in results.rglob("*.json")} == before
+
+
+def test_a_lost_ray_worker_is_retried_once_then_a_crash(ray_cluster, tbd_options, tmp_path, test_predictors):
+    marker = tmp_path / "attempts"
+    frame = eb.evaluate(TBD, ["killed", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        predictor_config={"killed": {"marker": str(marker)}}, executor="ray",
+                        on_error="skip", progress=False)
+    assert frame["predictor"].tolist() == ["cv"]
+    assert marker.read_text() == "xx"  # tried twice
+    message = frame.attrs["failures"][f"killed on {TBD}/test seed 0"]
+    assert "lost after 2 attempts" in message
+    assert "kind: crash" in next((tmp_path / "r" / "failed").rglob("*.log")).read_text()
+
+
+def test_a_hanging_ray_task_is_cancelled_by_the_timeout(ray_cluster, tbd_options, tmp_path, test_predictors):
+    # the clock starts when the task starts in its worker, not while a worker is being started
+    marker = tmp_path / "pid"
+    frame = eb.evaluate(TBD, ["hangs", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        predictor_config={"hangs": {"marker": str(marker)}}, executor="ray", timeout=5,
+                        on_error="skip", progress=False)
+    assert frame["predictor"].tolist() == ["cv"]
+    assert "timed out after 5 s" in frame.attrs["failures"][f"hangs on {TBD}/test seed 0"]
+    pid = int(marker.read_text())
+    for _ in range(100):  # the worker that ran it is killed (ray.cancel with force)
+        if not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read():
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail(f"the Ray worker {pid} of the hanging job still runs")
+
+
+def test_ray_tasks_get_the_threads_they_declare(ray_cluster, tbd_options, tmp_path, test_predictors):
+    marker = tmp_path / "threads"
+    eb.evaluate(TBD, ["threads"], seeds=[0, 1], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                predictor_config={"threads": {"marker": str(marker)}}, executor="ray", threads_per_worker=2,
+                progress=False)
+    assert set(marker.read_text().splitlines()) == {"2 2"}
