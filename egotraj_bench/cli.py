@@ -237,8 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how jobs run: one after another, in local worker processes, or as Ray tasks "
                         "(pip install 'egotraj-bench[ray]')")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="process: worker processes (default: one per core); ray: CPUs of the local "
-                        "cluster it starts, in tasks")
+                   help="process: worker processes (default: one per core); ray: tasks at a time on the "
+                        "local cluster it starts (default: one per core)")
     p.add_argument("--threads-per-worker", type=int, default=None, metavar="T",
                    help="torch/BLAS threads per worker, i.e. CPUs per Ray task (default: cores // workers "
                         "for process, 1 for ray)")
