@@ -11,12 +11,12 @@ import time
 
 import pytest
 import torch
+from egotraj_bench.predictors.classical import ConstantVelocity
 
 import egotraj_bench as eb
 from egotraj_bench.jobs import PlanError, parse_shard, plan_jobs
 from egotraj_bench.records import read_record
 from egotraj_bench.registry import predictor_registry
-from predictors.classical import ConstantVelocity
 from tests.fixtures import write_tbd
 
 TBD = "EgoTraj-TBD-v0"
