@@ -37,10 +37,15 @@ class Benchmark:
     suite: str | None = None
     max_agents: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    sizes: Callable[[], dict[str, dict[str, int]] | None] | None = field(default=None, repr=False)
 
     @property
     def is_suite(self) -> bool:
         return bool(self.members)
+
+    def size(self) -> dict[str, dict[str, int]] | None:
+        """Scenes and rows per split when known without reading data (a generated EgoSim v1); else None."""
+        return self.sizes() if self.sizes is not None else None
 
     @property
     def version(self) -> int:

@@ -256,6 +256,9 @@ def register_all() -> None:
         description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds",
     )
     register_benchmark(CROWD_ID, egosim_crowd, replace=True)
+    from egotraj_bench.egosim.benchmarks_v1 import register_v1
+
+    register_v1()
 
 
 def generate_all(seed: int = 0, data_dir: str | os.PathLike | None = None) -> dict[str, dict[str, Path]]:

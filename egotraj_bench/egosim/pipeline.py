@@ -266,6 +266,7 @@ class ObserverRun:
         # Per-person labels back in the dense [T, P] layout.
         self.in_view = scatter_slots(vis.in_view, slot_col, self.people.shape[1])
         self.occluded = scatter_slots(vis.occluded, slot_col, self.people.shape[1])
+        self.visible_px = scatter_slots(vis.visible_area, slot_col, self.people.shape[1])
         ground, distance = self._localise(det, camera, rng)
         assignment = track(det, ground, distance, dt, preset.tracker, perfect_association=not stages.tracker)
         self._dense_tracks(det, ground, assignment.track, assignment.num_tracks)
@@ -332,13 +333,19 @@ class ObserverRun:
         self.track_area[k, t] = det.visible_area[ok]
         self.track_pixels[k, t] = det.bottom_centre[ok]
 
-    def scene(self, start: int) -> SceneRows | None:
-        """The scene of the window starting at recording step `start` (None if no agent is kept)."""
+    def scene(self, start: int, candidates: np.ndarray | None = None, keep_alone: bool = False) -> SceneRows | None:
+        """The scene of the window starting at recording step `start` (None if no agent is kept).
+
+        `candidates`: the run columns tracks may be matched to (default: everyone present
+        during the history); `keep_alone`: an observer who keeps nobody still gets its own
+        one-row scene (T2FPV's construction, `egosim.construction`).
+        """
         preset, recording = self.preset, self.recording
         w = start - self.first
         full = slice(w, w + SEQ_LEN)
         hist = slice(w, w + OBS_LEN)
-        candidates = np.flatnonzero(np.isfinite(self.people[hist, :, 0]).any(axis=0))
+        if candidates is None:
+            candidates = np.flatnonzero(np.isfinite(self.people[hist, :, 0]).any(axis=0))
         seen = np.isfinite(self.track_pos[:, hist, 0]).any(axis=1)
         match = match_window(self.track_pos[seen, hist], self.track_source[seen, hist],
                              self.track_area[seen, hist], self.track_pixels[seen, hist],
@@ -353,7 +360,7 @@ class ObserverRun:
         mean_range = np.linalg.norm(offset, axis=-1).mean(axis=0)
         limit = max(preset.scenes.max_agents - 1, 0)
         nearest = np.sort(np.argsort(mean_range, kind="stable")[:limit])
-        if len(nearest) < preset.scenes.min_agents:
+        if len(nearest) < preset.scenes.min_agents and not keep_alone:
             return None
         ids = recording.person_ids[self.columns[agents[nearest]]]
         order = nearest[np.argsort(ids, kind="stable")]

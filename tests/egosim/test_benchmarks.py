@@ -117,3 +117,96 @@ def test_eth_fold_from_small_copies_of_the_real_files(tmp_path, monkeypatch):
     full = egobench.egosim_eth_fold("zara1", data_dir=data, seed=0, train_fraction=1.0)
     assert train.num_scenes < full.load("train").num_scenes  # train keeps 15% of the windows
     assert read_l2(test.provenance["cache_file"]).num_agents == test.num_agents
+
+
+# ---------------------------------------------------------------- v0 pinned, v1 added
+V0_SHA256 = {  # seed 0, the stand-in crowd of `stand_in_crowd`: v0 files must never change
+    "train": "6f480e438d612d6bcd4cbdbdb3b9a8ae5d0152a32b921f4d743030b5019e9d1f",
+    "test": "395fb92ba09fa497d239c1b3b3bee849a4b5596b7841985fec1bddb62f1dfa24",
+}
+
+
+def test_v0_crowd_files_are_unchanged(tmp_path, monkeypatch, stand_in_crowd):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path))
+    bench = egobench.egosim_crowd(seed=0)
+    for split, sha in V0_SHA256.items():
+        assert sha256_of(bench.load(split).provenance["cache_file"]) == sha
+
+
+def write_social_gan(path: Path, seed: int, people: int = 14, steps: int = 60) -> None:
+    """A synthetic Social-GAN text file (frame ped x y, frames 10 apart)."""
+    from .scenarios import walkers
+
+    positions = walkers(people, steps, seed).positions
+    lines = [f"{10 * t}\t{p + 1}\t{positions[t, p, 0]:.3f}\t{positions[t, p, 1]:.3f}"
+             for t in range(steps) for p in range(people) if np.isfinite(positions[t, p, 0])]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture
+def tiny_eth(tmp_path) -> Path:
+    root = tmp_path / "eth_ucy"
+    write_social_gan(root / "splits" / "eth" / "test" / "biwi_eth.txt", 1)
+    write_social_gan(root / "splits" / "eth" / "train" / "crowds_zara01_train.txt", 2)
+    write_social_gan(root / "splits" / "eth" / "train" / "students001_train.txt", 3)
+    write_social_gan(root / "splits" / "eth" / "val" / "crowds_zara01_val.txt", 4)
+    return root
+
+
+def test_v1_registered_and_loadable(tmp_path, monkeypatch, tiny_eth):
+    import egotraj_bench.benchmarks as core
+    from egotraj_bench.egosim.construction import used_windows
+    from egotraj_bench.egosim.recording import recording_from_file
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    egobench.register_all()
+    ids = core.list_benchmarks()
+    assert {f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")} <= set(ids)
+    assert "EgoSim-Crowd-v1" in ids and "EgoSim-Crowd-v0" in ids
+    suite = core.get("EgoSim-ETH-v1")
+    assert [b.id for b in suite.folds()][0] == "EgoSim-ETH-ETH-v1"
+    bench = core.get("EgoSim-ETH-ETH-v1", data_dir=tiny_eth, workers=1)
+    assert bench.size() is None  # not generated yet
+    test = bench.load("test")
+    assert test.provenance["suite"] == "EgoSim-ETH-v1" and test.provenance["construction"] == "t2fpv"
+    # Every observer of every used window has its scene, seen or not: the Social-GAN count.
+    windows = used_windows(recording_from_file(tiny_eth / "splits" / "eth" / "test" / "biwi_eth.txt"))
+    assert int(test.is_ego.sum()) == test.num_scenes == sum(len(v) for v in windows.values())
+    train = bench.load("train")
+    assert 0 < train.num_scenes < 0.5 * sum(len(v) for f in (tiny_eth / "splits" / "eth" / "train").glob("*.txt")
+                                            for v in used_windows(recording_from_file(f)).values())
+    size = bench.size()
+    assert size["test"] == {"scenes": test.num_scenes, "rows": test.num_agents,
+                            "non_ego_rows": int((~test.is_ego).sum())}
+
+
+def test_v1_same_seed_same_bytes_on_one_or_two_processes(tmp_path, monkeypatch, tiny_eth):
+    from egotraj_bench.egosim import benchmarks_v1
+
+    files = {}
+    for workers in (1, 2):
+        monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / f"cache{workers}"))
+        bench = benchmarks_v1.egosim_eth_fold_v1("eth", data_dir=tiny_eth, seed=0, workers=workers)
+        files[workers] = {split: Path(bench.load(split).provenance["cache_file"]).read_bytes()
+                          for split in egobench.SPLITS}
+    assert files[1] == files[2]
+
+
+def test_crowd_v1_concatenates_recordings_split_in_time(tmp_path, monkeypatch):
+    from egotraj_bench.egosim import benchmarks_v1
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path))
+    # Two short recordings in two layouts, with a short warm-up, keep the test fast.
+    quick = {"warmup_s": 4.0}
+    two = ((benchmarks_v1.CrowdLayout("hall", quick), 12, 1.0),
+           (benchmarks_v1.CrowdLayout("lobby", {**benchmarks_v1.LOBBY.fields, **quick}), 10, 1.2))
+    monkeypatch.setattr(benchmarks_v1, "CROWD_RECORDINGS", two)
+    jobs = benchmarks_v1.crowd_jobs(egobench.resolve_preset(None, "tbd-like", None), 0, 0, steps=120)
+    assert [job.config.width for job in jobs] == [20.0, 16.0] and jobs[0].world_seed != jobs[1].world_seed
+    bench = benchmarks_v1.egosim_crowd_v1(seed=0, steps=120, workers=2)
+    train = bench.load("train")
+    parts = [benchmarks_v1.crowd_job(job)["train"] for job in jobs]
+    assert train.num_agents == sum(p.num_agents for p in parts) > 0
+    np.testing.assert_array_equal(train.all_obs[: parts[0].num_agents], parts[0].all_obs)
+    assert bench.size()["test"]["scenes"] == bench.load("test").num_scenes

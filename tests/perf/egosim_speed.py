@@ -1,9 +1,10 @@
 """Time the generation of every EgoSim benchmark and print its noise statistics.
 
-    python tests/perf/egosim_speed.py [--seed 0] [--cache DIR] [--only crowd|eth]
+    python tests/perf/egosim_speed.py [--seed 0] [--cache DIR] [--only crowd|eth] [--version v0|v1]
 
-Targets: all EgoSim-ETH folds and splits in under 5 minutes on 2 cores, EgoSim-Crowd-v0
-in under 30 s. The cache defaults to a fresh temporary folder, so the timings include
+Targets: v0: all EgoSim-ETH folds and splits in under 5 minutes on 2 cores, EgoSim-Crowd-v0
+in under 30 s; v1: EgoSim-Crowd-v1 in under 240 s, all EgoSim-ETH-v1 folds in under 10 min.
+The machine's load (`os.getloadavg`) is printed with every timing: the cores may be shared. The cache defaults to a fresh temporary folder, so the timings include
 generation. The ETH-UCY data comes from EGOTRAJ_BENCH_DATA or a fallback data folder beside the
 repository.
 """
@@ -22,6 +23,7 @@ sys.path.insert(0, str(REPO_ROOT))
 
 from egotraj_bench.data.scenes import concatenate  # noqa: E402
 from egotraj_bench.egosim import benchmarks as egobench  # noqa: E402
+from egotraj_bench.egosim import benchmarks_v1  # noqa: E402
 from egotraj_bench.egosim.stats import noise_statistics  # noqa: E402
 
 
@@ -41,24 +43,31 @@ def line(name: str, split: str, seconds: float, scenes) -> str:
             f"idsw {seen.get('id_switch_share', float('nan')):.3f}")
 
 
+def load() -> str:
+    return "/".join(f"{value:.1f}" for value in os.getloadavg())
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--only", choices=("crowd", "eth"), default=None)
+    parser.add_argument("--version", choices=("v0", "v1"), default="v0")
     args = parser.parse_args()
+    crowd_factory = egobench.egosim_crowd if args.version == "v0" else benchmarks_v1.egosim_crowd_v1
+    eth_factory = egobench.egosim_eth_fold if args.version == "v0" else benchmarks_v1.egosim_eth_fold_v1
     cache = args.cache or Path(tempfile.mkdtemp(prefix="egosim-speed-"))
     os.environ["EGOTRAJ_BENCH_CACHE"] = str(cache)
     print(f"cache: {cache}   (statistics: all rows / non-ego rows)")
     if args.only in (None, "crowd"):
         start = time.perf_counter()
-        bench = egobench.egosim_crowd(seed=args.seed)
+        bench = crowd_factory(seed=args.seed)
         parts = [bench.load(split) for split in egobench.SPLITS]
         elapsed = time.perf_counter() - start
         print(line(bench.id, "all", elapsed, concatenate(parts)))
         for split, scenes in zip(egobench.SPLITS, parts, strict=True):
             print(line(bench.id, split, 0.0, scenes))
-        print(f"EgoSim-Crowd-v0 generated in {elapsed:.1f} s (target < 30 s)")
+        print(f"{bench.id} generated in {elapsed:.1f} s, load {load()}")
     if args.only in (None, "eth"):
         root = data_dir()
         if root is None:
@@ -66,13 +75,13 @@ def main() -> int:
             return 0
         total = time.perf_counter()
         for fold in egobench.FOLDS:
-            bench = egobench.egosim_eth_fold(fold, data_dir=root, seed=args.seed)
+            bench = eth_factory(fold, data_dir=root, seed=args.seed)
             for split in egobench.SPLITS:
                 start = time.perf_counter()
                 scenes = bench.load(split)
-                print(line(bench.id, split, time.perf_counter() - start, scenes), flush=True)
+                print(line(bench.id, split, time.perf_counter() - start, scenes) + f"  load {load()}", flush=True)
         elapsed = time.perf_counter() - total
-        print(f"EgoSim-ETH (5 folds x 3 splits) generated in {elapsed:.1f} s (target < 300 s)")
+        print(f"EgoSim-ETH-{args.version} (5 folds x 3 splits) generated in {elapsed:.1f} s, load {load()}")
     return 0
 
 
