@@ -12,6 +12,7 @@ from egotraj_bench.registry import benchmark_registry, predictor_registry
 
 BENCH = "egotraj_bench.benchmarks"
 EGOSIM = "egotraj_bench.egosim.benchmarks"
+EGOSIM_V1 = "egotraj_bench.egosim.benchmarks_v1"
 MODELS = "egotraj_bench.predictors"
 
 
@@ -63,6 +64,17 @@ benchmark("EgoSim-ETH-v0", f"{BENCH}:suite", benchmark_id="EgoSim-ETH-v0", sourc
                    "EgoSim-ETH-Zara2-v0"],
           description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds")
 benchmark("EgoSim-Crowd-v0", f"{EGOSIM}:egosim_crowd")
+# v1: built as T2FPV-ETH (every agent an observer) and at EgoTraj-TBD's scale (210 simulated minutes).
+benchmark("EgoSim-ETH-ETH-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="eth")
+benchmark("EgoSim-ETH-Hotel-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="hotel")
+benchmark("EgoSim-ETH-Univ-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="univ")
+benchmark("EgoSim-ETH-Zara1-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="zara1")
+benchmark("EgoSim-ETH-Zara2-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="zara2")
+benchmark("EgoSim-ETH-v1", f"{BENCH}:suite", benchmark_id="EgoSim-ETH-v1", source="eth_ucy",
+          members=["EgoSim-ETH-ETH-v1", "EgoSim-ETH-Hotel-v1", "EgoSim-ETH-Univ-v1", "EgoSim-ETH-Zara1-v1",
+                   "EgoSim-ETH-Zara2-v1"],
+          description="ETH-UCY through EgoSim built as T2FPV-ETH (t2fpv-like), average of the five folds")
+benchmark("EgoSim-Crowd-v1", f"{EGOSIM_V1}:egosim_crowd_v1")
 
 
 # ----------------------------------------------------------------------------- predictors
