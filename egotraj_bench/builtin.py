@@ -54,26 +54,23 @@ benchmark("EgoTraj-TBD-v0", f"{BENCH}:l2_benchmark", benchmark_id="EgoTraj-TBD-v
           description="EgoTraj-TBD: real robot ego-view histories (L2 npz, downloaded)")
 
 # EgoSim: ETH-UCY folds and a synthetic crowd seen through the simulator (generated, cached).
-benchmark("EgoSim-ETH-ETH-v0", f"{EGOSIM}:egosim_eth_fold", fold="eth")
-benchmark("EgoSim-ETH-Hotel-v0", f"{EGOSIM}:egosim_eth_fold", fold="hotel")
-benchmark("EgoSim-ETH-Univ-v0", f"{EGOSIM}:egosim_eth_fold", fold="univ")
-benchmark("EgoSim-ETH-Zara1-v0", f"{EGOSIM}:egosim_eth_fold", fold="zara1")
-benchmark("EgoSim-ETH-Zara2-v0", f"{EGOSIM}:egosim_eth_fold", fold="zara2")
-benchmark("EgoSim-ETH-v0", f"{BENCH}:suite", benchmark_id="EgoSim-ETH-v0", source="eth_ucy",
-          members=["EgoSim-ETH-ETH-v0", "EgoSim-ETH-Hotel-v0", "EgoSim-ETH-Univ-v0", "EgoSim-ETH-Zara1-v0",
-                   "EgoSim-ETH-Zara2-v0"],
-          description="ETH-UCY through EgoSim (t2fpv-like), average of the five folds")
+# v0: observer scenes where someone is seen, 15% train/val; v1: built as T2FPV-ETH (every agent
+# an observer, 3-of-8 rule) and a crowd at EgoTraj-TBD's scale (210 simulated minutes).
+def egosim_eth(fold: str, name: str) -> None:
+    benchmark(f"EgoSim-ETH-{name}-v0", f"{EGOSIM}:egosim_eth_fold", fold=fold)
+    benchmark(f"EgoSim-ETH-{name}-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold=fold)
+
+
+egosim_eth("eth", "ETH")
+egosim_eth("hotel", "Hotel")
+egosim_eth("univ", "Univ")
+egosim_eth("zara1", "Zara1")
+egosim_eth("zara2", "Zara2")
+for version, built_as in ((0, "t2fpv-like"), (1, "t2fpv-like, built as T2FPV-ETH")):
+    benchmark(f"EgoSim-ETH-v{version}", f"{BENCH}:suite", benchmark_id=f"EgoSim-ETH-v{version}", source="eth_ucy",
+              members=[f"EgoSim-ETH-{name}-v{version}" for name in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")],
+              description=f"ETH-UCY through EgoSim ({built_as}), average of the five folds")
 benchmark("EgoSim-Crowd-v0", f"{EGOSIM}:egosim_crowd")
-# v1: built as T2FPV-ETH (every agent an observer) and at EgoTraj-TBD's scale (210 simulated minutes).
-benchmark("EgoSim-ETH-ETH-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="eth")
-benchmark("EgoSim-ETH-Hotel-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="hotel")
-benchmark("EgoSim-ETH-Univ-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="univ")
-benchmark("EgoSim-ETH-Zara1-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="zara1")
-benchmark("EgoSim-ETH-Zara2-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold="zara2")
-benchmark("EgoSim-ETH-v1", f"{BENCH}:suite", benchmark_id="EgoSim-ETH-v1", source="eth_ucy",
-          members=["EgoSim-ETH-ETH-v1", "EgoSim-ETH-Hotel-v1", "EgoSim-ETH-Univ-v1", "EgoSim-ETH-Zara1-v1",
-                   "EgoSim-ETH-Zara2-v1"],
-          description="ETH-UCY through EgoSim built as T2FPV-ETH (t2fpv-like), average of the five folds")
 benchmark("EgoSim-Crowd-v1", f"{EGOSIM_V1}:egosim_crowd_v1")
 
 

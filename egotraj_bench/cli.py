@@ -49,7 +49,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         for bench_id in benchmarks.list_benchmarks():
             bench = benchmarks.get(bench_id)
             kind = f"suite of {len(bench.members)}" if bench.is_suite else bench.source
-            print(f"  {bench_id:<24} {kind:<12} {bench.description}")
+            print(f"  {bench_id:<24} {kind:<12} {bench.description}{_size_text(bench)}")
     if args.what in ("all", "predictors"):
         print("predictors:")
         for name in sorted(predictor_registry.ids()):
@@ -58,6 +58,13 @@ def cmd_list(args: argparse.Namespace) -> int:
             summary = entry.metadata.get("summary") or (f"plugin from {plugin}" if plugin else str(entry.target))
             print(f"  {name:<24} {summary}")
     return 0
+
+
+def _size_text(bench) -> str:
+    """` [test 181 scenes / 206 rows]` where the benchmark knows its size without loading data."""
+    sizes = None if bench.is_suite else bench.size()
+    test = (sizes or {}).get("test")
+    return f" [test {test['scenes']:,} scenes / {test['rows']:,} rows]" if test else ""
 
 
 def cmd_download(args: argparse.Namespace) -> int:

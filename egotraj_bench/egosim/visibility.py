@@ -27,10 +27,10 @@ _CHUNK_ELEMENTS = 4_000_000
 class VisibilityConfig:
     """Range limit, raster size and the share of hidden body that counts as 'occluded'."""
 
-    max_range: float = 12.0
-    columns: int = 8
-    rows: int = 16
-    occluded_threshold: float = 0.5
+    max_range: float = 12.0  # metres: nobody farther is detected
+    columns: int = 8  # raster cells across a body's image box ...
+    rows: int = 16  # ... and down it, for the visible fraction
+    occluded_threshold: float = 0.5  # hidden share of the body above which a step is 'occluded'
 
 
 @dataclass(frozen=True, eq=False)
