@@ -20,6 +20,7 @@ DEFAULT_PREDICTORS = ["cv", "interp-cv", "kalman"]
 DEFAULT_RESULTS = Path("results")
 COMMITTED_RESULTS = Path("leaderboard") / "results"
 DEFAULT_LEADERBOARD = Path("leaderboard") / "LEADERBOARD.md"
+DEVICES = ("cpu", "cuda", "auto")  # --device; torch_base.DEVICES (not imported: the CLI loads without torch)
 
 EPILOG = """\
 examples:
@@ -79,7 +80,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
-        benchmark_options=options, stratify=args.stratify, predictor_config=predictor_settings(args.set),
+        benchmark_options=options, stratify=args.stratify,
+        predictor_config=with_device(predictor_settings(args.set), args.predictors, args.device),
         shard=args.shard,
     )
     if args.dry_run:
@@ -221,6 +223,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if unknown:
         raise EgoTrajError(f"--set names {', '.join(unknown)}, but this command trains {args.predictor}")
     benchmark = resolve_benchmark_ids([args.benchmark])[0]
+    config = with_device(config, [args.predictor], args.device) or {}
     model = make_predictor(args.predictor, **config.get(args.predictor, {}))
     predictor, log = train(model, benchmark, budget=args.budget, seed=args.seed,
                            benchmark_options=benchmark_options(args), out_dir=args.out, progress=not args.quiet)
@@ -318,6 +321,22 @@ def predictor_settings(items: Sequence[str] | None) -> dict[str, dict[str, objec
     return out or None
 
 
+def with_device(config: dict[str, dict[str, object]] | None, names: Sequence[str],
+                device: str | None) -> dict[str, dict[str, object]] | None:
+    """`--device` as the `device` config of the learned predictors among `names` (others have none)."""
+    if device is None:
+        return config
+    from egotraj_bench.predictors.torch_base import resolve_device
+    from egotraj_bench.registry import list_predictors, predictor_registry
+
+    resolve_device(device)  # `cuda` without CUDA: one clear error line, before any planning
+    config = dict(config or {})
+    for name in list_predictors() if list(names) == ["all"] else names:
+        if getattr(predictor_registry.spec(name).load(), "learned", False):
+            config[name] = {**config.get(name, {}), "device": device}
+    return config or None
+
+
 def benchmark_options(args: argparse.Namespace) -> dict[str, object] | None:
     options: dict[str, object] = dict(parse_setting(item, "--benchmark-option") for item in args.benchmark_option or ())
     if args.data_dir:
@@ -387,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run only the I-th of N disjoint slices of the jobs (0-based: 0/N .. N-1/N; "
                         "assigned by job key, so every machine agrees)")
     p.add_argument("--stratify", action="store_true", help="also report metrics per noise label")
+    p.add_argument("--device", default=None, choices=DEVICES,
+                   help="where learned predictors run: cpu, cuda or auto (default: cpu; not part of the job key)")
     p.add_argument("--force", action="store_true", help="rerun jobs that already have a record")
     p.add_argument("--keep-going", action="store_true",
                    help="run every other job when one fails, report the failures at the end")
@@ -408,6 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--data-dir", default=None, help="folder of this benchmark's data")
     p.add_argument("--out", type=Path, default=None, help="checkpoint folder (default: the shared cache)")
+    p.add_argument("--device", default=None, choices=DEVICES,
+                   help="cpu, cuda or auto (default: cpu); the checkpoint does not depend on it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 

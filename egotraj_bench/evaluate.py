@@ -152,6 +152,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "data_sha256": data_sha,
             "code_sha256": job.identity["code_sha256"],
             "ego_source": test.provenance.get("ego_source"),
+            "device": str(getattr(predictor, "device", "cpu")),  # NON_SEMANTIC: not in the job key
             "environment": environment(),
         },
         "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),

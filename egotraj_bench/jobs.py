@@ -42,7 +42,9 @@ NON_SEMANTIC: dict[str, str] = {
     "executor / workers / threads / ray address / timeout / progress": "how jobs run, not what they compute",
     "shard": "which machine runs a job, not what it computes",
     "save_predictions": "whether the predictions are also written to a file",
+    "device": "where a learned predictor runs (cpu/cuda); stripped from the config, named in the record",
 }
+RUNTIME_CONFIG = ("device",)  # predictor config keys left out of the identity's config
 LOCATION_OPTIONS = ("data_dir",)
 
 
@@ -182,7 +184,8 @@ def resolve(job: Job, memo: dict | None = None) -> Job:
         predictor = make_predictor(job.predictor, **job.predictor_config)
     except TypeError as exc:
         raise PlanError(f"predictor {job.predictor!r} does not take this config: {exc}") from exc
-    config = json.loads(_canonical(predictor.get_config(), f"config of predictor {job.predictor!r}"))
+    config = {k: v for k, v in predictor.get_config().items() if k not in RUNTIME_CONFIG}
+    config = json.loads(_canonical(config, f"config of predictor {job.predictor!r}"))
     bench = bench_mod.get(job.benchmark, **job.benchmark_options)
     semantic_options = {k: v for k, v in job.benchmark_options.items() if k not in LOCATION_OPTIONS}
     options = json.loads(_canonical({**semantic_options, **bench.options}, "benchmark options"))

@@ -161,7 +161,7 @@ class ACVRNNNet(VRNNNet):
             return None
         samples = int(self.config["map_samples"])
         mu_p, logvar_p = prior.chunk(2, dim=-1)
-        eps = torch.randn((samples,) + tuple(mu_p.shape))
+        eps = torch.randn((samples,) + tuple(mu_p.shape), device=mu_p.device)
         z = (mu_p + torch.exp(0.5 * logvar_p) * eps).reshape(-1, mu_p.shape[-1])
         rep = top.repeat(samples, 1)
         ctx_rep = ctx.repeat(samples, 1)

@@ -119,7 +119,7 @@ class BiFlowNet(FlowNet):
         ctx = self.context(batch, history=True)
         b = batch.past.shape[0]
         t_fut = self.train_times(b)
-        t_pst = (t_fut + self.past_time_jitter * torch.randn(b)).clamp(0.0, 1.0)
+        t_pst = (t_fut + self.past_time_jitter * torch.randn(b, device=t_fut.device)).clamp(0.0, 1.0)
         y_state, y_drop = self.flow_input(batch.future, t_fut)
         x_state, x_drop = self.flow_input(batch.hist_target, t_pst)
         y_est, y_logits = self.future(ctx, y_state, t_fut, y_drop)
@@ -144,7 +144,7 @@ class BiFlowNet(FlowNet):
         y, x = y_noise, x_noise
         y_logits = x_logits = None
         for t, t_next in zip(grid[:-1], grid[1:], strict=True):
-            tt = torch.full((b,), t)
+            tt = torch.full((b,), t, device=y.device)
             y_est, y_logits = self.future(ctx, scale_input(y, tt, self.sigma_data), tt)
             x_est, x_logits = self.history(ctx, scale_input(x, tt, self.sigma_data), tt)
             y = euler_update(y, y_est, t, t_next)
@@ -175,11 +175,11 @@ class BiFlow(FlowPredictor):
 
     def sample_batch(self, batch: transform.FlowBatch, grid: list[float], with_history: bool) -> dict[str, Any]:
         model = self.model
-        y_noise = model.noise(batch.shape, PRED_LEN * 2, self.generator)  # future noise first, as official
+        y_noise = model.noise(batch.shape, PRED_LEN * 2, self.generator).to(self.device)  # future first, as official
         if not with_history:
             future, logits = model.sample_future(batch, grid, y_noise)
             return {"future": future, "logits": logits}
-        x_noise = model.noise(batch.shape, OBS_LEN * 2, self.generator)
+        x_noise = model.noise(batch.shape, OBS_LEN * 2, self.generator).to(self.device)
         out = model.sample_both(batch, grid, y_noise, x_noise)
         low, high = self.stats.pair("past" if self.resolved["history_target"] == "noisy" else "past_gt")
         hist = transform.denormalize(out["history"], low, high).unflatten(-1, (OBS_LEN, 2))  # [B, K, A, 8, 2]

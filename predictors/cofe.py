@@ -96,7 +96,7 @@ class CoFENet(nn.Module):
         if self.anchor == "first":
             return history[:, :1] + total
         first = torch.argmax((valid > 0.5).to(torch.int64), dim=1)  # 0 when no step is valid
-        rows = torch.arange(history.shape[0])
+        rows = torch.arange(history.shape[0], device=history.device)
         return (history[rows, first] - total[rows, first])[:, None] + total
 
     @staticmethod
@@ -117,15 +117,16 @@ class CoFENet(nn.Module):
 
 
 def correct_history(net: CoFENet, history: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """The merged corrected history [N, 8, 2] of numpy inputs (no gradient, in chunks)."""
+    """The merged corrected history [N, 8, 2] of numpy inputs (no gradient, in chunks, on the net's device)."""
     net.eval()
+    device = next(net.parameters()).device
     out = np.zeros(history.shape, np.float32)
     with torch.no_grad():
         for start in range(0, len(history), CORRECT_ROWS):
-            h = torch.as_tensor(np.asarray(history[start:start + CORRECT_ROWS], np.float32))
-            v = torch.as_tensor(np.asarray(valid[start:start + CORRECT_ROWS], np.float32))
+            h = torch.as_tensor(np.asarray(history[start:start + CORRECT_ROWS], np.float32), device=device)
+            v = torch.as_tensor(np.asarray(valid[start:start + CORRECT_ROWS], np.float32), device=device)
             merged = CoFENet.merge(h, v, net.reconstruct(h, net(h), v))
-            out[start:start + CORRECT_ROWS] = merged.numpy()
+            out[start:start + CORRECT_ROWS] = merged.cpu().numpy()
     return out
 
 
@@ -222,10 +223,12 @@ class CoFE(TorchPredictor):
                  **config: Any):
         if mode not in MODES:
             raise ValueError(f"CoFE mode must be one of {MODES}, got {mode!r}")
-        own = {key: config.pop(key) for key in list(config) if key in COFE_KEYS}
+        own = {key: config.pop(key) for key in list(config) if key in (*COFE_KEYS, *self.runtime_keys)}
         forwarded = {**(base_config or {}), **config}
         super().__init__(base=base, mode=mode, base_config=forwarded, **own)
         self.base = make_base(base, forwarded)
+        if "device" in own and isinstance(self.base, TorchPredictor):
+            self.base.to(own["device"])  # CoFE and its base run on one device
         if mode == "e2e" and not getattr(self.base, "accepts_corrected_history", False):
             raise ValueError(f"{base!r} cannot train end-to-end with CoFE (its batches do not carry the history); "
                              "use mode='pre'")
@@ -269,7 +272,7 @@ class CoFE(TorchPredictor):
         self.extra = {}
         self.base.setup(train, budget)
         self.base.budget = budget
-        self.cofe_net = CoFENet(**self.cofe_config(budget))
+        self.cofe_net = CoFENet(**self.cofe_config(budget)).to(self.device)
         self.model = self._joint()
 
     def num_train_scenes(self) -> int:
@@ -291,7 +294,7 @@ class CoFE(TorchPredictor):
         self.budget_settings(budget)  # unknown budget: fail before any work
         self.budget = budget
         folder = Path(checkpoint_dir) if checkpoint_dir is not None else None
-        module = CoFEModule(**self.user_cofe_config())
+        module = CoFEModule(**self.user_cofe_config(), device=self.config.get("device", "cpu"))
         module_budget = budget if budget in module.budgets else "paper"
         module.fit(train, val, seed=seed, budget=module_budget, progress=progress, use_cache=use_cache,
                    checkpoint_dir=folder / "cofe" if folder else None)
@@ -346,12 +349,22 @@ class CoFE(TorchPredictor):
         self.budget = state.get("budget", self.budget)
         self.cofe_net = CoFENet(**self.resolved["cofe"])
         self.cofe_net.load_state_dict({k: torch.as_tensor(np.asarray(v)) for k, v in state["cofe"].items()})
+        self.cofe_net.to(self.device)
         self.base.load_state(state["base"])
         self.model = self._joint()
         self.model.eval()
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.require_model().parameters())
+
+    def to(self, device: str) -> CoFE:
+        """CoFE and its base (when it is a torch one) move together."""
+        super().to(device)
+        if self.cofe_net is not None:
+            self.cofe_net.to(self.device)
+        if isinstance(self.base, TorchPredictor):
+            self.base.to(device)
+        return self
 
 
 # --------------------------------------------------------------------- registration

@@ -36,8 +36,9 @@ SAMPLE_CHUNK_TOKENS = 1280
 
 
 # ----------------------------------------------------------------- flow matching
-def logit_normal(n: int, mean: float, std: float, generator: torch.Generator | None = None) -> torch.Tensor:
-    return torch.sigmoid(mean + std * torch.randn(n, generator=generator))
+def logit_normal(n: int, mean: float, std: float, generator: torch.Generator | None = None,
+                 device: torch.device | None = None) -> torch.Tensor:
+    return torch.sigmoid(mean + std * torch.randn(n, generator=generator, device=device))
 
 
 def scale_input(state: torch.Tensor, t: torch.Tensor, sigma_data: float) -> torch.Tensor:
@@ -48,7 +49,7 @@ def scale_input(state: torch.Tensor, t: torch.Tensor, sigma_data: float) -> torc
 
 def emb_drop_mask(t: torch.Tensor) -> torch.Tensor:
     """Per scene: drop the state embedding with probability sigmoid(20 (t - 0.5))."""
-    return torch.rand(t.shape) < torch.sigmoid(20 * (t - 0.5))
+    return torch.rand(t.shape, device=t.device) < torch.sigmoid(20 * (t - 0.5))
 
 
 def time_grid(solver: str, steps: int) -> list[float]:
@@ -130,18 +131,19 @@ class FlowNet(nn.Module):
         """k_emb[k] + agent_emb[a] as [K, A, d] (or [K, 1, d] without agent indices)."""
         q = self.k_emb.weight[:, None, :]
         if self.agent_emb is not None:
-            index = torch.arange(num_agents).clamp(max=self.max_agents - 1)
+            index = torch.arange(num_agents, device=q.device).clamp(max=self.max_agents - 1)
             q = q + self.agent_emb(index)[None]
         return q
 
     def noise(self, batch_shape: tuple[int, int], dim: int, generator: torch.Generator | None) -> torch.Tensor:
-        """Start state [B, 1, A, dim] (tied over K) or [B, K, A, dim]."""
+        """Start state [B, 1, A, dim] (tied over K) or [B, K, A, dim], drawn on the generator's
+        device (the predictor's CPU one: the same noise on every device; move it yourself)."""
         b, a = batch_shape
         k = 1 if self.tied_noise else self.num_queries
         return torch.randn(b, k, a, dim, generator=generator)
 
     def train_times(self, b: int) -> torch.Tensor:
-        return logit_normal(b, self.t_mean, self.t_std)
+        return logit_normal(b, self.t_mean, self.t_std, device=self.k_emb.weight.device)
 
     def flow_input(self, target: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Noisy training state s_t = t s1 + (1 - t) s0 (input-scaled) and the emb-drop mask."""
@@ -185,7 +187,7 @@ class FlowNet(nn.Module):
         for t, t_next in zip(grid[:-1], grid[1:], strict=True):
             if recompute_context:
                 ctx = self.context(batch)
-            tt = torch.full((b,), t)
+            tt = torch.full((b,), t, device=state.device)
             estimate, logits = self.future(ctx, scale_input(state, tt, self.sigma_data), tt)
             state = euler_update(state, estimate, t, t_next)
         return state, logits
@@ -274,8 +276,8 @@ class FlowPredictor(TorchPredictor):
             for scenes in transform.size_sorted_batches(obs.seq_start_end, int(self.resolved["predict_batch_size"]),
                                                         self.resolved.get("predict_max_rows")):
                 rows = transform.scene_slots(obs.seq_start_end, scenes)
-                batch = transform.make_batch(feats, rows, None).as_tensors()
-                out = self.sample_batch(batch, grid, history is not None)
+                batch = self.to_device(transform.make_batch(feats, rows, None).as_tensors())
+                out = {key: value.cpu() for key, value in self.sample_batch(batch, grid, history is not None).items()}
                 real = rows >= 0
                 fut = transform.denormalize(out["future"].numpy(), low, high)  # [B, K, A, 24]
                 fut = fut.transpose(0, 2, 1, 3)[real].reshape(-1, model.num_queries, PRED_LEN, 2)
@@ -297,7 +299,7 @@ class FlowPredictor(TorchPredictor):
 
     def sample_batch(self, batch: transform.FlowBatch, grid: list[float], with_history: bool) -> dict[str, Any]:
         model = self.model
-        noise = model.noise(batch.shape, PRED_LEN * 2, self.generator)
+        noise = model.noise(batch.shape, PRED_LEN * 2, self.generator).to(self.device)
         future, logits = model.sample_future(batch, grid, noise)
         return {"future": future, "logits": logits}
 

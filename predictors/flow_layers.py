@@ -24,7 +24,8 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     if not training or p <= 0.0:
         return x
     n = x.numel()
-    bits = torch.randint(-(2**63), 2**63 - 1, ((n + 3) // 4,), dtype=torch.int64).view(torch.int16)[:n]
+    bits = torch.randint(-(2**63), 2**63 - 1, ((n + 3) // 4,), dtype=torch.int64, device=x.device)
+    bits = bits.view(torch.int16)[:n]
     keep = bits.view(x.shape) >= int(round(-32768 + p * 65536))
     return x * (keep * (1.0 / (1.0 - p)))
 
@@ -66,7 +67,7 @@ class TransformerLayer(nn.Module):
         tokens = moved.reshape(-1, shape[-2], shape[-1])
         mask = None
         if self_only:
-            mask = torch.eye(shape[-2], dtype=torch.bool)
+            mask = torch.eye(shape[-2], dtype=torch.bool, device=x.device)
         elif key_padding is not None:
             lead = shape[:-2]
             mask = key_padding.view(lead[0], *([1] * (len(lead) - 1)), shape[-2])
@@ -107,7 +108,8 @@ def mlp(dims: list[int]) -> nn.Sequential:
 def sinusoidal(x: torch.Tensor, dim: int) -> torch.Tensor:
     """[..., dim] embedding: dim/2 frequencies exp(-j ln(1e4) / (dim/2 - 1)), [sin, cos]."""
     half = dim // 2
-    freq = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / max(half - 1, 1))
+    freq = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=x.device)
+                     / max(half - 1, 1))
     arg = x.float()[..., None] * freq
     return torch.cat([arg.sin(), arg.cos()], dim=-1)
 
@@ -140,7 +142,7 @@ class ContextEncoder(nn.Module):
 
     def identity(self, num_agents: int) -> torch.Tensor:
         """PE_A [A, d]: MLP of [MLP(sinusoid(a)), table(a)]; rows past the table reuse its last entry."""
-        index = torch.arange(num_agents)
+        index = torch.arange(num_agents, device=self.index_table.weight.device)
         sin = self.index_sin(sinusoidal(index, self.index_table.embedding_dim))
         table = self.index_table(index.clamp(max=self.max_agents - 1))
         return self.index_fuse(torch.cat([sin, table], dim=-1))

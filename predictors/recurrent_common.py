@@ -84,11 +84,14 @@ class SceneNoise:
     """Noise for prediction that depends only on (seed, scene id), drawn scene by scene.
 
     Each scene of the batch gets its own generator; draws return `[N, *shape]` with rows in
-    batch order. A scene therefore gets the same noise alone or batched with others.
+    batch order. A scene therefore gets the same noise alone or batched with others. The
+    generators are CPU ones (the same noise on every device); draws are moved to `device`.
     """
 
-    def __init__(self, seed: int, scene_ids: np.ndarray, counts: np.ndarray):
+    def __init__(self, seed: int, scene_ids: np.ndarray, counts: np.ndarray,
+                 device: torch.device | None = None):
         self.counts = [int(c) for c in counts]
+        self.device = device if device is not None else torch.device("cpu")
         self.generators = []
         for scene in np.asarray(scene_ids).reshape(-1):
             state = np.random.SeedSequence([int(seed) % 2**63, int(scene) % 2**63]).generate_state(2)
@@ -101,8 +104,8 @@ class SceneNoise:
         sample = torch.randn if kind == "gaussian" else torch.rand
         parts = [sample((count, *shape), generator=gen) for count, gen in zip(self.counts, self.generators, strict=True)]
         if not parts:
-            return torch.zeros((0, *shape))
-        return torch.cat(parts, dim=0)
+            return torch.zeros((0, *shape), device=self.device)
+        return torch.cat(parts, dim=0).to(self.device)
 
 
 def training_noise(kind: str, like: torch.Tensor) -> torch.Tensor:
@@ -142,7 +145,7 @@ class RowBatch:
 
     @property
     def counts(self) -> np.ndarray:
-        return self.agent_mask.sum(1).numpy()
+        return self.agent_mask.sum(1).cpu().numpy()
 
     def with_history(self, history: torch.Tensor) -> RowBatch:
         """The same batch with another history (CoFE's corrected one)."""
@@ -286,13 +289,13 @@ class SequencePredictor(TorchPredictor):
         seed = self.generator.initial_seed()
         with torch.no_grad():
             for scenes in row_chunks(data.counts, self.predict_rows):
-                batch = data.batch(scenes)
-                noise = SceneNoise(seed, batch.scene_ids, batch.counts)
+                batch = self.to_device(data.batch(scenes))
+                noise = SceneNoise(seed, batch.scene_ids, batch.counts, self.device)
                 traj, score = model.sample(batch, k, noise)
                 rows = data.rows_of(scenes)
-                trajectories[rows] = traj.double().numpy()
+                trajectories[rows] = traj.double().cpu().numpy()
                 if score is not None:
                     if scores is None:
                         scores = np.zeros((obs.num_agents, k), np.float64)
-                    scores[rows] = score.double().numpy()
+                    scores[rows] = score.double().cpu().numpy()
         return Prediction(trajectories, scores)

@@ -69,7 +69,8 @@ def motion_features(positions: torch.Tensor) -> torch.Tensor:
 def step_targets(history: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
     """For each encoder step t: p_{t+1..t+12} - p_t over history + future, [N, 8, 12, 2]."""
     track = torch.cat([history, future], dim=1)
-    index = torch.arange(OBS_LEN)[:, None] + torch.arange(1, PRED_LEN + 1)[None, :]
+    steps = torch.arange(1, PRED_LEN + 1, device=history.device)
+    index = torch.arange(OBS_LEN, device=history.device)[:, None] + steps[None, :]
     return track[:, index] - history[:, :, None]
 
 
@@ -142,7 +143,8 @@ class SGNetNet(nn.Module):
     def goal_inputs(self, features: torch.Tensor) -> torch.Tensor:
         """Decoder goal input per decoder step s: attention over goal steps s..11, [M, 12, G]."""
         scores = self.dec_goal_attn(torch.tanh(features)).squeeze(-1)  # [M, 12]
-        later = torch.arange(PRED_LEN)[None, :] >= torch.arange(PRED_LEN)[:, None]  # [s, j]
+        steps = torch.arange(PRED_LEN, device=features.device)
+        later = steps[None, :] >= steps[:, None]  # [s, j]
         masked = scores[:, None, :].masked_fill(~later[None], float("-inf"))
         weights = torch.softmax(masked, dim=-1)  # [M, s, j]
         return weights @ features
@@ -177,7 +179,8 @@ class SGNetNet(nn.Module):
         future = self.encode_future(targets.reshape(n * OBS_LEN, PRED_LEN, 2), enc["inputs"].reshape(n * OBS_LEN, 4))
         mu_q, logvar_q = self.latent_params(self.posterior, torch.cat([d, future], dim=-1))
         k = int(self.config["train_samples"])
-        eps = float(self.config["noise_mean"]) + float(self.config["noise_std"]) * torch.randn(n * OBS_LEN, k, self.latent)
+        draw = torch.randn(n * OBS_LEN, k, self.latent, device=d.device)
+        eps = float(self.config["noise_mean"]) + float(self.config["noise_std"]) * draw
         z = mu_q[:, None] + eps * torch.exp(0.5 * logvar_q)[:, None]
         goal_inputs = self.goal_inputs(enc["goal_features"].reshape(n * OBS_LEN, PRED_LEN, -1))
         offsets = self.decode(d, z, goal_inputs).reshape(n, OBS_LEN, k, PRED_LEN, 2)

@@ -8,10 +8,18 @@ with `egotraj_bench.metrics`, seeding, and save/load of weights plus statistics.
 
 Config precedence for the model: `default_config`, then the budget's `model` entry, then
 the constructor's keyword arguments (what the user asked for always wins).
+
+Devices: every torch predictor takes `device="cpu" | "cuda" | "auto"` (default "cpu", so
+results stay those of today unless a GPU is asked for; "auto" picks CUDA when available).
+It is where the model runs, not what it is: it is left out of the checkpoint key, of the
+model config and of `save()`, so a checkpoint trained on one device loads on the other.
+Batches are moved by `to_device`; prediction noise is drawn on the CPU (seeded generator)
+and then moved, so a seeded prediction uses the same noise on every device.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, ClassVar
@@ -22,7 +30,43 @@ from egotraj_bench.predictors import training
 
 from egotraj_bench import metrics
 from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.predictor import Predictor
+
+DEVICES = ("cpu", "cuda", "auto")
+
+
+class DeviceError(EgoTrajError, RuntimeError):
+    """A device that this machine does not have (e.g. `cuda` without CUDA)."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """`cpu`, `cuda` (or `cuda:N`), or `auto` (CUDA when available, else CPU) as a torch device."""
+    if not isinstance(name, str) or not (name in DEVICES or name.startswith("cuda:")):
+        raise ValueError(f"device must be one of {', '.join(DEVICES)} (or cuda:N), got {name!r}")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise DeviceError(f"device {name!r} was asked for, but CUDA is not available here "
+                          f"(torch {torch.__version__}); use device 'cpu' or 'auto'")
+    return torch.device(name)
+
+
+def to_device(obj: Any, device: torch.device) -> Any:
+    """Tensors inside `obj` (a tensor, dataclass, dict, list or tuple) moved to `device`;
+    numpy arrays and plain values stay. On the CPU it returns `obj` itself (nothing to copy)."""
+    if device.type == "cpu":
+        return obj
+    if isinstance(obj, torch.Tensor):
+        return obj.to(device, non_blocking=True)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.replace(obj, **{f.name: to_device(getattr(obj, f.name), device)
+                                           for f in dataclasses.fields(obj) if f.init})
+    if isinstance(obj, dict):
+        return {key: to_device(value, device) for key, value in obj.items()}
+    if isinstance(obj, list | tuple):
+        return type(obj)(to_device(value, device) for value in obj)
+    return obj
 
 
 class TorchPredictor(Predictor):
@@ -32,13 +76,15 @@ class TorchPredictor(Predictor):
     default_config: ClassVar[dict[str, Any]] = {}
     num_candidates: ClassVar[int] = 20  # candidates validation asks for (minADE@20)
     inference_only: ClassVar[tuple[str, ...]] = ()  # config keys that do not change training
+    runtime_keys: ClassVar[tuple[str, ...]] = ("device",)  # where it runs: not model, key nor save
 
     def __init__(self, **config: Any):
-        unknown = sorted(set(config) - set(self.default_config))
+        unknown = sorted(set(config) - set(self.default_config) - set(self.runtime_keys))
         if unknown:
             raise TypeError(f"{type(self).__name__} got unknown config {unknown}; "
-                            f"known: {sorted(self.default_config)}")
+                            f"known: {sorted([*self.default_config, *self.runtime_keys])}")
         super().__init__(**config)
+        self.device: torch.device = resolve_device(self.config.get("device", "cpu"))
         self.model: torch.nn.Module | None = None
         self.generator = torch.Generator().manual_seed(0)
         self.extra: dict[str, Any] = {}  # data statistics saved with the weights
@@ -70,12 +116,26 @@ class TorchPredictor(Predictor):
         config = dict(self.default_config)
         if budget is not None:
             config.update(self.budget_settings(budget).get("model", {}))
-        config.update(self.config)
+        config.update({k: v for k, v in self.config.items() if k not in self.runtime_keys})
         return config
 
     def training_config(self) -> dict[str, Any]:
-        """The constructor config without inference-only keys (what the checkpoint key sees)."""
-        return {k: v for k, v in self.get_config().items() if k not in self.inference_only}
+        """The constructor config without inference-only and runtime keys (what the checkpoint key sees)."""
+        return {k: v for k, v in self.get_config().items()
+                if k not in self.inference_only and k not in self.runtime_keys}
+
+    # ------------------------------------------------------------------- device
+    def to(self, device: str) -> TorchPredictor:
+        """Run on another device from now on (the model, if any, moves with it)."""
+        self.device = resolve_device(device)
+        self.config["device"] = device
+        if self.model is not None:
+            self.model.to(self.device)
+        return self
+
+    def to_device(self, batch: Any) -> Any:
+        """A batch (CPU tensors, as `train_batches` makes them) on this predictor's device."""
+        return to_device(batch, self.device)
 
     def budget_settings(self, budget: str) -> dict[str, Any]:
         if budget not in self.budgets:
@@ -87,6 +147,7 @@ class TorchPredictor(Predictor):
         self.resolved = self.model_config(budget)
         self.extra = {}
         self.build(train, self.resolved)
+        self.require_model().to(self.device)
 
     def steps_per_epoch(self, batch_size: int, cap: int | None) -> int:
         steps = -(-self.num_train_scenes() // batch_size)
@@ -165,7 +226,17 @@ class TorchPredictor(Predictor):
         weights = {k: torch.as_tensor(np.asarray(v)) if not isinstance(v, torch.Tensor) else v
                    for k, v in state["weights"].items()}
         self.require_model().load_state_dict(weights)
+        self.model.to(self.device)
         self.model.eval()
+
+    def save(self, path: str | Path) -> Path:
+        """As `Predictor.save`, without the device: a saved model loads on any machine."""
+        device = self.config.pop("device", None)
+        try:
+            return super().save(path)
+        finally:
+            if device is not None:
+                self.config["device"] = device
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.require_model().parameters())

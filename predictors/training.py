@@ -125,7 +125,9 @@ class EMA:
         return self.shadow
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        self.shadow = {k: v.clone() for k, v in state.items()}
+        """Load a saved shadow onto the device of the current one (checkpoints load on the CPU)."""
+        self.shadow = {k: v.to(self.shadow[k].device).clone() if k in self.shadow else v.clone()
+                       for k, v in state.items()}
 
 
 # ------------------------------------------------------------------------- seeding
@@ -138,14 +140,22 @@ def seed_everything(seed: int) -> np.random.Generator:
 
 
 def rng_state(data_rng: np.random.Generator) -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "python": random.getstate(),
-            "numpy": data_rng.bit_generator.state}
+    """Every RNG a training step draws from; CUDA's only once a run used it (so CPU runs'
+    checkpoints are those of a torch without CUDA)."""
+    state = {"torch": torch.get_rng_state(), "python": random.getstate(),
+             "numpy": data_rng.bit_generator.state}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def restore_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> None:
     torch.set_rng_state(state["torch"])
     random.setstate(state["python"])
     data_rng.bit_generator.state = state["numpy"]
+    if state.get("cuda") is not None and torch.cuda.is_available():
+        cuda = list(state["cuda"])[:torch.cuda.device_count()]
+        torch.cuda.set_rng_state_all(cuda)  # a run resumed on another device continues all the same
 
 
 # ---------------------------------------------------------------------- file helpers
@@ -381,6 +391,7 @@ def _train_epoch(predictor: TorchPredictor, optimizer: torch.optim.Optimizer, sc
     count = 0
     started = time.perf_counter()
     for batch in itertools.islice(predictor.train_batches(config.batch_size, data_rng, config.bucket), steps):
+        batch = predictor.to_device(batch)
         lr = schedule(step + count)
         for group in optimizer.param_groups:
             group["lr"] = lr

@@ -211,7 +211,7 @@ class TUTRNet(nn.Module):
     def loss(self, batch: RowBatch) -> tuple[torch.Tensor, dict[str, float]]:
         x = self.inputs(batch)
         n = batch.num_rows
-        scale = 1.0 + float(self.config["scale_std"]) * torch.randn(n, 1, 1)
+        scale = 1.0 + float(self.config["scale_std"]) * torch.randn(n, 1, 1, device=batch.history.device)
         obs, future, neighbours = x["obs"] * scale, x["future"] * scale, x["neighbours"] * scale[:, :, :, None]
         features, scores = self.encode(obs)
         dist = (future.reshape(n, 1, -1) - self.modes.reshape(1, -1, 2 * PRED_LEN)).norm(dim=-1)

@@ -101,7 +101,7 @@ class VRNNNet(nn.Module):
         return torch.cat([p for p in parts if p is not None], dim=-1)
 
     def initial_state(self, rows: int) -> torch.Tensor:
-        return torch.zeros(self.rnn.num_layers, rows, self.rnn.hidden_size)
+        return torch.zeros(self.rnn.num_layers, rows, self.rnn.hidden_size, device=self.rnn.weight_ih_l0.device)
 
     def observe(self, batch: RowBatch, positions: torch.Tensor, eps: torch.Tensor,
                 with_loss: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
