@@ -272,9 +272,10 @@ class RayExecutor(Executor):
         self.retries = retries
 
     def resources(self, job: Job) -> dict[str, Any]:
-        """The Ray resources one job's task declares. Jobs carry no device yet, so no GPU;
-        when they do, return num_gpus=1 here for a job on a CUDA device."""
-        return {"num_cpus": self.cpus_per_task, "num_gpus": 0}
+        """The Ray resources one job's task declares: one GPU for a job asked to run on CUDA
+        (`--device cuda`), so Ray places it on a node that has one; `auto` asks for none."""
+        on_gpu = job.predictor_config.get("device") == "cuda"
+        return {"num_cpus": self.cpus_per_task, "num_gpus": 1 if on_gpu else 0}
 
     def _start(self) -> bool:
         """Connect or start a cluster; True when this call started it (and must shut it down)."""

@@ -261,3 +261,14 @@ def test_ray_tasks_get_the_threads_they_declare(ray_cluster, tbd_options, tmp_pa
                 predictor_config={"threads": {"marker": str(marker)}}, executor="ray", threads_per_worker=2,
                 progress=False)
     assert set(marker.read_text().splitlines()) == {"2 2"}
+
+
+def test_ray_tasks_ask_for_a_gpu_only_for_cuda_jobs():
+    from egotraj_bench.executors import RayExecutor
+    from egotraj_bench.jobs import Job
+
+    executor = RayExecutor.__new__(RayExecutor)  # resources() needs no cluster
+    executor.cpus_per_task = 2
+    assert executor.resources(Job("biflow", "B-v0", predictor_config={"device": "cuda"})) == {"num_cpus": 2, "num_gpus": 1}
+    assert executor.resources(Job("biflow", "B-v0", predictor_config={"device": "auto"}))["num_gpus"] == 0
+    assert executor.resources(Job("cv", "B-v0"))["num_gpus"] == 0
