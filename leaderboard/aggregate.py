@@ -132,11 +132,12 @@ def short_name(entry_id: str) -> str:
 
 
 def fold_name(benchmark: str, suite: str | None) -> str:
-    """`EgoSim-ETH-Hotel-v0` in suite `EgoSim-ETH-v0` -> `Hotel`; else the short name."""
+    """`EgoSim-ETH-Hotel-v0` in suite `EgoSim-ETH-v0` -> `Hotel`; else the full id (its
+    version says which data: `EgoSim-Crowd-v0` and `-v1` are different benchmarks)."""
     name = short_name(benchmark)
     if suite is not None and name.startswith(short_name(suite) + "-"):
         return name[len(short_name(suite)) + 1:]
-    return name
+    return benchmark
 
 
 @lru_cache(maxsize=64)
@@ -353,10 +354,10 @@ def units(long: pd.DataFrame) -> list[tuple[str, str | None, list[str]]]:
     for suite in sorted(found, key=rank):
         members = suite_members(suite, sorted(found[suite]))
         columns = [m for m in members if m in found[suite]] + sorted(found[suite] - set(members))
-        out.append((short_name(suite), suite, columns))
+        out.append((suite, suite, columns))  # with its version: v0 and v1 are other data
     if lone:
         columns = sorted(lone, key=rank)
-        out.append((" / ".join(short_name(c) for c in columns), None, columns))
+        out.append((" / ".join(columns), None, columns))
     return out
 
 

@@ -89,7 +89,7 @@ def test_best_and_second_are_marked_per_metric_and_empty_rows_and_columns_are_dr
                make_record("biflow", "EgoTraj-TBD-v0", 0.25, 0.80, budget="cpu"),
                make_record("ghost", "EgoTraj-TBD-v0", float("nan"), float("nan"))]
     header, rows = parse_tables(main_table(records))[0]
-    assert header == ["Predictor", "EgoTraj-TBD (n=40)"]
+    assert header == ["Predictor", "EgoTraj-TBD-v0 (n=40)"]
     assert rows == [["cv", "0.30/*0.90*"], ["kalman", "**0.20**/1.00"], ["biflow", "*0.25*/**0.80**"]]
 
 
@@ -257,3 +257,10 @@ def test_the_typed_paper_table_matches_its_own_avg_row():
             mean = sum(cell[index] for cell in row[:5]) / 5
             if (model, metric) not in KNOWN_AVG_MISMATCH:
                 assert abs(mean - row[5][index]) <= 0.01 + 1e-9, (model, metric, mean)
+
+
+def test_versions_of_a_benchmark_are_never_shown_under_one_name():
+    records = [make_record("cv", "EgoSim-Crowd-v0", 0.30, 0.90), make_record("cv", "EgoSim-Crowd-v1", 0.50, 1.10)]
+    header, rows = parse_tables(main_table(records))[0]
+    assert header == ["Predictor", "EgoSim-Crowd-v0 (n=40)", "EgoSim-Crowd-v1 (n=40)"]
+    assert rows[0][1:] == ["0.30/0.90", "0.50/1.10"]  # one predictor: nothing to mark
