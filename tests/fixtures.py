@@ -13,6 +13,17 @@ from pathlib import Path
 import numpy as np
 
 TBD_SPLITS = ("train", "val", "test")
+# Benchmarks generated at full scale on first use (minutes: EgoSim-Crowd-v1 is 210 simulated
+# minutes): the tests looping over every benchmark run them with `pytest -m slow` only; the
+# default run covers them on tiny data (tests/egosim/test_benchmarks.py).
+FULL_SCALE = frozenset({"EgoSim-Crowd-v1", *(f"EgoSim-ETH-{f}-v1" for f in ("ETH", "Hotel", "Univ", "Zara1", "Zara2"))})
+
+
+def every(ids):
+    """Pytest params of benchmark ids, the full-scale ones marked slow."""
+    import pytest
+
+    return [pytest.param(i, marks=pytest.mark.slow) if i in FULL_SCALE else i for i in ids]
 T2FPV_FOLDS = ("eth", "hotel", "univ", "zara1", "zara2")
 
 

@@ -11,7 +11,7 @@ import pytest
 
 import egotraj_bench as eb
 from egotraj_bench.errors import DataNotFoundError
-from tests.fixtures import write_all
+from tests.fixtures import every, write_all
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def options_for(benchmark: eb.Benchmark, fixture_root) -> dict:
 
 
 ALL_IDS = eb.list_benchmarks()
-RUNNABLE = [b.id for b in eb.expand(ALL_IDS)]
+RUNNABLE = every(b.id for b in eb.expand(ALL_IDS))  # full-scale EgoSim v1: with -m slow
 
 
 @pytest.mark.parametrize("benchmark_id", RUNNABLE)

@@ -24,7 +24,7 @@ from egotraj_bench.env import (
 from egotraj_bench.errors import PredictionError
 from egotraj_bench.jobs import data_problem
 from egotraj_bench.policy import PredictorPolicy, rank_scores
-from tests.fixtures import write_t2fpv, write_tbd
+from tests.fixtures import every, write_t2fpv, write_tbd
 
 TBD = "EgoTraj-TBD-v0"
 CLASSICAL = ("cv", "interp-cv", "kalman")
@@ -85,7 +85,7 @@ def evaluate_metrics(benchmark_id: str, predictor: str, options: dict[str, Any],
 
 
 # ------------------------------------------------------------------- the env checker
-@pytest.mark.parametrize("benchmark_id", [b for b in eb.list_benchmarks() if not eb.get(b).is_suite])
+@pytest.mark.parametrize("benchmark_id", every(b for b in eb.list_benchmarks() if not eb.get(b).is_suite))
 def test_check_env_passes_on_every_benchmark(benchmark_id, fixture_dirs):
     options = options_for(benchmark_id, fixture_dirs)
     env = make(benchmark_id, **options)
