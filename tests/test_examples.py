@@ -49,8 +49,6 @@ def test_gym_loop_example_agrees_with_evaluate(tbd_dir, tmp_path):
 
 
 def test_noise_study_example_saves_a_plot(tmp_path):
-    pytest.importorskip("egotraj_bench.egosim.pipeline",
-                        reason="egotraj_bench.egosim cannot be imported here, so the noise study cannot simulate")
     out = tmp_path / "study"
     done = run_example("noise_study.py", "--steps", "120", "--values", "0", "8", "--predictor", "cv",
                        "--out", str(out), cwd=tmp_path)

@@ -73,7 +73,7 @@ def test_scores_only_need_to_be_finite():
 
 # ------------------------------------------------------------------ the state container
 def test_pack_and_unpack_keep_types_and_values():
-    torch = pytest.importorskip("torch")
+    import torch
     state = {"weights": {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "b": torch.ones(2, dtype=torch.float64)},
              "mask": np.array([True, False]), "count": np.int64(3), "scale": np.float32(0.5), "shape": (2, [3, 4]),
              "name": "eth", "missing": None, "nan": float("nan"), "flag": True, "empty": np.zeros((0, 2))}

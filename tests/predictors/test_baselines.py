@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from egotraj_bench.checker import check_predictor, synthetic_scenes  # noqa: E402
-from egotraj_bench.registry import make_predictor  # noqa: E402
+from egotraj_bench.checker import check_predictor, synthetic_scenes
+from egotraj_bench.registry import make_predictor
 
 BASELINES = {
     "vrnn": "egotraj_bench.predictors.vrnn:VRNN",
@@ -88,11 +87,19 @@ def test_vrnn_samples_differ_across_k_and_start_at_the_last_position():
     scenes = synthetic_scenes(3, seed=3)
     model = make_predictor("vrnn")
     model.fit(scenes, None, seed=0, budget="test", progress=False)
-    pred = model.predict(scenes.observation(), 5)
+    obs = scenes.observation()
+    pred = model.predict(obs, 5)
     assert pred.scores is None
     assert np.std(pred.trajectories[:, :, -1], axis=1).min() > 0  # K independent rollouts
-    step = np.linalg.norm(pred.trajectories[:, :, 0] - scenes.history[:, None, -1], axis=-1)
-    assert np.isfinite(step).all()
+    # with the decoder's last layer zeroed every step moves by 0: the rollout stays on the
+    # point it starts from, which must be the last observed one (not the first)
+    last = model.model.decoder[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+    still = model.predict(obs, 5).trajectories
+    np.testing.assert_allclose(still, np.broadcast_to(obs.history[:, None, None, -1], still.shape), atol=1e-5)
+    assert np.abs(obs.history[:, -1] - obs.history[:, 0]).max() > 0.1  # the two would differ
 
 
 def test_acvrnn_gat_keeps_scenes_apart_and_uses_neighbours():
@@ -136,11 +143,22 @@ def test_sgnet_targets_and_features():
 
 
 def test_sgnet_training_uses_the_posterior_and_kl():
+    import dataclasses
+
     scenes = synthetic_scenes(4, seed=6)
     model = make_predictor("sgnet")
     model.fit(scenes, None, seed=0, budget="test", progress=False)
     row = model.training_log[-1]
-    assert row["kl"] >= 8 * 1e-3 - 1e-9 and row["goal"] > 0 and row["dec"] > 0
+    assert row["goal"] > 0 and row["dec"] > 0
+    # the KL is against the posterior q(z | x, y): it changes with the future y (a KL that
+    # only ever sits on its clamp, 8 x 1e-3, or ignores y, would not)
+    model.setup(scenes, "test")  # a fresh model with its training data (fit releases it)
+    batch = next(iter(model.train_batches(4, np.random.default_rng(0))))
+    torch.manual_seed(0)
+    _, parts = model.model.loss(batch)
+    torch.manual_seed(0)
+    _, moved = model.model.loss(dataclasses.replace(batch, future=batch.future + 1.0))
+    assert parts["kl"] > 8e-3 + 1e-4 and abs(parts["kl"] - moved["kl"]) > 1e-4
 
 
 def test_tutr_modes_fold_settings_and_scores():

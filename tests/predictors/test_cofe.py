@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from egotraj_bench.checker import check_predictor, round_trip_predictions, synthetic_scenes  # noqa: E402
-from egotraj_bench.metrics import MetricAccumulator  # noqa: E402
-from egotraj_bench.predictor import check_prediction  # noqa: E402
-from egotraj_bench.registry import Registry, make_predictor, predictor_registry  # noqa: E402
+from egotraj_bench import metrics as M
+from egotraj_bench.checker import check_predictor, round_trip_predictions, synthetic_scenes
+from egotraj_bench.metrics import MetricAccumulator
+from egotraj_bench.predictor import check_prediction
+from egotraj_bench.registry import Registry, make_predictor, predictor_registry
 
 # Variants beyond the registered `<name>+cofe` entries (which the shared predictor tests
 # cover): CoFE pretrained and frozen in front of a model that could train end to end.
@@ -66,26 +66,12 @@ def test_history_error_after_correction_is_reported():
     acc.update(pred.trajectories, pred.scores, scenes.future, scenes.seq_start_end, is_ego=scenes.is_ego,
                history=scenes.history, past=scenes.past, valid=scenes.valid, predicted_history=pred.history)
     out = acc.compute()
-    assert np.isfinite(out["pred_history_error"]) and np.isfinite(out["history_error"])
+    assert out["pred_history_error"] == pytest.approx(M.history_error(pred.history, scenes.past).mean(), rel=1e-6)
+    assert out["history_error"] == pytest.approx(M.history_error(scenes.history, scenes.past).mean(), rel=1e-6)
+    assert out["pred_history_error"] != pytest.approx(out["history_error"], rel=1e-3)  # the correction changed it
 
 
-@pytest.mark.parametrize("detach", [True, False])
-def test_detach_correction_stops_the_prediction_gradient(detach):
-    from egotraj_bench.predictors.cofe import CoFEJoint
-
-    scenes = synthetic_scenes(4, seed=3)
-    model = make_predictor("vrnn+cofe", detach_correction=detach)
-    model.setup(scenes, "test")
-    joint = model.model
-    assert isinstance(joint, CoFEJoint)
-    batch = next(iter(model.train_batches(4, np.random.default_rng(0))))
-    u_hat = joint.cofe(batch.history)
-    merged = joint.cofe.merge(batch.history, batch.valid,
-                              joint.cofe.reconstruct(batch.history, u_hat.detach() if detach else u_hat, batch.valid))
-    loss, _ = joint.base.loss(batch.with_history(merged))
-    loss.backward()
-    grads = [p.grad for p in joint.cofe.parameters() if p.grad is not None]
-    assert (len(grads) == 0) == detach
+# detach_correction: tests/predictors/test_cofe_pins.py calls CoFEJoint.loss itself.
 
 
 def test_supervision_learns_the_clean_past():
@@ -96,8 +82,9 @@ def test_supervision_learns_the_clean_past():
     module.fit(scenes, scenes, seed=0, budget="test", epochs=25, max_steps_per_epoch=3, lr=1e-2,
                progress=False)
     log = module.training_log
-    assert log[-1]["cofe"] < log[0]["cofe"]
-    assert min(r["val_history_error"] for r in log) <= log[0]["val_history_error"]
+    assert log[-1]["cofe"] < 0.7 * log[0]["cofe"]
+    assert log[-1]["val_history_error"] < 0.8 * log[0]["val_history_error"]  # the selected metric improves
+    # (the supervision target itself is pinned by hand in test_cofe_pins.py)
 
 
 def test_save_load_keeps_correction_and_predictions(tmp_path):

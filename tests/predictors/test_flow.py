@@ -8,19 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
+from egotraj_bench.predictors import transform
+from egotraj_bench.predictors.biflow import BiFlow
+from egotraj_bench.predictors.flow_common import time_grid, wta_loss
+from egotraj_bench.predictors.flow_layers import TransformerLayer, dropout
+from egotraj_bench.predictors.moflow import MoFlow
 
-torch = pytest.importorskip("torch")
-
-from egotraj_bench.predictors import transform  # noqa: E402
-from egotraj_bench.predictors.biflow import BiFlow  # noqa: E402
-from egotraj_bench.predictors.flow_common import time_grid, wta_loss  # noqa: E402
-from egotraj_bench.predictors.flow_layers import TransformerLayer, dropout  # noqa: E402
-from egotraj_bench.predictors.moflow import MoFlow  # noqa: E402
-
-from egotraj_bench.checker import round_trip_predictions  # noqa: E402
-from egotraj_bench.data.scenes import SceneSet  # noqa: E402
-from egotraj_bench.predictor import check_prediction  # noqa: E402
-from tests.fixtures import official_arrays  # noqa: E402
+from egotraj_bench.checker import round_trip_predictions
+from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.predictor import check_prediction
+from tests.fixtures import official_arrays
 
 TINY = {"d_model": 16, "encoder_social_layers": 1, "encoder_scene_layers": 1, "decoder_blocks": 1, "ff_mult": 2}
 FAST = {"epochs": 2, "max_steps_per_epoch": 3, "batch_size": 8, "val_max_scenes": 8}
@@ -292,8 +290,26 @@ def test_history_stream_does_not_change_the_future_and_returns_world_history(dat
     assert plain.history is None
     assert np.array_equal(plain.trajectories, both.trajectories) and np.array_equal(plain.scores, both.scores)
     check_prediction(both, obs, 20, "biflow")
-    # an untrained model's reconstruction is garbage, but it must be near the scene in world metres
-    assert np.abs(both.history - obs.history).max() < 100
+
+
+def test_a_perfect_history_reconstruction_comes_back_as_the_observed_world_history(data, monkeypatch):
+    """The history head reconstructs the rotated absolute positions; a stub that returns the
+    model's own input there must give back `obs.history` in world metres (kills a history
+    left in the rotated frame, which is off by metres for any heading but +x)."""
+    _, val = data
+    predictor = untrained(BiFlow)
+    sample = predictor.sample_batch
+
+    def perfect(batch, grid, with_history):
+        out = sample(batch, grid, with_history)
+        out["history"] = batch.past[..., :2].clone()  # the [abs] channels: rotated world positions
+        return out
+
+    monkeypatch.setattr(predictor, "sample_batch", perfect)
+    obs = val.observation()
+    got = predictor.predict(obs, 20, with_history=True).history
+    np.testing.assert_allclose(got, obs.history, atol=1e-4)
+    assert np.abs(transform.observation_features(obs).past[..., :2] - obs.history).max() > 1.0
 
 
 @pytest.mark.parametrize("cls", CLASSES)

@@ -7,15 +7,13 @@ import math
 
 import numpy as np
 import pytest
+import torch
+from egotraj_bench.predictors import training
+from egotraj_bench.predictors.moflow import MoFlow
 
-torch = pytest.importorskip("torch")
-
-from egotraj_bench.predictors import training  # noqa: E402
-from egotraj_bench.predictors.moflow import MoFlow  # noqa: E402
-
-from egotraj_bench import benchmarks, settings  # noqa: E402
-from egotraj_bench.registry import benchmark_registry, predictor_registry  # noqa: E402
-from tests.predictors.test_flow import TINY, synthetic  # noqa: E402
+from egotraj_bench import benchmarks, settings
+from egotraj_bench.registry import benchmark_registry, predictor_registry
+from tests.predictors.test_flow import TINY, synthetic
 
 RUN = {"epochs": 3, "max_steps_per_epoch": 2, "batch_size": 8, "val_max_scenes": 4}
 
@@ -268,3 +266,27 @@ def test_a_corrupt_last_checkpoint_resumes_from_nothing(data, tmp_path):
     assert seen == [1, 2, 3]
     for key, value in weights(full).items():
         assert np.allclose(value, weights(resumed)[key], atol=1e-6), key
+
+
+def test_the_best_epoch_is_chosen_on_val_alone(data, monkeypatch):
+    """Kills: checkpoints selected on the training split (or on the last epoch): `validate`
+    sees only the val split, and the weights left are those of the epoch with the lowest
+    scripted val metric (epoch 2 of 3), not the last."""
+    train, val = data
+    model = MoFlow(**TINY)
+    seen, snapshots = [], []
+    scripted = iter([3.0, 1.0, 2.0])
+
+    def validate(scenes, seed=0, batch_size=64):
+        seen.append(scenes.num_agents)
+        snapshots.append(weights(model))
+        return {"minADE@20": next(scripted)}
+
+    monkeypatch.setattr(model, "validate", validate)
+    model.fit(train, val, seed=0, progress=False, use_cache=False, epochs=3, max_steps_per_epoch=2, batch_size=8,
+              val_max_scenes=None)
+    assert seen == [val.num_agents] * 3 and val.num_agents != train.num_agents
+    assert [row["best"] for row in model.training_log] == [True, True, False]
+    final = weights(model)
+    assert all(np.array_equal(final[k], snapshots[1][k]) for k in final)
+    assert not all(np.array_equal(final[k], snapshots[2][k]) for k in final)
