@@ -15,7 +15,10 @@ worse, the tests would import the unmutated editable install. So each file gets 
 there, and the stage's `mutants/egotraj_bench` is what the tests import: the harness checks
 that before trusting a score (a run where no mutant is reached by any test is an error).
 
-Prints `file  killed/total  score` per file; exit status 1 when a file scores below 80%.
+    python experiments/mutation.py --named         # the named bugs of issue 18 (a few minutes)
+
+Prints `file  killed/total  score` per file; exit status 1 when a file scores below 80%
+(with --named: when a named mutant survives).
 """
 
 from __future__ import annotations
@@ -48,6 +51,99 @@ TARGETS: dict[str, tuple[str, str, list[str]]] = {
     "transform": ("predictors/transform.py", "egotraj_bench/predictors/transform.py",
                   ["tests/predictors/test_flow.py"]),
 }
+# The bugs issue 18 names, as hand-written mutants: (file in the repo, text, replacement,
+# tests that must fail). `--named` applies each to a staged copy and runs its tests; every
+# one must be killed. mutmut's generated mutants cover the rest.
+NAMED: list[tuple[str, str, str, str, list[str]]] = [
+    ("record reused whatever its job key", "egotraj_bench/evaluate.py",
+     'if record["job_key"] != job.key:', "if False:", ["tests/test_core_pins.py"]),
+    ("train/val checksums dropped for learned predictors", "egotraj_bench/jobs.py",
+     'splits = [job.split] + (["train", "val"] if predictor.learned else [])', "splits = [job.split]",
+     ["tests/test_core_pins.py"]),
+    ("fit on val, select on train", "egotraj_bench/evaluate.py",
+     "predictor.fit(train, val,", "predictor.fit(val, train,", ["tests/test_core_pins.py"]),
+    ("checkpoints selected on the training split", "predictors/training.py",
+     "predictor.validate(val_set,", "predictor.validate(_validation_subset(train, config),",
+     ["tests/predictors/test_training.py::test_the_best_epoch_is_chosen_on_val_alone"]),
+    ("predictor never seeded", "egotraj_bench/evaluate.py",
+     "    predictor.seed(job.seed)\n    accumulator", "    accumulator", ["tests/test_core_pins.py"]),
+    ("job key ignores the K list", "egotraj_bench/jobs.py",
+     '"k_list": list(job.k_list),', '"k_list": None,', ["tests/test_core_pins.py"]),
+    ("reconstructed history dropped", "egotraj_bench/evaluate.py",
+     "predicted_history=prediction.history,", "predicted_history=None,", ["tests/test_core_pins.py"]),
+    ("CoFE supervised with the noisy history", "predictors/cofe.py",
+     "self.supervision(self(batch.history), batch.past)", "self.supervision(self(batch.history), batch.history)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("CoFE e2e supervised with the noisy history", "predictors/cofe.py",
+     "cofe_loss = CoFENet.supervision(u_hat, batch.past)", "cofe_loss = CoFENet.supervision(u_hat, batch.history)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("base predicts from the raw history", "predictors/cofe.py",
+     "self.base.predict(dataclasses.replace(obs, history=history), k)", "self.base.predict(obs, k)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("pre base trained on uncorrected scenes", "predictors/cofe.py",
+     'if self.setting("mode") == "pre":', "if False:", ["tests/predictors/test_cofe_pins.py"]),
+    ("detach_correction ignored", "predictors/cofe.py", "if self.detach:", "if False:",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("miss rate from the top-1 candidate", "egotraj_bench/metrics.py",
+     "(fde.min(axis=1) > MISS_THRESHOLD)", "(fde[:, 0] > MISS_THRESHOLD)", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("collisions on the lowest-ranked path", "egotraj_bench/metrics.py",
+     "collisions(ranked[:, 0], seq_start_end)", "collisions(ranked[:, -1], seq_start_end)",
+     ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("nonego/ metrics include ego rows", "egotraj_bench/metrics.py",
+     '_mean(per_row[~ego])', "_mean(per_row)", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("official JADE batch of 256 scenes", "egotraj_bench/metrics.py",
+     "OFFICIAL_BATCH = 512", "OFFICIAL_BATCH = 256", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("L2: scenes with zero agents accepted", "egotraj_bench/data/l2.py",
+     "if (num_peds < 1).any():", "if False:", ["tests/data/test_l2.py"]),
+    ("L2: strata of the wrong length accepted", "egotraj_bench/data/l2.py",
+     "_expect(path, key, np.asarray(arrays[key]), (n,), None)", "pass", ["tests/data/test_l2.py"]),
+    ("L2: gaps between scenes accepted", "egotraj_bench/data/l2.py",
+     "if sse[0, 0] != 0 or (sse[1:, 0] != sse[:-1, 1]).any() or", "if sse[0, 0] != 0 or",
+     ["tests/data/test_l2.py"]),
+    ("L2: is_ego of any dtype accepted", "egotraj_bench/data/l2.py",
+     '_expect(path, "is_ego", is_ego, (n,), "bool")', '_expect(path, "is_ego", is_ego, (n,), None)',
+     ["tests/data/test_l2.py"]),
+    ("BiFlow history left in the rotated frame", "predictors/flow_common.py",
+     "history = transform.to_world(history, np.zeros_like(feats.origin), feats.rot)", "pass",
+     ["tests/predictors/test_flow.py::test_a_perfect_history_reconstruction_comes_back_as_the_observed_world_history"]),
+    ("VRNN rolls out from the first history step", "predictors/vrnn.py",
+     "self.rollout(h, batch.history[:, -1], eps_future", "self.rollout(h, batch.history[:, 0], eps_future",
+     ["tests/predictors/test_baselines.py::test_vrnn_samples_differ_across_k_and_start_at_the_last_position"]),
+]
+
+
+def installed_path(repo_file: str) -> str:
+    """Where a repo file lives in the staged (installed) layout."""
+    for folder in ("predictors", "leaderboard"):
+        if repo_file.startswith(folder + "/"):
+            return "egotraj_bench/" + repo_file
+    return repo_file
+
+
+def run_named() -> int:
+    """Apply each named mutant to a staged copy and run its tests; all must fail."""
+    where = stage("metrics")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(where), "PYTHONDONTWRITEBYTECODE": "1"}
+    survived = []
+    for what, repo_file, old, new, tests in NAMED:
+        target = where / installed_path(repo_file)
+        original = target.read_text()
+        if original.count(old) != 1:
+            raise SystemExit(f"named mutant {what!r}: {old!r} is not once in {repo_file}; update NAMED")
+        target.write_text(original.replace(old, new))
+        try:
+            proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                                   "-m", "not slow", *tests], cwd=where, env=env, capture_output=True, text=True)
+        finally:
+            target.write_text(original)
+        verdict = "killed" if proc.returncode == 1 else "SURVIVED" if proc.returncode == 0 else f"error {proc.returncode}"
+        print(f"{verdict:9s} {what}  ({repo_file})", flush=True)
+        if verdict != "killed":
+            survived.append(what)
+    print(f"named mutants: {len(NAMED) - len(survived)}/{len(NAMED)} killed")
+    return 1 if survived else 0
+
+
 # mutmut's exit-code classes (mutmut.stats.status_by_exit_code) that count in the score.
 COUNTED = ("killed", "survived", "timeout", "suspicious", "segfault")
 
@@ -124,7 +220,10 @@ def main() -> int:
     parser.add_argument("names", nargs="*", help=f"files to mutate, of {', '.join(TARGETS)} (default: all)")
     parser.add_argument("--max-children", type=int, default=2)
     parser.add_argument("--survivors", action="store_true", help="list surviving mutants")
+    parser.add_argument("--named", action="store_true", help="only the hand-written mutants of issue 18")
     args = parser.parse_args()
+    if args.named:
+        return run_named()
     unknown = sorted(set(args.names) - set(TARGETS))
     if unknown:
         parser.error(f"unknown file(s) {unknown}; choose from {list(TARGETS)}")

@@ -24,12 +24,14 @@ SHARED_ENV = "EGOTRAJ_BENCH_SHARED"
 
 
 def _shared_eth_ucy() -> Path | None:
-    """The shared ETH-UCY copy: env EGOTRAJ_BENCH_SHARED, else the fallback data folder beside the repo root."""
-    value = os.environ.get(SHARED_ENV)
-    root = Path(value) if value else Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
-    for candidate in (root / "eth_ucy", root / "data" / "eth_ucy"):
-        if (candidate / "SHA256SUMS").is_file():
-            return candidate.resolve()
+    """The shared ETH-UCY copy: env EGOTRAJ_BENCH_SHARED, else EGOTRAJ_BENCH_DATA (the data root
+    the other tests use), else the fallback data folder beside the repo root."""
+    roots = [Path(os.environ[name]) for name in (SHARED_ENV, "EGOTRAJ_BENCH_DATA") if os.environ.get(name)]
+    roots.append(Path(__file__).resolve().parents[2] / ".." / "shared" / "data")
+    for root in roots:
+        for candidate in (root / "eth_ucy", root / "data" / "eth_ucy"):
+            if (candidate / "SHA256SUMS").is_file():
+                return candidate.resolve()
     return None
 
 

@@ -240,6 +240,17 @@ def test_cli_check_prints_one_line_for_a_corrupt_file(tmp_path, arrays, capsys):
     assert "Traceback" not in err
 
 
+def inner_gap(a):
+    """A one-row gap after scene 0 while the first scene starts at 0 and the last ends at N
+    (the last scene is one row shorter), so only the contiguity check can see it."""
+    sse = a["seq_start_end"].copy()
+    sse[1:] += 1
+    sse[-1, 1] -= 1
+    num_peds = a["num_peds"].copy()
+    num_peds[-1] -= 1
+    return {"seq_start_end": sse, "num_peds": num_peds}
+
+
 @pytest.mark.parametrize(
     "mutate, key, words",
     [
@@ -252,12 +263,14 @@ def test_cli_check_prints_one_line_for_a_corrupt_file(tmp_path, arrays, capsys):
          "num_peds", "scene 6 has 0"),
         (lambda a: a.update(seq_start_end=a["seq_start_end"] + np.array([[0, 0]] + [[1, 1]] * 5)), "seq_start_end",
          "without gaps"),
+        (lambda a: a.update(**inner_gap(a)), "seq_start_end", "without gaps"),
         (lambda a: a.update(strata_occluded=np.zeros(len(a["all_obs"]) - 1, bool)), "strata_occluded",
          "expected shape ["),
         (lambda a: a.update(is_ego=np.zeros(len(a["all_obs"]), np.float32)), "is_ego", "expected bool dtype"),
         (lambda a: a.update(is_ego=np.full(len(a["all_obs"]), 2, np.int64)), "is_ego", "found values [2]"),
     ],
-    ids=["rows-without-scenes", "empty", "zero-agent-scene", "gap", "strata-length", "float-ego", "int-ego-2"],
+    ids=["rows-without-scenes", "empty", "zero-agent-scene", "gap", "inner-gap", "strata-length", "float-ego",
+         "int-ego-2"],
 )
 def test_inconsistent_scenes_are_rejected(tmp_path, arrays, mutate, key, words):
     mutate(arrays)

@@ -1,0 +1,76 @@
+"""Regression anchors: committed numbers that code changes must not move silently.
+
+- the classical predictors on the ETH-UCY folds reproduce their committed records (to 1e-9;
+  needs the real data, EGOTRAJ_BENCH_DATA, and skips without it);
+- the EgoSim-Crowd-v0 test split keeps the counts and noise statistics the README prints
+  (generated on demand: needs no data folder);
+- leaderboard/LEADERBOARD.md and RUNS.md are the rendering of the committed records (a
+  stale leaderboard fails here; rerun `egotraj-bench leaderboard`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+
+import pytest
+
+import egotraj_bench as eb
+from egotraj_bench.evaluate import run_job
+from egotraj_bench.jobs import Job
+
+REPO = Path(__file__).resolve().parents[1]
+BOARD = REPO / "leaderboard"
+CLASSICAL = ("cv", "interp-cv", "kalman")
+ANCHOR_RECORDS = sorted(p for p in (BOARD / "results").glob("ETH-UCY-*/*/*.json") if p.parent.name in CLASSICAL)
+
+
+def test_every_classical_fold_has_an_anchor():
+    assert len(ANCHOR_RECORDS) == 15  # 5 folds x 3 predictors
+
+
+@pytest.mark.parametrize("path", ANCHOR_RECORDS, ids=lambda p: f"{p.parents[1].name}/{p.parent.name}")
+def test_classical_records_on_eth_ucy_are_reproduced(path, data_root):
+    committed = json.loads(path.read_text())
+    job = committed["job"]
+    record = run_job(Job(job["predictor"], job["benchmark"], job["seed"], job["split"], tuple(job["k_list"]), None,
+                         dict(job["config"]), dict(job["benchmark_options"] or {}), job["stratify"]))
+    assert record["job"]["data_sha256"] == job["data_sha256"]  # the same files
+    expected = committed["metrics"]
+    assert sorted(record["metrics"]) == sorted(expected)
+    for key, value in expected.items():
+        got = record["metrics"][key]
+        if value is None:  # NaN is written as null
+            assert got != got, key
+        else:
+            assert got == pytest.approx(value, rel=0, abs=1e-9), key
+
+
+def test_egosim_crowd_v0_test_split_keeps_its_noise_statistics():
+    """The README row: 116 scenes, noisy rate 0.353 / 0.489 (all / non-ego), history error
+    0.62 / 0.85 m, to the printed precision."""
+    from egotraj_bench.egosim.stats import noise_statistics
+
+    stats = noise_statistics(eb.load("EgoSim-Crowd-v0", "test"))
+    assert stats["scenes"] == 116
+    assert round(stats["all"]["noisy_rate"], 3) == 0.353
+    assert round(stats["non_ego"]["noisy_rate"], 3) == 0.489
+    assert round(stats["all"]["history_error"], 2) == 0.62
+    assert round(stats["non_ego"]["history_error"], 2) == 0.85
+    assert "| EgoSim-Crowd-v0 (`tbd-like`) | 116 | 0.353 / 0.489 | 0.62 / 0.85 |" in (REPO / "README.md").read_text()
+
+
+def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
+    """Compares the markdown only and draws nothing: the committed PNGs stand for the ones
+    `write` would draw (slow: about a minute, mostly the bootstrap of the significance table)."""
+    from egotraj_bench import leaderboard
+
+    render = importlib.import_module("egotraj_bench.leaderboard.render")
+    long = leaderboard.long_frame(BOARD / "results")
+    pictures = {f"bars_{suite}": BOARD / f"bars_{suite}.png" for suite in dict.fromkeys(long["suite"].dropna())}
+    pictures.update({key: BOARD / f"{key}.png" for key in ("by_k", "degradation", "strata")})
+    pictures = {key: path for key, path in pictures.items() if path.exists()}
+    stale = "stale: rerun `egotraj-bench leaderboard` and commit LEADERBOARD.md, RUNS.md and the PNGs"
+    assert render.render(long, pictures=pictures) == (BOARD / "LEADERBOARD.md").read_text(), stale
+    assert render.runs(long) == (BOARD / "RUNS.md").read_text(), stale
