@@ -120,12 +120,14 @@ def installed_path(repo_file: str) -> str:
     return repo_file
 
 
-def run_named() -> int:
-    """Apply each named mutant to a staged copy and run its tests; all must fail."""
+def run_named(words: list[str]) -> int:
+    """Apply each named mutant (those whose description holds one of `words`, or all) to a
+    staged copy and run its tests; all must fail."""
     where = stage("metrics")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(where), "PYTHONDONTWRITEBYTECODE": "1"}
     survived = []
-    for what, repo_file, old, new, tests in NAMED:
+    chosen = [m for m in NAMED if not words or any(w in m[0] for w in words)]
+    for what, repo_file, old, new, tests in chosen:
         target = where / installed_path(repo_file)
         original = target.read_text()
         if original.count(old) != 1:
@@ -140,7 +142,7 @@ def run_named() -> int:
         print(f"{verdict:9s} {what}  ({repo_file})", flush=True)
         if verdict != "killed":
             survived.append(what)
-    print(f"named mutants: {len(NAMED) - len(survived)}/{len(NAMED)} killed")
+    print(f"named mutants: {len(chosen) - len(survived)}/{len(chosen)} killed")
     return 1 if survived else 0
 
 
@@ -223,9 +225,9 @@ def main() -> int:
     parser.add_argument("--named", action="store_true", help="only the hand-written mutants of issue 18")
     args = parser.parse_args()
     if args.named:
-        return run_named()
+        return run_named(args.names)  # names: words of the descriptions to pick
     unknown = sorted(set(args.names) - set(TARGETS))
-    if unknown:
+    if unknown and not args.named:
         parser.error(f"unknown file(s) {unknown}; choose from {list(TARGETS)}")
     scores = {name: run(name, args.max_children, args.survivors) for name in args.names or TARGETS}
     low = [name for name, score in scores.items() if not score >= GOAL]

@@ -163,7 +163,12 @@ def test_cache_key_changes_with_the_training_data():
     old = training.key_payload(model, "test", config, "B-v0", 0, data={"train.npz": "aaa"})
     new = training.key_payload(model, "test", config, "B-v0", 0, data={"train.npz": "bbb"})
     assert training.cache_key(old) != training.cache_key(new)
-    assert training.cache_key(old) == training.cache_key(dict(old))
+    # recomputed from scratch (not a copy of the same dict), the key is the same
+    again = training.key_payload(MoFlow(), "test", training.TrainConfig.from_budget(model.budget_settings("test")),
+                                 "B-v0", 0, data={"train.npz": "aaa"})
+    assert again is not old and training.cache_key(again) == training.cache_key(old)
+    other_seed = training.key_payload(model, "test", config, "B-v0", 1, data={"train.npz": "aaa"})
+    assert training.cache_key(other_seed) != training.cache_key(old)
 
 
 # ------------------------------------------------------------ safe, checked checkpoints
