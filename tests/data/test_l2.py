@@ -70,6 +70,12 @@ def test_equal_data_gives_equal_bytes(tmp_path, arrays):
         (lambda a: a["all_pred"].__setitem__((2, 3, 1), np.inf), "all_pred", "NaN/inf"),
         (lambda a: a["all_obs"].__setitem__((0, 0, 5), 0.5), "all_obs", "valid flags"),
         (lambda a: a.update(num_peds=a["num_peds"].astype(np.float32)), "num_peds", "expected int dtype"),
+        (lambda a: a.update(all_obs=a["all_obs"].astype(np.int64)), "all_obs", "expected float dtype, found int64"),
+        (lambda a: a.update(all_pred=a["all_pred"].astype(np.int32)), "all_pred", "expected float dtype"),
+        (lambda a: a.update(seq_start_end=a["seq_start_end"].astype(np.float64)), "seq_start_end",
+         "expected int dtype"),
+        (lambda a: a["all_obs"].__setitem__((1, 2, 0), np.nan), "all_obs", "1 NaN/inf values, first at index (1, 2, 0)"),
+        (lambda a: a["all_obs"].__setitem__((0, 0, 5), 0.5), "all_obs", "found [0.5]"),
     ],
 )
 def test_malformed_files_name_file_key_and_problem(tmp_path, arrays, mutate, key, words):
@@ -87,6 +93,13 @@ def test_not_an_npz_file(tmp_path):
     path.write_bytes(b"not a zip")
     with pytest.raises(DataFormatError, match="junk.npz: not a readable npz"):
         read_l2(path)
+
+
+def test_validate_refuses_an_empty_split_by_default():
+    empty = {k: v[:0] for k, v in official_arrays(2, 3, "last", 0).items()}
+    with pytest.raises(DataFormatError, match="no scenes"):
+        validate_l2(empty)
+    validate_l2(empty, allow_empty=True)
 
 
 def test_validate_accepts_extras():
