@@ -310,3 +310,27 @@ def test_empty_files_are_written_and_read_only_when_allowed(tmp_path, arrays):
     with pytest.raises(DataFormatError, match="no scenes"):
         read_l2(path)
     assert read_l2(path, allow_empty=True).num_scenes == 0
+
+
+def test_explicit_ego_rules_mark_first_last_or_no_row():
+    arrays = official_arrays(4, 4, "last", 3)
+    sse = arrays["seq_start_end"]
+    n = len(arrays["all_obs"])
+    for rule, rows in (("first", sse[:, 0]), ("last", sse[:, 1] - 1), ("none", [])):
+        is_ego = find_ego_rows(arrays["all_obs"], arrays["all_pred"], sse, rule=rule)
+        assert is_ego.dtype == bool and sorted(np.flatnonzero(is_ego)) == sorted(int(r) for r in rows), rule
+        assert is_ego.shape == (n,)
+    with pytest.raises(ValueError, match="unknown ego rule"):
+        find_ego_rows(arrays["all_obs"], arrays["all_pred"], sse, rule="middle")
+
+
+def test_npy_members_in_format_version_2_are_read(tmp_path, arrays):
+    import zipfile
+
+    path = tmp_path / "v2.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        for key, value in arrays.items():
+            with archive.open(f"{key}.npy", "w") as member:
+                np.lib.format.write_array(member, value, version=(2, 0))
+    scenes = read_l2(path)
+    np.testing.assert_array_equal(scenes.history, arrays["all_obs"][:, :, :2])
