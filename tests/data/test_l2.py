@@ -70,6 +70,12 @@ def test_equal_data_gives_equal_bytes(tmp_path, arrays):
         (lambda a: a["all_pred"].__setitem__((2, 3, 1), np.inf), "all_pred", "NaN/inf"),
         (lambda a: a["all_obs"].__setitem__((0, 0, 5), 0.5), "all_obs", "valid flags"),
         (lambda a: a.update(num_peds=a["num_peds"].astype(np.float32)), "num_peds", "expected int dtype"),
+        (lambda a: a.update(all_obs=a["all_obs"].astype(np.int64)), "all_obs", "expected float dtype, found int64"),
+        (lambda a: a.update(all_pred=a["all_pred"].astype(np.int32)), "all_pred", "expected float dtype"),
+        (lambda a: a.update(seq_start_end=a["seq_start_end"].astype(np.float64)), "seq_start_end",
+         "expected int dtype"),
+        (lambda a: a["all_obs"].__setitem__((1, 2, 0), np.nan), "all_obs", "1 NaN/inf values, first at index (1, 2, 0)"),
+        (lambda a: a["all_obs"].__setitem__((0, 0, 5), 0.5), "all_obs", "found [0.5]"),
     ],
 )
 def test_malformed_files_name_file_key_and_problem(tmp_path, arrays, mutate, key, words):
@@ -87,6 +93,13 @@ def test_not_an_npz_file(tmp_path):
     path.write_bytes(b"not a zip")
     with pytest.raises(DataFormatError, match="junk.npz: not a readable npz"):
         read_l2(path)
+
+
+def test_validate_refuses_an_empty_split_by_default():
+    empty = {k: v[:0] for k, v in official_arrays(2, 3, "last", 0).items()}
+    with pytest.raises(DataFormatError, match="no scenes"):
+        validate_l2(empty)
+    validate_l2(empty, allow_empty=True)
 
 
 def test_validate_accepts_extras():
@@ -240,6 +253,17 @@ def test_cli_check_prints_one_line_for_a_corrupt_file(tmp_path, arrays, capsys):
     assert "Traceback" not in err
 
 
+def inner_gap(a):
+    """A one-row gap after scene 0 while the first scene starts at 0 and the last ends at N
+    (the last scene is one row shorter), so only the contiguity check can see it."""
+    sse = a["seq_start_end"].copy()
+    sse[1:] += 1
+    sse[-1, 1] -= 1
+    num_peds = a["num_peds"].copy()
+    num_peds[-1] -= 1
+    return {"seq_start_end": sse, "num_peds": num_peds}
+
+
 @pytest.mark.parametrize(
     "mutate, key, words",
     [
@@ -252,12 +276,14 @@ def test_cli_check_prints_one_line_for_a_corrupt_file(tmp_path, arrays, capsys):
          "num_peds", "scene 6 has 0"),
         (lambda a: a.update(seq_start_end=a["seq_start_end"] + np.array([[0, 0]] + [[1, 1]] * 5)), "seq_start_end",
          "without gaps"),
+        (lambda a: a.update(**inner_gap(a)), "seq_start_end", "without gaps"),
         (lambda a: a.update(strata_occluded=np.zeros(len(a["all_obs"]) - 1, bool)), "strata_occluded",
          "expected shape ["),
         (lambda a: a.update(is_ego=np.zeros(len(a["all_obs"]), np.float32)), "is_ego", "expected bool dtype"),
         (lambda a: a.update(is_ego=np.full(len(a["all_obs"]), 2, np.int64)), "is_ego", "found values [2]"),
     ],
-    ids=["rows-without-scenes", "empty", "zero-agent-scene", "gap", "strata-length", "float-ego", "int-ego-2"],
+    ids=["rows-without-scenes", "empty", "zero-agent-scene", "gap", "inner-gap", "strata-length", "float-ego",
+         "int-ego-2"],
 )
 def test_inconsistent_scenes_are_rejected(tmp_path, arrays, mutate, key, words):
     mutate(arrays)
@@ -284,3 +310,27 @@ def test_empty_files_are_written_and_read_only_when_allowed(tmp_path, arrays):
     with pytest.raises(DataFormatError, match="no scenes"):
         read_l2(path)
     assert read_l2(path, allow_empty=True).num_scenes == 0
+
+
+def test_explicit_ego_rules_mark_first_last_or_no_row():
+    arrays = official_arrays(4, 4, "last", 3)
+    sse = arrays["seq_start_end"]
+    n = len(arrays["all_obs"])
+    for rule, rows in (("first", sse[:, 0]), ("last", sse[:, 1] - 1), ("none", [])):
+        is_ego = find_ego_rows(arrays["all_obs"], arrays["all_pred"], sse, rule=rule)
+        assert is_ego.dtype == bool and sorted(np.flatnonzero(is_ego)) == sorted(int(r) for r in rows), rule
+        assert is_ego.shape == (n,)
+    with pytest.raises(ValueError, match="unknown ego rule"):
+        find_ego_rows(arrays["all_obs"], arrays["all_pred"], sse, rule="middle")
+
+
+def test_npy_members_in_format_version_2_are_read(tmp_path, arrays):
+    import zipfile
+
+    path = tmp_path / "v2.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        for key, value in arrays.items():
+            with archive.open(f"{key}.npy", "w") as member:
+                np.lib.format.write_array(member, value, version=(2, 0))
+    scenes = read_l2(path)
+    np.testing.assert_array_equal(scenes.history, arrays["all_obs"][:, :, :2])

@@ -1,0 +1,240 @@
+"""Mutation testing of the core with mutmut 3, one source file at a time against its own tests.
+
+Not part of CI (minutes per file on 2 cores). Run from the repository root:
+
+    python experiments/mutation.py                 # every file below
+    python experiments/mutation.py metrics l2      # some of them
+    python experiments/mutation.py --survivors metrics   # also print the surviving mutants
+
+Why a per-file staging tree: the repo installs `predictors/` as `egotraj_bench.predictors`
+(setuptools package-dir), while mutmut names a mutant's module after its file path and puts
+its copy first on sys.path. Mutating `predictors/cofe.py` in place would give mutants named
+`predictors.cofe` that the tests (importing `egotraj_bench.predictors.cofe`) never reach, or
+worse, the tests would import the unmutated editable install. So each file gets a stage
+`.mutation/<name>/` laid out as installed (`egotraj_bench/predictors/...`), mutmut runs
+there, and the stage's `mutants/egotraj_bench` is what the tests import: the harness checks
+that before trusting a score (a run where no mutant is reached by any test is an error).
+
+    python experiments/mutation.py --named         # the named bugs of issue 18 (a few minutes)
+
+Prints `file  killed/total  score` per file; exit status 1 when a file scores below 80%
+(with --named: when a named mutant survives).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ROOT / ".mutation"
+GOAL = 0.80
+
+# name: (file in the repo, path inside the staged package, focused test files)
+TARGETS: dict[str, tuple[str, str, list[str]]] = {
+    "metrics": ("egotraj_bench/metrics.py", "egotraj_bench/metrics.py",
+                ["tests/test_metrics.py", "tests/test_core_pins.py::test_metrics_pins"]),
+    "l2": ("egotraj_bench/data/l2.py", "egotraj_bench/data/l2.py", ["tests/data/test_l2.py"]),
+    "evaluate": ("egotraj_bench/evaluate.py", "egotraj_bench/evaluate.py",
+                 ["tests/test_core_pins.py", "tests/test_evaluate.py", "tests/test_records.py"]),
+    "records": ("egotraj_bench/records.py", "egotraj_bench/records.py",
+                ["tests/test_records.py", "tests/test_core_pins.py"]),
+    "jobs": ("egotraj_bench/jobs.py", "egotraj_bench/jobs.py",
+             ["tests/test_core_pins.py", "tests/test_evaluate.py"]),
+    "cofe": ("predictors/cofe.py", "egotraj_bench/predictors/cofe.py",
+             ["tests/predictors/test_cofe.py", "tests/predictors/test_cofe_pins.py"]),
+    "transform": ("predictors/transform.py", "egotraj_bench/predictors/transform.py",
+                  ["tests/predictors/test_flow.py"]),
+}
+# The bugs issue 18 names, as hand-written mutants: (file in the repo, text, replacement,
+# tests that must fail). `--named` applies each to a staged copy and runs its tests; every
+# one must be killed. mutmut's generated mutants cover the rest.
+NAMED: list[tuple[str, str, str, str, list[str]]] = [
+    ("record reused whatever its job key", "egotraj_bench/evaluate.py",
+     'if record["job_key"] != job.key:', "if False:", ["tests/test_core_pins.py"]),
+    ("train/val checksums dropped for learned predictors", "egotraj_bench/jobs.py",
+     'splits = [job.split] + (["train", "val"] if predictor.learned else [])', "splits = [job.split]",
+     ["tests/test_core_pins.py"]),
+    ("fit on val, select on train", "egotraj_bench/evaluate.py",
+     "predictor.fit(train, val,", "predictor.fit(val, train,", ["tests/test_core_pins.py"]),
+    ("checkpoints selected on the training split", "predictors/training.py",
+     "predictor.validate(val_set,", "predictor.validate(_validation_subset(train, config),",
+     ["tests/predictors/test_training.py::test_the_best_epoch_is_chosen_on_val_alone"]),
+    ("predictor never seeded", "egotraj_bench/evaluate.py",
+     "    predictor.seed(job.seed)\n    accumulator", "    accumulator", ["tests/test_core_pins.py"]),
+    ("job key ignores the K list", "egotraj_bench/jobs.py",
+     '"k_list": list(job.k_list),', '"k_list": None,', ["tests/test_core_pins.py"]),
+    ("reconstructed history dropped", "egotraj_bench/evaluate.py",
+     "predicted_history=prediction.history,", "predicted_history=None,", ["tests/test_core_pins.py"]),
+    ("CoFE supervised with the noisy history", "predictors/cofe.py",
+     "self.supervision(self(batch.history), batch.past)", "self.supervision(self(batch.history), batch.history)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("CoFE e2e supervised with the noisy history", "predictors/cofe.py",
+     "cofe_loss = CoFENet.supervision(u_hat, batch.past)", "cofe_loss = CoFENet.supervision(u_hat, batch.history)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("base predicts from the raw history", "predictors/cofe.py",
+     "self.base.predict(dataclasses.replace(obs, history=history), k)", "self.base.predict(obs, k)",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("pre base trained on uncorrected scenes", "predictors/cofe.py",
+     'if self.setting("mode") == "pre":', "if False:", ["tests/predictors/test_cofe_pins.py"]),
+    ("detach_correction ignored", "predictors/cofe.py", "if self.detach:", "if False:",
+     ["tests/predictors/test_cofe_pins.py"]),
+    ("miss rate from the top-1 candidate", "egotraj_bench/metrics.py",
+     "(fde.min(axis=1) > MISS_THRESHOLD)", "(fde[:, 0] > MISS_THRESHOLD)", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("collisions on the lowest-ranked path", "egotraj_bench/metrics.py",
+     "collisions(ranked[:, 0], seq_start_end)", "collisions(ranked[:, -1], seq_start_end)",
+     ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("nonego/ metrics include ego rows", "egotraj_bench/metrics.py",
+     '_mean(per_row[~ego])', "_mean(per_row)", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("official JADE batch of 256 scenes", "egotraj_bench/metrics.py",
+     "OFFICIAL_BATCH = 512", "OFFICIAL_BATCH = 256", ["tests/test_core_pins.py::test_metrics_pins"]),
+    ("L2: scenes with zero agents accepted", "egotraj_bench/data/l2.py",
+     "if (num_peds < 1).any():", "if False:", ["tests/data/test_l2.py"]),
+    ("L2: strata of the wrong length accepted", "egotraj_bench/data/l2.py",
+     "_expect(path, key, np.asarray(arrays[key]), (n,), None)", "pass", ["tests/data/test_l2.py"]),
+    ("L2: gaps between scenes accepted", "egotraj_bench/data/l2.py",
+     "if sse[0, 0] != 0 or (sse[1:, 0] != sse[:-1, 1]).any() or", "if sse[0, 0] != 0 or",
+     ["tests/data/test_l2.py"]),
+    ("L2: is_ego of any dtype accepted", "egotraj_bench/data/l2.py",
+     '_expect(path, "is_ego", is_ego, (n,), "bool")', '_expect(path, "is_ego", is_ego, (n,), None)',
+     ["tests/data/test_l2.py"]),
+    ("BiFlow history left in the rotated frame", "predictors/flow_common.py",
+     "history = transform.to_world(history, np.zeros_like(feats.origin), feats.rot)", "pass",
+     ["tests/predictors/test_flow.py::test_a_perfect_history_reconstruction_comes_back_as_the_observed_world_history"]),
+    ("VRNN rolls out from the first history step", "predictors/vrnn.py",
+     "self.rollout(h, batch.history[:, -1], eps_future", "self.rollout(h, batch.history[:, 0], eps_future",
+     ["tests/predictors/test_baselines.py::test_vrnn_samples_differ_across_k_and_start_at_the_last_position"]),
+]
+
+
+def installed_path(repo_file: str) -> str:
+    """Where a repo file lives in the staged (installed) layout."""
+    for folder in ("predictors", "leaderboard"):
+        if repo_file.startswith(folder + "/"):
+            return "egotraj_bench/" + repo_file
+    return repo_file
+
+
+def run_named(words: list[str]) -> int:
+    """Apply each named mutant (those whose description holds one of `words`, or all) to a
+    staged copy and run its tests; all must fail."""
+    where = stage("metrics")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(where), "PYTHONDONTWRITEBYTECODE": "1"}
+    survived = []
+    chosen = [m for m in NAMED if not words or any(w in m[0] for w in words)]
+    for what, repo_file, old, new, tests in chosen:
+        target = where / installed_path(repo_file)
+        original = target.read_text()
+        if original.count(old) != 1:
+            raise SystemExit(f"named mutant {what!r}: {old!r} is not once in {repo_file}; update NAMED")
+        target.write_text(original.replace(old, new))
+        try:
+            proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                                   "-m", "not slow", *tests], cwd=where, env=env, capture_output=True, text=True)
+        finally:
+            target.write_text(original)
+        verdict = "killed" if proc.returncode == 1 else "SURVIVED" if proc.returncode == 0 else f"error {proc.returncode}"
+        print(f"{verdict:9s} {what}  ({repo_file})", flush=True)
+        if verdict != "killed":
+            survived.append(what)
+    print(f"named mutants: {len(chosen) - len(survived)}/{len(chosen)} killed")
+    return 1 if survived else 0
+
+
+# mutmut's exit-code classes (mutmut.stats.status_by_exit_code) that count in the score.
+COUNTED = ("killed", "survived", "timeout", "suspicious", "segfault")
+
+
+def stage(name: str) -> Path:
+    """A copy of the repo laid out as installed, configured to mutate one file."""
+    _, inside, tests = TARGETS[name]
+    where = STAGES / name
+    shutil.rmtree(where, ignore_errors=True)
+    ignore = shutil.ignore_patterns("__pycache__", "*.png", "*.pyc")
+    shutil.copytree(ROOT / "egotraj_bench", where / "egotraj_bench", ignore=ignore)
+    shutil.copytree(ROOT / "predictors", where / "egotraj_bench" / "predictors", ignore=ignore)
+    shutil.copytree(ROOT / "leaderboard", where / "egotraj_bench" / "leaderboard", ignore=ignore)
+    shutil.copytree(ROOT / "tests", where / "tests", ignore=ignore)
+    for extra in ("docs", "README.md", "examples"):
+        source = ROOT / extra
+        if source.is_dir():
+            shutil.copytree(source, where / extra, ignore=ignore)
+        elif source.exists():
+            shutil.copy2(source, where / extra)
+    config = {
+        "source_paths": ["egotraj_bench"],
+        "only_mutate": [inside],
+        "pytest_add_cli_args_test_selection": tests,
+        "pytest_add_cli_args": ["-p", "no:cacheprovider", "-m", "not slow"],
+        "also_copy": ["docs", "README.md", "examples"],
+        "use_git_change_detection": False,
+    }
+    lines = ["[tool.pytest.ini_options]", 'testpaths = ["tests"]',
+             'markers = ["slow: long benchmarks"]', "", "[tool.mutmut]"]
+    lines += [f"{key} = {json.dumps(value)}" for key, value in config.items()]
+    (where / "pyproject.toml").write_text("\n".join(lines) + "\n")
+    return where
+
+
+def statuses(where: Path) -> dict[str, str]:
+    """Mutant name -> status, from `mutmut results --all true`."""
+    out = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=where,
+                         capture_output=True, text=True, check=True).stdout
+    found = {}
+    for line in out.splitlines():
+        key, sep, status = line.strip().rpartition(": ")
+        if sep and "__mutmut_" in key:
+            found[key] = status
+    return found
+
+
+def run(name: str, children: int, survivors: bool) -> float:
+    where = stage(name)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(children)], cwd=where,
+                          env=env, capture_output=True, text=True)
+    (where / "run.log").write_text(proc.stdout + proc.stderr)
+    if proc.returncode != 0:
+        raise SystemExit(f"{name}: mutmut failed (see {where / 'run.log'}):\n{(proc.stdout + proc.stderr)[-3000:]}")
+    found = statuses(where)
+    if not found or all(s == "no tests" for s in found.values()):
+        raise SystemExit(f"{name}: no mutant was reached by a test: the tests do not import the mutated copy")
+    counted = {k: s for k, s in found.items() if s in COUNTED}
+    killed = sum(s != "survived" for s in counted.values())
+    score = killed / len(counted) if counted else float("nan")
+    others = {s: sum(v == s for v in found.values()) for s in set(found.values()) - set(COUNTED)}
+    print(f"{TARGETS[name][0]:32s} {killed:4d}/{len(counted):<4d} {100 * score:5.1f}%"
+          + (f"  (not counted: {others})" if others else ""), flush=True)
+    if survivors:
+        for key, status in sorted(found.items()):
+            if status == "survived":
+                print(f"    survived: {key}")
+    return score
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", help=f"files to mutate, of {', '.join(TARGETS)} (default: all)")
+    parser.add_argument("--max-children", type=int, default=2)
+    parser.add_argument("--survivors", action="store_true", help="list surviving mutants")
+    parser.add_argument("--named", action="store_true", help="only the hand-written mutants of issue 18")
+    args = parser.parse_args()
+    if args.named:
+        return run_named(args.names)  # names: words of the descriptions to pick
+    unknown = sorted(set(args.names) - set(TARGETS))
+    if unknown and not args.named:
+        parser.error(f"unknown file(s) {unknown}; choose from {list(TARGETS)}")
+    scores = {name: run(name, args.max_children, args.survivors) for name in args.names or TARGETS}
+    low = [name for name, score in scores.items() if not score >= GOAL]
+    if low:
+        print(f"below {GOAL:.0%}: {', '.join(low)}")
+    return 1 if low else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
