@@ -13,7 +13,6 @@ from egotraj_bench.leaderboard.aggregate import (
     aggregate,
     bin_key,
     fold_name,
-    short_name,
     strata_frame,
     units,
 )
@@ -69,7 +68,7 @@ def fold_bars(long: pd.DataFrame, suite: str, path: Path, metric: str = "minADE@
         ax.grid(axis="x", alpha=0.3)
         ax.invert_yaxis() if column == columns[0] else None
     axes[0][0].set_yticks(np.arange(len(rows)), rows)
-    fig.suptitle(f"{short_name(suite)}: {metric} per fold, lower is better (error bars: seed std where n > 1)",
+    fig.suptitle(f"{suite}: {metric} per fold, lower is better (error bars: seed std where n > 1)",
                  fontsize=10)
     return _save(fig, path)
 
@@ -114,7 +113,7 @@ def by_k(long: pd.DataFrame, path: Path, k_list: tuple[int, ...] = (1, 3, 5, 20)
             chosen = cells[(cells["column"] == column) & cells["kind"].isin(["fold", "avg"])]
             chosen = chosen[chosen[values].notna().sum(axis=1) >= 2]
             if not chosen.empty:
-                panels.append((f"{title} AVG" if column == suite else short_name(column), chosen))
+                panels.append((f"{title} AVG" if column == suite else column, chosen))
     if not panels:
         return None
     plt = _pyplot()
@@ -159,7 +158,7 @@ def by_stratum(long: pd.DataFrame, path: Path, k: int = 20) -> Path | None:
         cells = aggregate(strata[strata["benchmark"].isin(columns)], [metric], keys=["stratum"])
         for column in [suite] if suite else columns:
             part = cells[(cells["column"] == column) & cells["kind"].isin(["fold", "pooled"]) & cells[metric].notna()]
-            chosen.append(part.assign(unit=f"{title} (pooled)" if column == suite else short_name(column)))
+            chosen.append(part.assign(unit=f"{title} (pooled)" if column == suite else column))
     cells = pd.concat(chosen, ignore_index=True)
     if cells.empty:
         return None

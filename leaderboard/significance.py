@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from egotraj_bench.leaderboard.aggregate import AggregationError, short_name
+from egotraj_bench.leaderboard.aggregate import AggregationError
 
 from egotraj_bench.records import read_per_agent
 
@@ -133,7 +133,7 @@ def compare(long: pd.DataFrame, a: str, b: str, benchmark: str | None = None, k:
 
 
 def comparison_rows(found: list[Comparison]) -> list[list[str]]:
-    return [[c.a, c.b, short_name(c.benchmark), c.metric, str(c.agents), f"{c.seeds_a}/{c.seeds_b}",
+    return [[c.a, c.b, c.benchmark, c.metric, str(c.agents), f"{c.seeds_a}/{c.seeds_b}",
              f"{c.diff:+.3f} [{c.low:+.3f}, {c.high:+.3f}]", c.verdict] for c in found]
 
 
@@ -154,7 +154,7 @@ def main_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[
             both = pd.concat([cells_a[cells_a["benchmark"] == bench], cells_b[cells_b["benchmark"] == bench]])
             if not all(isinstance(e, dict) and e for e in both["per_agent"]) or \
                     not all(isinstance(path, str) for path in both["path"]):
-                missing.append(short_name(bench))
+                missing.append(bench)
                 continue
             if both["row"].nunique() != 2:
                 continue

@@ -24,7 +24,6 @@ from egotraj_bench.leaderboard.aggregate import (
     bin_key,
     fold_name,
     group_name,
-    short_name,
     strata_frame,
     units,
 )
@@ -183,7 +182,7 @@ def spread_table(long: pd.DataFrame, ade: str, fde: str) -> str:
         return ""
     rows = []
     for record in cells.sort_values(["order", "row", "column"]).to_dict("records"):
-        rows.append([escape(record["row"]), short_name(record["column"]),
+        rows.append([escape(record["row"]), record["column"],
                      spread(record[ade], record[f"{ade}_std"], record[f"{ade}_n"]),
                      spread(record[fde], record[f"{fde}_std"], record[f"{fde}_n"])])
     return markdown(["Predictor", "Benchmark", ade, fde], rows)
@@ -218,7 +217,7 @@ def k_tables(long: pd.DataFrame, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
             rows = [[escape(r), *(md_pair(cells.loc[r, f"minADE@{k}"], cells.loc[r, f"minFDE@{k}"],
                                           by_k[k][0][i], by_k[k][1][i]) for k in ks)]
                     for i, r in enumerate(rows_kept)]
-            name = f"{title} AVG" if column == suite else short_name(column)
+            name = f"{title} AVG" if column == suite else column
             parts.append(f"### {name}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
     return "\n\n".join(parts)
 
@@ -246,7 +245,7 @@ def joint_tables(long: pd.DataFrame) -> str:
                     value = value * 100 if digits == 1 and pd.notna(value) else value
                     texts.append(number(value, digits))
                 rows.append([escape(r), *texts])
-            name = f"{title} AVG" if column == suite else short_name(column)
+            name = f"{title} AVG" if column == suite else column
             parts.append(f"### {name}\n\n" + markdown(["Predictor", *(h for _, h, _ in JOINT)], rows))
     return "\n\n".join(parts)
 
@@ -319,7 +318,7 @@ def strata_tables(long: pd.DataFrame, k: int = 20) -> str:
                 texts = [md_pair(a.loc[stratum, r], f.loc[stratum, r], am[i], fm[i]) for i, r in enumerate(rows_order)]
                 count = agents.get(stratum)
                 rows.append([escape(stratum), MISSING if count is None or pd.isna(count) else str(int(count)), *texts])
-            name = f"{title} (agents of its {len(columns)} folds pooled)" if column == suite else short_name(column)
+            name = f"{title} (agents of its {len(columns)} folds pooled)" if column == suite else column
             parts.append(f"### {name}\n\n" + markdown(["Stratum", "Agents", *rows_order], rows))
     return "\n\n".join(parts)
 
@@ -370,7 +369,7 @@ def runs_table(long: pd.DataFrame) -> str:
         short = revision[:8] + ("+dirty" if revision.endswith("+dirty") else "") if revision else MISSING
         elapsed = r["elapsed_s"]
         budget = r["budget"] if isinstance(r["budget"], str) else MISSING
-        rows.append([escape(r["row"]), short_name(r["benchmark"]), str(r["seed"]), budget,
+        rows.append([escape(r["row"]), r["benchmark"], str(r["seed"]), budget,
                      str(r["job_key"])[:10], short, str(r["created"] or "")[:10] or MISSING,
                      MISSING if elapsed is None or (isinstance(elapsed, float) and math.isnan(elapsed))
                      else f"{elapsed:.0f} s" if elapsed >= 1 else f"{elapsed:.2f} s",
