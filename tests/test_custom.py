@@ -195,3 +195,18 @@ def test_bad_predictions_files_are_one_line_errors(tmp_path, capsys):
     write_predictions(fine, good, None, benchmark="EgoTraj-TBD-v0", split="test", data_sha256=sums)
     assert main(["score", str(fine), "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "--name", "cv"]) == 2
     assert "'cv' is a registered predictor" in capsys.readouterr().err
+
+
+def test_show_draws_a_records_saved_predictions(tmp_path, cleanup_ids):
+    path = tmp_path / "scenes.npz"
+    np.savez(path, **official_arrays(5, 4, "last", 2))
+    cleanup_ids.append("scenes-v0")
+    results = tmp_path / "r"
+    eb.evaluate(str(path), ["kalman"], results_dir=results, save_predictions=True, progress=False)
+    record = next(p for p in results.rglob("*.json"))
+    out = tmp_path / "scene.png"
+    assert main(["show", str(path), "--scene", "1", "--result", str(record), "--out", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps({k: v for k, v in json.loads(record.read_text()).items() if k != "predictions_file"}))
+    assert main(["show", str(path), "--scene", "1", "--result", str(bare), "--out", str(out)]) == 2
