@@ -33,7 +33,7 @@ def test_an_l2_file_is_a_benchmark_on_the_command_line(tmp_path, capsys, cleanup
     results = tmp_path / "r"
     assert main(["evaluate", "-b", str(path), "-p", "cv", "kalman", "--results-dir", str(results), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "mine (n=29)" in out
+    assert "mine-v0 (n=29)" in out
     records = [json.loads(p.read_text()) for p in results.rglob("*.json")]
     assert len(records) == 2 and {r["benchmark"] for r in records} == {"mine-v0"}
     scenes = eb.read_l2(path)
