@@ -366,7 +366,7 @@ def runs_table(long: pd.DataFrame) -> str:
     ordered = long.sort_values(["benchmark", "order", "row", "seed"], kind="stable")
     for r in ordered.to_dict("records"):
         revision = r["revision"] if isinstance(r["revision"], str) else ""
-        short = revision[:8] + ("+dirty" if revision.endswith("+dirty") else "") if revision else MISSING
+        short = revision[:7] + ("+dirty" if revision.endswith("+dirty") else "") if revision else MISSING
         elapsed = r["elapsed_s"]
         budget = r["budget"] if isinstance(r["budget"], str) else MISSING
         rows.append([escape(r["row"]), r["benchmark"], str(r["seed"]), budget,

@@ -110,7 +110,7 @@ def test_three_seeds_give_mean_std_and_count():
     records.append(make_record("kalman", "EgoTraj-TBD-v0", 0.4))
     text = render(records)
     spread = text.split("## Seeds and spread")[1].split("##")[0]
-    assert body(parse_tables(spread)[0]) == {"cv": ["EgoTraj-TBD", "0.60 ± 0.10 (3)", "1.20 ± 0.20 (3)"]}
+    assert body(parse_tables(spread)[0]) == {"cv": ["EgoTraj-TBD-v0", "0.60 ± 0.10 (3)", "1.20 ± 0.20 (3)"]}
     assert body(parse_tables(main_table(records))[0])["cv"] == ["*0.60/1.20*"]
 
 
