@@ -19,10 +19,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from egotraj_bench.data.l2 import read_l2
-from egotraj_bench.data.scenes import SceneSet
+from egotraj_bench.data.scenes import SPLITS, SceneSet
 from egotraj_bench.errors import DataNotFoundError, EgoTrajError
 
-SPLITS = ("train", "val", "test")
 UNSAFE = re.compile(r"[^A-Za-z0-9_.+-]+")
 
 
