@@ -236,12 +236,14 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     if dry_run:
         return summary
     try:
-        for entry in run_file.entries:
-            todo = [p for p in planned if p.entry is entry and p.status != "done"]
+        for entry, seed in ((e, s) for e in run_file.entries for s in e.seeds):
+            # Seed by seed: the first seed of the whole entry is done before a second one
+            # starts, so a run stopped part-way leaves complete suites rather than one fold.
+            todo = [p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"]
             if not todo:
                 continue
-            _say(f"entry {entry.name!r}: {len(todo)} job(s) to run", progress)
-            frame = evaluate(entry.benchmarks, entry.predictors, entry.seeds, k_list=entry.k_list,
+            _say(f"entry {entry.name!r}, seed {seed}: {len(todo)} job(s) to run", progress)
+            frame = evaluate(entry.benchmarks, entry.predictors, [seed], k_list=entry.k_list,
                              results_dir=entry.results_dir, split=entry.split, budget=entry.budget,
                              predictor_config=entry.predictor_config(), stratify=entry.stratify,
                              benchmark_options=entry.benchmark_options or None, executor=executor,

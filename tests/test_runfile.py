@@ -94,6 +94,19 @@ def test_a_run_plans_runs_resumes_and_renders(run_toml, tmp_path):
     assert again["to run"].tolist() == [0, 0] and again["done"].tolist() == [6, 1]
 
 
+def test_an_entry_runs_seed_by_seed_so_a_stopped_run_leaves_whole_suites(run_toml, monkeypatch):
+    calls = []
+    real = runfile.evaluate
+
+    def spy(benchmarks, predictors, seeds, **kwargs):
+        calls.append(list(seeds))
+        return real(benchmarks, predictors, seeds, **kwargs)
+
+    monkeypatch.setattr(runfile, "evaluate", spy)
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    assert calls == [[0], [1], [0]]  # entry main: seed 0 for every predictor, then seed 1; then more-k
+
+
 def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, tmp_path):
     runfile.run(runfile.load(run_toml), progress=False)
     old = sorted((tmp_path / "out" / TBD / "still").glob("test-seed0-*.json"))
