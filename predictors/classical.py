@@ -32,6 +32,8 @@ class _FanPredictor(Predictor):
     directions per ring, so a fan exists even without a reliable heading.
     """
 
+    own_keys: ClassVar[tuple[str, ...]] = ()  # a subclass's config keys beyond the fan's
+
     def __init__(
         self,
         *,
@@ -41,6 +43,10 @@ class _FanPredictor(Predictor):
         min_speed: float = 0.2,
         **config: Any,
     ):
+        unknown = sorted(set(config) - set(self.own_keys))
+        if unknown:  # a typo would otherwise enter the job key and change nothing
+            known = sorted(["speed_factors", "max_heading_deg", "num_headings", "min_speed", *self.own_keys])
+            raise TypeError(f"{type(self).__name__} got unknown config {unknown}; known: {known}")
         factors = [float(f) for f in speed_factors]
         if 1.0 not in factors or min(factors) < 0.0 or len(set(factors)) != len(factors):
             raise ValueError(f"speed_factors must be distinct, non-negative and include 1.0, got {factors}")
@@ -127,6 +133,7 @@ class ConstantVelocity(_FanPredictor):
     """
 
     name: ClassVar[str] = "cv"
+    own_keys: ClassVar[tuple[str, ...]] = ("window",)
 
     def __init__(self, *, window: int = 2, **fan: Any):
         if int(window) < 2:
@@ -195,6 +202,7 @@ class KalmanCV(_FanPredictor):
     """
 
     name: ClassVar[str] = "kalman"
+    own_keys: ClassVar[tuple[str, ...]] = ("q", "r", "init_velocity_std")
 
     def __init__(self, *, q: float = 0.5, r: float = 0.1, init_velocity_std: float = 5.0, **fan: Any):
         if q < 0.0 or r <= 0.0 or init_velocity_std <= 0.0:

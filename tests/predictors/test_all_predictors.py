@@ -56,6 +56,13 @@ def test_save_load_round_trip_is_exact_and_pickle_free(name, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_an_unknown_config_key_is_refused_not_recorded(name):
+    """A misspelt key (`windw=3`) must fail, not enter the job key and change nothing."""
+    with pytest.raises(TypeError, match=r"unknown config \['no_such_key'\]"):
+        eb.make_predictor(name, no_such_key=1)
+
+
 def test_cofe_table_matches_the_classes():
     """The `+cofe` / `+cofe-fv` entries of egotraj_bench/builtin.py are what the classes imply."""
     from egotraj_bench.predictors.cofe import cofe_variants
