@@ -25,6 +25,7 @@ import pytest
 import egotraj_bench as eb
 from egotraj_bench.evaluate import run_job
 from egotraj_bench.jobs import Job
+from egotraj_bench.records import record_files
 
 REPO = Path(__file__).resolve().parents[1]
 BOARD = REPO / "leaderboard"
@@ -82,14 +83,21 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
     assert render.runs(long) == (BOARD / "RUNS.md").read_text(), stale
 
 
-def committed(benchmark: str, predictor: str) -> dict:
+def committed(benchmark: str, predictor: str, budget: str | None = None) -> dict:
     paths = sorted((BOARD / "results" / benchmark / predictor).glob("test-seed0-*.json"))
-    assert len(paths) == 1, paths
-    return json.loads(paths[0].read_text())
+    records = [r for r in map(lambda p: json.loads(p.read_text()), paths) if r.get("budget") == budget]
+    assert len(records) == 1, paths
+    return records[0]
 
 
+def _cpu_budget(path: Path) -> bool:
+    return json.loads(path.read_text()).get("budget") == "cpu"
+
+
+# The cpu-budget flow records (the converged budget's go through the findings instead: on
+# some folds no learned model beats constant velocity, which is a result, not a bug).
 FLOW_RECORDS = sorted((p.parents[1].name, p.parent.name) for p in (BOARD / "results").glob("*/*flow/test-seed0-*.json")
-                      if (p.parents[1] / "cv").is_dir())
+                      if (p.parents[1] / "cv").is_dir() and _cpu_budget(p))
 
 
 def test_the_flow_evidence_covers_clean_and_noisy_benchmarks():
@@ -101,9 +109,31 @@ def test_the_flow_evidence_covers_clean_and_noisy_benchmarks():
 def test_committed_learned_flow_records_beat_constant_velocity(benchmark, predictor):
     """The committed evidence that the learned flows learn: their cpu-budget records, on the
     test files CV was scored on (the same checksums), have a lower minADE@20 and minFDE@20."""
-    ours, cv = committed(benchmark, predictor), committed(benchmark, "cv")
-    assert ours["budget"] == "cpu"
+    ours, cv = committed(benchmark, predictor, "cpu"), committed(benchmark, "cv")
     test_files = cv["job"]["data_sha256"]["test"]
     assert test_files.items() <= ours["provenance"]["data_sha256"].items()
     for metric in ("minADE@20", "minFDE@20"):
         assert ours["metrics"][metric] < cv["metrics"][metric], metric
+
+
+TRAINED = [p for p in record_files(BOARD / "results") if "training" in json.loads(p.read_text())]
+
+
+def test_there_are_committed_training_summaries():
+    assert len(TRAINED) >= 18
+
+
+@pytest.mark.parametrize("path", TRAINED, ids=lambda p: f"{p.parents[1].name}/{p.parent.name}/{p.stem[:10]}")
+def test_committed_training_on_real_data_improved_validation_and_kept_the_best_epoch(path):
+    """The evidence that training on the real-data benchmarks works (it replaces a slow test
+    that only checked a finite loss): validation improved on its first epoch, the kept
+    checkpoint is the epoch of the lowest validation minADE@20, and early stopping stopped
+    before the cap (and ran past the best epoch: its patience)."""
+    record = json.loads(path.read_text())
+    training = record["training"]
+    curve = training["val_curve"]
+    assert training["epochs_run"] == len(curve) and training["select_metric"] == "minADE@20"
+    assert min(curve) < curve[0]
+    assert curve[training["best_epoch"] - 1] == min(curve)
+    if training["stopped_early"]:
+        assert training["best_epoch"] < training["epochs_run"] < training["epoch_cap"]

@@ -75,12 +75,45 @@ def test_vrnn_noise_flag_changes_samples():
 
 
 @pytest.mark.parametrize("future_loss", ["none", "teacher", "variety"])
-def test_vrnn_future_losses_train(future_loss):
+def test_vrnn_future_losses_see_the_future_only_when_asked(future_loss):
+    """`none` never reads the future (moving it changes no loss), `teacher` and `variety` do;
+    `variety` adds variety_weight x the best-of-K ADE of the rollouts, recomputed here with a
+    plain loop over the same rollouts (same global RNG state)."""
+    import dataclasses
+
+    from egotraj_bench.predictors.recurrent_common import PRED_LEN, training_noise
+
     scenes = synthetic_scenes(4, seed=2)
-    model = make_predictor("vrnn", future_loss=future_loss)
+    model = make_predictor("vrnn", future_loss=future_loss, variety_weight=0.5)
     model.fit(scenes, None, seed=0, budget="test", progress=False)
-    row = model.training_log[-1]
-    assert np.isfinite(row["loss"]) and ("variety" in row) == (future_loss == "variety")
+    assert ("variety" in model.training_log[-1]) == (future_loss == "variety")
+    model.setup(scenes, "test")
+    net = model.model.eval()
+    batch = next(iter(model.train_batches(4, np.random.default_rng(0))))
+    moved = dataclasses.replace(batch, future=batch.future + 1.0)
+
+    def loss(b):
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return net.loss(b)
+
+    (total, parts), (total_moved, _) = loss(batch), loss(moved)
+    assert (float(total) == float(total_moved)) == (future_loss == "none")
+    if future_loss != "variety":
+        return
+    torch.manual_seed(0)  # replay the loss's draws: the history pass, then the rollouts
+    with torch.no_grad():
+        eps = training_noise("gaussian", batch.history.new_zeros(*batch.history.shape[:2], net.latent))
+        h, losses = net.observe(batch, batch.history, eps, with_loss=True)
+        k = int(net.config["variety_samples"])
+        paths = net.rollout(h, batch.history[:, -1], training_noise(
+            "gaussian", batch.history.new_zeros(batch.history.shape[0], k, PRED_LEN, net.latent)), batch)
+    paths, future = paths.numpy(), batch.future.numpy()
+    best = [min(np.mean([np.hypot(*(paths[i, j, t] - future[i, t])) for t in range(PRED_LEN)]) for j in range(k))
+            for i in range(len(future))]
+    assert parts["variety"] == pytest.approx(np.mean(best), rel=1e-5)
+    base = float(net.config["kl_weight"]) * losses["kl"] + losses["nll"] + losses["map"]
+    assert float(total) == pytest.approx(float(base) + 0.5 * np.mean(best), rel=1e-5)
 
 
 def test_vrnn_samples_differ_across_k_and_start_at_the_last_position():
@@ -208,16 +241,3 @@ def test_tutr_best_of_k_regression_is_the_min_over_the_top_scored_modes():
     closest = reg("closest", 5)
     assert top1 >= top5 >= every and top1 > every + 1e-6
     assert every <= closest + 1e-9
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", list(BASELINES))
-def test_cpu_budget_trains_on_real_data(name, eth_ucy_dir):
-    """One shortened cpu-budget epoch on ETH-UCY-Hotel-v0 (by hand: pytest -m slow)."""
-    import egotraj_bench as eb
-
-    bench = eb.benchmarks.get("ETH-UCY-Hotel-v0", data_dir=str(eth_ucy_dir))
-    model = make_predictor(name)
-    model.fit(bench.load("train"), bench.load("val"), budget="cpu", epochs=1, max_steps_per_epoch=5,
-              use_cache=False, progress=False)
-    assert np.isfinite(model.training_log[-1]["val_minADE@20"])
