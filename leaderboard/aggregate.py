@@ -239,7 +239,20 @@ def _refuse_mixed_data(frame: pd.DataFrame) -> None:
 
 
 def _row_labels(frame: pd.DataFrame) -> list[str]:
-    """The predictor name, plus what differs where a predictor has several settings."""
+    """The predictor name, plus what differs where a predictor has several settings. Where
+    a label would not fit, the budget of the newest learned records is left out of every
+    label (the tables' notes name it), so `vrnn+cofe` and `vrnn+cofe (cpu)` stay readable."""
+    labels = _labels(frame, omit_budget=None)
+    learned = frame[frame["budget"].notna()]
+    if max(map(len, labels.values()), default=0) > LABEL_WIDTH and len(learned):
+        newest = learned.sort_values("created", kind="stable")["budget"].iloc[-1]
+        labels = _labels(frame, omit_budget=str(newest))
+    short = {key: label if len(label) <= LABEL_WIDTH else f"{label.split(' (')[0]} #{key[:6]}"
+             for key, label in labels.items()}
+    return [short[key] for key in frame["row_setting"]]
+
+
+def _labels(frame: pd.DataFrame, omit_budget: str | None) -> dict[str, str]:
     labels: dict[str, str] = {}
     for predictor, rows in frame.groupby("predictor", sort=False):
         settings = {key: identity for key, identity in zip(rows["row_setting"], rows["_row_identity"],
@@ -250,9 +263,10 @@ def _row_labels(frame: pd.DataFrame) -> list[str]:
         differing = sorted({k for ident in settings.values() for k in ident
                             if len({_digest(other.get(k)) for other in settings.values()}) > 1})
         for key, identity in settings.items():
-            label = f"{predictor} ({_difference(identity, differing, settings.values())})"
-            labels[key] = label if len(label) <= LABEL_WIDTH else f"{predictor} #{key[:6]}"
-    return [labels[key] for key in frame["row_setting"]]
+            shown = [k for k in differing if not (k == "budget" and identity.get(k) == omit_budget)]
+            difference = _difference(identity, shown, settings.values())
+            labels[key] = f"{predictor} ({difference})" if difference else str(predictor)
+    return labels
 
 
 def _difference(identity: dict[str, Any], differing: list[str], everyone) -> str:

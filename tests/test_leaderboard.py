@@ -104,6 +104,20 @@ def test_two_settings_of_one_predictor_are_two_labelled_rows_never_blended():
         "biflow (cpu)": "0.50/1.00", "biflow (paper)": "0.20/0.40"}
 
 
+def test_a_label_too_long_leaves_out_the_newest_budget_in_every_row():
+    """`ac-vrnn+cofe (cpu-converged)` would not fit: the newest budget goes unsaid everywhere
+    (the notes name it) and the older one is still said, instead of an opaque hash."""
+    records = [make_record("ac-vrnn+cofe", "EgoTraj-TBD-v0", 0.5, budget="cpu"),
+               make_record("ac-vrnn+cofe", "EgoTraj-TBD-v0", 0.4, budget="cpu-converged"),
+               make_record("vrnn", "EgoTraj-TBD-v0", 0.7, budget="cpu"),
+               make_record("vrnn", "EgoTraj-TBD-v0", 0.6, budget="cpu-converged")]
+    for i, record in enumerate(records):
+        record["created"] = f"2026-12-1{i // 2 + 1}T00:00:00"  # the converged records are newer
+    cells = body(parse_tables(main_table(records))[0])
+    assert {k: unmarked(v[0])[:4] for k, v in cells.items()} == {
+        "ac-vrnn+cofe (cpu)": "0.50", "ac-vrnn+cofe": "0.40", "vrnn (cpu)": "0.70", "vrnn": "0.60"}
+
+
 def test_three_seeds_give_mean_std_and_count():
     records = [make_record("cv", "EgoTraj-TBD-v0", ade, 2 * ade, seed=seed)
                for seed, ade in enumerate([0.5, 0.6, 0.7])]
