@@ -201,6 +201,10 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
         raise EgoTrajError(f"no result records under {args.results_dir}; run `egotraj-bench evaluate` first")
     long = leaderboard.long_frame(args.results_dir)
     path = leaderboard.write(long, args.out or DEFAULT_LEADERBOARD)
+    if args.readme is not None:
+        from egotraj_bench.leaderboard import readme
+
+        print(f"results section of {readme.update(args.readme, long)} rewritten")
     print(leaderboard.main_table(long))
     print(f"\nwritten to {path} with RUNS.md and the figures beside it ({len(results)} records)")
     return 0
@@ -490,6 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
     p.add_argument("--out", type=Path, default=None, help=f"where to write (default: {DEFAULT_LEADERBOARD}; "
                                                           "with --format: stdout)")
+    p.add_argument("--readme", type=Path, default=None,
+                   help="also rewrite the results section of this README (between its results markers)")
     p.set_defaults(func=cmd_leaderboard)
     add_board_options(p, sub)
 

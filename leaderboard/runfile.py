@@ -39,7 +39,7 @@ from egotraj_bench.registry import predictor_registry
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options"}
-DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors"} | {"leaderboard"}
+DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors"} | {"leaderboard", "readme"}
 VARIANT_KEYS = {"base", "config", "summary"}
 
 
@@ -79,6 +79,7 @@ class RunFile:
     entries: list[Entry]
     variants: dict[str, dict[str, Any]]
     leaderboard: Path | None
+    readme: Path | None = None  # a README whose results section is rewritten with the leaderboard
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -113,7 +114,7 @@ def load(path: str | os.PathLike) -> RunFile:
     for index, raw in enumerate(raw_entries):
         where = f"{path} entry {index + 1}" + (f" ({raw['name']!r})" if "name" in raw else "")
         _check_keys(raw, ENTRY_KEYS, where)
-        values = {**{k: v for k, v in defaults.items() if k != "leaderboard"}, **raw}
+        values = {**{k: v for k, v in defaults.items() if k not in ("leaderboard", "readme")}, **raw}
         for key in ("benchmarks", "predictors"):
             if not isinstance(values.get(key), list) or not values[key] \
                     or not all(isinstance(v, str) for v in values[key]):
@@ -132,9 +133,10 @@ def load(path: str | os.PathLike) -> RunFile:
             stratify=bool(values.get("stratify", False)), precision=values.get("precision"),
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {}))))
-    board = defaults.get("leaderboard")
+    board, readme = defaults.get("leaderboard"), defaults.get("readme")
     return RunFile(path=path, entries=entries, variants=dict(variants),
-                   leaderboard=(root / board).resolve() if board else None)
+                   leaderboard=(root / board).resolve() if board else None,
+                   readme=(root / readme).resolve() if readme else None)
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:
@@ -275,12 +277,18 @@ def supersede(items: list[PlannedJob]) -> list[Path]:
 
 
 def write_leaderboard(run_file: RunFile) -> Path:
-    """The leaderboard from the run file's first results folder (RUNS.md and figures beside)."""
+    """The leaderboard from the run file's first results folder (RUNS.md and figures beside),
+    and the README's results section where the run file names a README."""
+    from egotraj_bench.leaderboard import readme
+
     from egotraj_bench import leaderboard
 
     folder = run_file.results_dirs()[0]
     long = leaderboard.long_frame(folder)
-    return leaderboard.write(long, run_file.leaderboard)
+    written = leaderboard.write(long, run_file.leaderboard)
+    if run_file.readme is not None:
+        readme.update(run_file.readme, long)
+    return written
 
 
 def _say(message: str, verbose: bool) -> None:

@@ -81,6 +81,10 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
     stale = "stale: rerun `egotraj-bench leaderboard` and commit LEADERBOARD.md, RUNS.md and the PNGs"
     assert render.render(long, pictures=pictures) == (BOARD / "LEADERBOARD.md").read_text(), stale
     assert render.runs(long) == (BOARD / "RUNS.md").read_text(), stale
+    from egotraj_bench.leaderboard import readme
+
+    assert readme.results_block(long) in (REPO / "README.md").read_text(), \
+        "the README's results section is stale: rerun `egotraj-bench leaderboard --readme README.md`"
 
 
 def committed(benchmark: str, predictor: str, budget: str | None = None) -> dict:

@@ -107,6 +107,20 @@ def test_an_entry_runs_seed_by_seed_so_a_stopped_run_leaves_whole_suites(run_tom
     assert calls == [[0], [1], [0]]  # entry main: seed 0 for every predictor, then seed 1; then more-k
 
 
+def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path):
+    from egotraj_bench.leaderboard import readme
+
+    (tmp_path / "README.md").write_text(f"# mine\n{readme.START}\n{readme.END}\ntail\n")
+    run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"',
+                                                     'leaderboard = "BOARD.md"\nreadme = "README.md"'))
+    run = runfile.load(run_toml)
+    assert run.readme == (tmp_path / "README.md").resolve()
+    runfile.run(run, progress=False)
+    text = (tmp_path / "README.md").read_text()
+    assert text.startswith("# mine\n") and text.endswith(f"{readme.END}\ntail\n")
+    assert text.count(readme.START) == 1 and "No records on EgoSim-ETH-v1" in text  # this run has none there
+
+
 def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, tmp_path):
     runfile.run(runfile.load(run_toml), progress=False)
     old = sorted((tmp_path / "out" / TBD / "still").glob("test-seed0-*.json"))

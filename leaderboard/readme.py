@@ -1,0 +1,97 @@
+"""The README's results section: a short summary of the committed records, written between
+two markers by the same command that writes LEADERBOARD.md, so the README never quotes a
+number no record holds (`tests/test_regression_anchors.py` checks it is current).
+
+It shows the headline suites only: per predictor the EgoSim-ETH-v1 AVG (the mean of the five
+fold means, per seed, then mean ± std over the seeds that have every fold) with how many folds
+and seeds are done, the EgoSim-Crowd-v1 cell, and the verdicts of the findings.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pandas as pd
+from egotraj_bench.leaderboard.aggregate import registry_members
+from egotraj_bench.leaderboard.findings import findings
+from egotraj_bench.leaderboard.tables import markdown
+
+from egotraj_bench.errors import EgoTrajError
+from egotraj_bench.fileio import atomic_write_text
+
+START = "<!-- results: written by `egotraj-bench run leaderboard/runs.toml` (or `egotraj-bench leaderboard --readme`); do not edit -->"
+END = "<!-- /results -->"
+SUITE = "EgoSim-ETH-v1"
+CROWD = "EgoSim-Crowd-v1"
+ADE, FDE = "minADE@20", "minFDE@20"
+MISSING = "–"
+
+
+def spread(values: pd.Series) -> str:
+    """`1.23 ± 0.04` over seeds (± 0.00 for one seed would claim a spread: it says `(1 seed)`)."""
+    if len(values) == 1:
+        return f"{values.iloc[0]:.2f}"
+    return f"{values.mean():.2f} ± {values.std(ddof=1):.2f}"
+
+
+def cell(per_seed: pd.DataFrame) -> str:
+    """`ADE / FDE (n)` from one row per seed with the two metric columns."""
+    if per_seed.empty:
+        return MISSING
+    return f"{spread(per_seed[ADE])} / {spread(per_seed[FDE])} ({len(per_seed)})"
+
+
+def suite_rows(long: pd.DataFrame) -> list[list[str]]:
+    folds = registry_members(SUITE) or ()
+    rows = []
+    part = long[long["benchmark"].isin([*folds, CROWD])]
+    for row in sorted(dict.fromkeys(part["row"]), key=lambda r: (part.loc[part["row"] == r, "order"].iloc[0], r)):
+        mine = part[part["row"] == row]
+        eth = mine[mine["benchmark"].isin(folds)]
+        fold_means = eth.groupby(["seed", "benchmark"])[[ADE, FDE]].mean().reset_index()
+        complete = fold_means.groupby("seed").filter(lambda g: g["benchmark"].nunique() == len(folds))
+        avg = complete.groupby("seed")[[ADE, FDE]].mean()
+        seeds_per_fold = eth.groupby("benchmark")["seed"].nunique()
+        low, high = (int(seeds_per_fold.min()), int(seeds_per_fold.max())) if len(seeds_per_fold) else (0, 0)
+        seeds = f"{low}-{high} seeds" if low != high else "1 seed" if high == 1 else f"{high} seeds"
+        done = f"{len(seeds_per_fold)}/{len(folds)}" + (f" ({seeds})" if high else "")
+        crowd = mine[mine["benchmark"] == CROWD].groupby("seed")[[ADE, FDE]].mean()
+        rows.append([str(row), cell(avg), done, cell(crowd)])
+    return rows
+
+
+def results_block(long: pd.DataFrame) -> str:
+    """The text between the markers (markers included)."""
+    lines = [START, "",
+             f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {SUITE} AVG: the mean of "
+             "its five fold means per seed, over the seeds that have every fold; *folds* says how far the run "
+             "is. Full tables, spread per fold, significance and figures: "
+             "[leaderboard/LEADERBOARD.md](leaderboard/LEADERBOARD.md); the records: "
+             "[leaderboard/RUNS.md](leaderboard/RUNS.md).", ""]
+    rows = suite_rows(long)
+    if rows:
+        lines += [markdown(["Predictor", f"{SUITE} AVG", "folds (seeds)", CROWD], rows), ""]
+    else:
+        lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
+    verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
+    if verdicts:
+        lines += ["The paper's claims on these suites (evidence and intervals in LEADERBOARD.md, *Findings*):", ""]
+        lines += [f"- {f.claim}: **{f.verdict}**" for f in verdicts]
+        lines.append("")
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def update(readme: str | os.PathLike, long: pd.DataFrame) -> Path:
+    """Replace the marked section of `readme` with the current results block."""
+    path = Path(readme)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise EgoTrajError(f"cannot read {path} to write its results section: {exc}") from exc
+    start, end = text.find(START), text.find(END)
+    if start < 0 or end < start:
+        raise EgoTrajError(f"{path} has no results section: add the two lines\n{START}\n{END}\n"
+                           "where the results should go, then rerun")
+    return atomic_write_text(path, text[:start] + results_block(long) + text[end + len(END):])

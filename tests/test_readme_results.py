@@ -1,0 +1,55 @@
+"""The README's results section (`leaderboard/readme.py`) against hand-computed cells, and
+its rewriting between the markers."""
+
+from __future__ import annotations
+
+import pytest
+from egotraj_bench.leaderboard import long_frame, readme
+
+from egotraj_bench.errors import EgoTrajError
+from tests.test_leaderboard import make_record, parse_tables
+
+FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")]
+
+
+def ego(predictor: str, benchmark: str, ade: float, seed: int, budget: str | None = None) -> dict:
+    record = make_record(predictor, benchmark, ade, 2 * ade, seed=seed, budget=budget)
+    record["suite"] = readme.SUITE if benchmark in FOLDS else None
+    return record
+
+
+def test_the_block_gives_the_suite_avg_per_seed_then_mean_and_std_and_how_far_the_run_is():
+    records = [ego("cv", fold, 1.0 + i / 10 + seed / 50, seed) for seed in (0, 1) for i, fold in enumerate(FOLDS)]
+    records += [ego("cv", readme.CROWD, 0.5 + seed / 10, seed) for seed in (0, 1, 2)]
+    # vrnn: seed 0 on every fold, seed 1 on two: the AVG rests on seed 0 alone
+    records += [ego("vrnn", fold, 2.0, 0, "cpu") for fold in FOLDS]
+    records += [ego("vrnn", fold, 3.0, 1, "cpu") for fold in FOLDS[:2]]
+    records.append(ego("tutr", FOLDS[0], 0.9, 0, "cpu"))
+    header, rows = parse_tables(readme.results_block(long_frame(records)))[0]
+    assert header == ["Predictor", "EgoSim-ETH-v1 AVG", "folds (seeds)", "EgoSim-Crowd-v1"]
+    table = {row[0]: row[1:] for row in rows}
+    # cv AVG per seed: mean(1.0..1.4) + seed/50 = 1.20, 1.22 -> 1.21 ± 0.014; FDE twice that: 2.42 ± 0.028
+    assert table["cv"] == ["1.21 ± 0.01 / 2.42 ± 0.03 (2)", "5/5 (2 seeds)", "0.60 ± 0.10 / 1.20 ± 0.20 (3)"]
+    assert table["vrnn"] == ["2.00 / 4.00 (1)", "5/5 (1-2 seeds)", "–"]
+    assert table["tutr"] == ["–", "1/5 (1 seed)", "–"]
+    assert list(table) == ["cv", "vrnn", "tutr"]  # the paper's row order: classical, then end-to-end
+
+
+def test_update_rewrites_only_between_the_markers_and_is_idempotent(tmp_path):
+    long = long_frame([ego("cv", fold, 1.0, 0) for fold in FOLDS])
+    path = tmp_path / "README.md"
+    path.write_text(f"# Title\n\nbefore\n\n{readme.START}\nold numbers 9.99\n{readme.END}\n\nafter\n")
+    readme.update(path, long)
+    text = path.read_text()
+    assert text.startswith("# Title\n\nbefore\n\n" + readme.START) and text.endswith(readme.END + "\n\nafter\n")
+    assert "9.99" not in text and "| cv " in text
+    readme.update(path, long)
+    assert path.read_text() == text
+
+
+def test_a_readme_without_markers_is_one_error_saying_what_to_add(tmp_path):
+    path = tmp_path / "README.md"
+    path.write_text("# no section\n")
+    with pytest.raises(EgoTrajError, match="has no results section: add the two lines"):
+        readme.update(path, long_frame([ego("cv", FOLDS[0], 1.0, 0)]))
+    assert path.read_text() == "# no section\n"  # nothing lost
