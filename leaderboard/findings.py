@@ -3,7 +3,8 @@
 Each finding says what the paper claims, what we measured, and a verdict:
 
 - **confirmed**: our evidence goes the paper's way and, where a paired test applies, its 95%
-  bootstrap interval excludes 0 (`significance.paired_interval`, agents pooled over folds);
+  bootstrap interval excludes 0 (`significance.fold_average_interval`: the AVG over folds the
+  tables print, each fold weighing the same, agents resampled within their fold);
 - **refuted**: the interval excludes 0 the other way;
 - **not significant**: the interval contains 0, or no paired test is possible (records
   without per-agent errors). The degradation claim compares different agents (clean and
@@ -27,7 +28,7 @@ from egotraj_bench.leaderboard.significance import (
     CONFIDENCE,
     RESAMPLES,
     CompareError,
-    paired_interval,
+    fold_average_interval,
     per_agent_means,
 )
 
@@ -66,9 +67,10 @@ def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> f
 
 def pooled_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
                 ) -> tuple[float, float, float, int] | None:
-    """Paired A - B over the agents of all given benchmarks (seed means per agent), or None
-    when a cell is missing or has no per-agent file."""
-    diffs_a, diffs_b = [], []
+    """Paired A - B averaged over the given folds as the suite AVG is (each fold weighs the
+    same; agents resampled within their fold; seed means per agent), or None when a cell is
+    missing or has no per-agent file."""
+    parts_a, parts_b = [], []
     for bench in benchmarks:
         cell_a = _one_row(long[long["benchmark"] == bench], a)
         cell_b = _one_row(long[long["benchmark"] == bench], b)
@@ -81,13 +83,12 @@ def pooled_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metri
             return None
         if values_a.shape != values_b.shape:
             return None
-        diffs_a.append(values_a)
-        diffs_b.append(values_b)
-    if not diffs_a:
+        parts_a.append(values_a)
+        parts_b.append(values_b)
+    if not parts_a:
         return None
-    a_all, b_all = np.concatenate(diffs_a), np.concatenate(diffs_b)
-    diff, low, high = paired_interval(a_all, b_all)
-    return diff, low, high, len(a_all)
+    diff, low, high = fold_average_interval(parts_a, parts_b)
+    return diff, low, high, sum(len(p) for p in parts_a)
 
 
 def _verdict(low: float, high: float, expected_negative: bool = True) -> str:
@@ -102,7 +103,8 @@ def _tested(claim: str, paper_text: str, text: str, pair: tuple[float, float, fl
     if pair is None:
         return Finding(claim, paper_text, text + "; no per-agent files for a paired test", "not significant")
     diff, low, high, n = pair
-    return Finding(claim, paper_text, f"{text}; {what} over {n} agents {diff:+.3f} [{low:+.3f}, {high:+.3f}] m",
+    return Finding(claim, paper_text, f"{text}; {what}, fold average over {n} agents {diff:+.3f} "
+                                      f"[{low:+.3f}, {high:+.3f}] m",
                    _verdict(low, high))
 
 

@@ -156,7 +156,8 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
         parts += ["## Findings: the paper's claims, measured here",
                   "Each claim of the paper against our records, with its verdict (`leaderboard/findings.py`): "
                   "**confirmed** or **refuted** where a paired 95% bootstrap interval over the same test agents "
-                  "(pooled over the folds) excludes 0, **not significant** where it contains 0 (or no paired "
+                  "excludes 0 (for a suite AVG: the mean over folds, each fold weighing the same, agents "
+                  "resampled within their fold), **not significant** where it contains 0 (or no paired "
                   "test is possible: records without per-agent errors), **not measured** where records are "
                   "missing. Our benchmarks are simulated ego-view versions of the paper's scenes: a verdict is "
                   "about this stand-in, at our CPU budgets, not about the real data.", claims]

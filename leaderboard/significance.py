@@ -71,6 +71,31 @@ def paired_interval(a: np.ndarray, b: np.ndarray, confidence: float = CONFIDENCE
     return float(np.mean(a - b)), float(interval.low), float(interval.high)
 
 
+def fold_average_interval(a_parts: list[np.ndarray], b_parts: list[np.ndarray], confidence: float = CONFIDENCE,
+                          resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """(mean over folds of the mean of a - b, low, high): the paired percentile bootstrap of
+    a suite AVG, where every fold weighs the same. Agents are resampled within each fold, so
+    the interval is about the AVG the tables print, not a mean pooled over agents (in which
+    Univ's 80,000 agents would outvote the other four folds)."""
+    if not a_parts or len(a_parts) != len(b_parts):
+        raise CompareError(f"need the same folds on both sides, got {len(a_parts)} and {len(b_parts)}")
+    diffs = []
+    for a, b in zip(a_parts, b_parts, strict=True):
+        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
+            raise CompareError(f"paired errors need two 1-d arrays of one length >= 2, got {a.shape} and {b.shape}")
+        diffs.append(a - b)
+    rng = np.random.default_rng(seed)
+    averages = np.zeros(resamples)
+    for d in diffs:
+        chunk = max(1, 2_000_000 // len(d))  # resamples drawn at once: bounded memory for big folds
+        for start in range(0, resamples, chunk):
+            stop = min(start + chunk, resamples)
+            averages[start:stop] += d[rng.integers(0, len(d), size=(stop - start, len(d)))].mean(axis=1) / len(diffs)
+    low, high = np.quantile(averages, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(np.mean([d.mean() for d in diffs])), float(low), float(high)
+
+
 def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
     """Records of one row label, or of a predictor name with one row."""
     hit = long[long["row"] == name]

@@ -48,7 +48,8 @@ def test_a_uniform_gain_is_confirmed_and_a_uniform_loss_refuted(tmp_path):
     assert found["CoFE helps vrnn"] == "refuted"
     assert found["CoFE helps sgnet"] == "not measured"
     text = {f.claim: f.ours for f in findings.findings(long_frame(tmp_path))}
-    assert any(f"paired over {AGENTS * 5} agents -0.100 [-0.100, -0.100]" in ours for ours in text.values())
+    assert any(f"paired, fold average over {AGENTS * 5} agents -0.100 [-0.100, -0.100]" in ours
+               for ours in text.values())
 
 
 def test_noise_around_zero_is_not_significant_and_missing_files_are_never_confirmed(tmp_path):
@@ -102,3 +103,39 @@ def test_the_leaderboard_has_the_findings_section(tmp_path):
     text = render(long_frame(tmp_path))
     assert "## Findings: the paper's claims, measured here" in text
     assert "| BiFlow beats MoFlow on average" in text and "**confirmed**" in text
+
+
+def test_an_avg_claim_is_tested_on_the_fold_average_not_on_agents_pooled(tmp_path):
+    """CoFE 0.3 m better on four small folds and 0.05 m worse on one huge fold: the AVG the
+    tables print is better (mean over folds -0.23 m) while a mean pooled over agents would be
+    worse. The verdict follows the AVG, the claim's own number."""
+    sizes = [AGENTS, AGENTS, 3000, AGENTS, AGENTS]
+    for i, (bench, n) in enumerate(zip(FOLDS, sizes, strict=True)):
+        base = np.linspace(0.5, 1.5, n) + 0.1 * i
+        put(tmp_path, "tutr", bench, base)
+        put(tmp_path, "tutr+cofe", bench, base + (0.05 if n > AGENTS else -0.3))
+    pooled = (4 * AGENTS * -0.3 + 3000 * 0.05) / (4 * AGENTS + 3000)
+    assert pooled > 0  # the other estimand would say CoFE hurts
+    found = {f.claim.split(":")[0]: f for f in findings.findings(long_frame(tmp_path))}["CoFE helps tutr (end-to-end baseline)"]
+    assert found.verdict == "confirmed"
+    assert "fold average over 3120 agents -0.230 [-0.230, -0.230]" in found.ours
+
+
+def test_the_fold_average_interval_weighs_folds_equally_and_covers_its_estimate():
+    from egotraj_bench.leaderboard.significance import (
+        CompareError,
+        fold_average_interval,
+        paired_interval,
+    )
+
+    rng = np.random.default_rng(1)
+    small, big = rng.normal(-1.0, 0.5, 50), rng.normal(1.0, 0.5, 5000)
+    diff, low, high = fold_average_interval([small, big], [np.zeros(50), np.zeros(5000)])
+    assert diff == pytest.approx((small.mean() + big.mean()) / 2)  # not the pooled mean (~ +0.98)
+    # the small fold dominates the spread: its mean's std is 0.5 / sqrt(50) / 2 per fold weight
+    assert low < diff < high and (high - low) == pytest.approx(2 * 1.96 * 0.5 / np.sqrt(50) / 2, rel=0.15)
+    one = rng.normal(0.2, 1.0, 400)  # one fold: the plain paired bootstrap's estimand
+    ours, theirs = fold_average_interval([one], [np.zeros(400)]), paired_interval(one, np.zeros(400))
+    assert ours[0] == pytest.approx(theirs[0]) and np.allclose(ours[1:], theirs[1:], atol=0.02)
+    with pytest.raises(CompareError):
+        fold_average_interval([one], [np.zeros(399)])
