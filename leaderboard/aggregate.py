@@ -189,6 +189,8 @@ def long_frame(results: Results) -> pd.DataFrame:
             "row_setting": _digest(row_setting_of(job)), "_row_identity": row_setting_of(job),
             "data": test_checksum(record), "revision": provenance.get("git_revision"),
             "strata": record.get("strata") or {}, "per_agent": record.get("per_agent"),
+            "stopped_early": (record.get("training") or {}).get("stopped_early"),
+            "epochs_run": (record.get("training") or {}).get("epochs_run"),
         }
         for name, value in (record.get("metrics") or {}).items():
             row[name] = math.nan if value is None else value
@@ -196,7 +198,7 @@ def long_frame(results: Results) -> pd.DataFrame:
         rows.append(row)
     columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "num_agents", "elapsed_s",
                "created", "job_key", "path", "setting", "row_setting", "_row_identity", "data", "revision",
-               "strata", "per_agent"]
+               "strata", "per_agent", "stopped_early", "epochs_run"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])
     frame["suite"] = _suites(frame["suite"])
     for name in metric_names:

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import registry_members
 from egotraj_bench.leaderboard.findings import findings
-from egotraj_bench.leaderboard.tables import markdown
+from egotraj_bench.leaderboard.tables import markdown, training_note
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
@@ -72,6 +72,9 @@ def results_block(long: pd.DataFrame) -> str:
     rows = suite_rows(long)
     if rows:
         lines += [markdown(["Predictor", f"{SUITE} AVG", "folds (seeds)", CROWD], rows), ""]
+        suites = long[long["benchmark"].isin([*(registry_members(SUITE) or ()), CROWD])]
+        if training_note(suites):
+            lines += [training_note(suites), ""]
     else:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
     verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]

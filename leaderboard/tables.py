@@ -375,6 +375,20 @@ def rank_agreement(long: pd.DataFrame, ade: str = "minADE@20", suite: str | None
 
 
 # ------------------------------------------------------------------------------- runs
+def training_note(long: pd.DataFrame) -> str:
+    """How the learned records' training ended: by patience (validation stopped improving)
+    or by the epoch cap. Empty without training summaries (older records have none)."""
+    summarised = long[long["stopped_early"].notna()] if "stopped_early" in long else long.iloc[:0]
+    if summarised.empty:
+        return ""
+    early = int(summarised["stopped_early"].astype(bool).sum())
+    epochs = pd.to_numeric(summarised["epochs_run"], errors="coerce")
+    share = f"{early} of {len(summarised)} ({100 * early / len(summarised):.0f}%; the others reached the epoch cap)"
+    return (f"Training: {share if early < len(summarised) else f'all {early}'} learned records with a training "
+            f"summary stopped by patience (validation minADE@20 stopped improving), after "
+            f"{int(epochs.min())}-{int(epochs.max())} epochs (median {epochs.median():g}).")
+
+
 def runs_table(long: pd.DataFrame) -> str:
     """One short row per record: what ran, with which code and data, when and how long."""
     rows = []

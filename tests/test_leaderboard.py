@@ -118,6 +118,20 @@ def test_a_label_too_long_leaves_out_the_newest_budget_in_every_row():
         "ac-vrnn+cofe (cpu)": "0.50", "ac-vrnn+cofe": "0.40", "vrnn (cpu)": "0.70", "vrnn": "0.60"}
 
 
+def test_the_training_note_counts_patience_stops_and_the_epochs():
+    from egotraj_bench.leaderboard.tables import training_note
+
+    records = [make_record("vrnn", "EgoTraj-TBD-v0", 0.5, seed=seed, budget="cpu-converged") for seed in range(4)]
+    for record, (early, epochs) in zip(records, [(True, 8), (True, 12), (True, 9), (False, 40)], strict=True):
+        record["training"] = {"stopped_early": early, "epochs_run": epochs}
+    records.append(make_record("cv", "EgoTraj-TBD-v0", 0.9))  # no training: not counted
+    note = training_note(long_frame(records))
+    assert note.startswith("Training: 3 of 4 (75%; the others reached the epoch cap) learned records")
+    assert note.endswith("after 8-40 epochs (median 10.5).")
+    assert "all 3 learned" in training_note(long_frame(records[:3]))
+    assert training_note(long_frame(records[4:])) == ""
+
+
 def test_three_seeds_give_mean_std_and_count():
     records = [make_record("cv", "EgoTraj-TBD-v0", ade, 2 * ade, seed=seed)
                for seed, ade in enumerate([0.5, 0.6, 0.7])]
