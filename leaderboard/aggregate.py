@@ -264,10 +264,15 @@ def _labels(frame: pd.DataFrame, omit_budget: str | None) -> dict[str, str]:
             continue
         differing = sorted({k for ident in settings.values() for k in ident
                             if len({_digest(other.get(k)) for other in settings.values()}) > 1})
+        mine: dict[str, str] = {}
         for key, identity in settings.items():
             shown = [k for k in differing if not (k == "budget" and identity.get(k) == omit_budget)]
             difference = _difference(identity, shown, settings.values())
-            labels[key] = f"{predictor} ({difference})" if difference else str(predictor)
+            mine[key] = f"{predictor} ({difference})" if difference else str(predictor)
+        if len(set(mine.values())) < len(mine):  # unsaid values made two settings alike: say them all
+            mine = {key: f"{predictor} ({_difference(identity, differing, settings.values())})"
+                    for key, identity in settings.items()}
+        labels.update(mine)
     return labels
 
 
@@ -283,6 +288,10 @@ def _difference(identity: dict[str, Any], differing: list[str], everyone) -> str
             parts.extend(f"{k}={value.get(k)}" for k in keys)
         elif key == "k_list":
             parts.append("K " + ",".join(str(k) for k in value or []))
+        elif value is None:
+            continue  # a key older records do not have (or its default): the other setting says its value
+        elif key == "batch_size":
+            parts.append(f"batch {value}")
         else:
             parts.append(f"{key}={value}")
     return ", ".join(parts)
