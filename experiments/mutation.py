@@ -16,6 +16,12 @@ there, and the stage's `mutants/egotraj_bench` is what the tests import: the har
 that before trusting a score (a run where no mutant is reached by any test is an error).
 
     python experiments/mutation.py --named         # the named bugs of issue 18 (a few minutes)
+    python experiments/mutation.py --again cofe    # after adding tests: recheck only what they reach
+
+`--again` keeps a finished stage's mutants and verdicts, copies the repository's current
+tests into it and lets mutmut rerun only the mutants whose functions the new or changed
+tests cover (its incremental mode); the source file itself must be unchanged since the
+stage was made (else a fresh run is needed and `--again` says so).
 
 Prints `file  killed/total  score` per file; exit status 1 when a file scores below 80%
 (with --named: when a named mutant survives).
@@ -285,8 +291,21 @@ def statuses(where: Path) -> dict[str, str]:
     return found
 
 
-def run(name: str, children: int, survivors: bool) -> float:
-    where = stage(name)
+def refresh(name: str) -> Path:
+    """An existing stage with the repository's current tests (its mutants and verdicts kept)."""
+    repo_file, inside, _ = TARGETS[name]
+    where = STAGES / name
+    if not (where / "mutants").is_dir():
+        raise SystemExit(f"{name}: no finished stage at {where}; run without --again first")
+    if (where / inside).read_bytes() != (ROOT / repo_file).read_bytes():
+        raise SystemExit(f"{name}: {repo_file} changed since its stage was made; run without --again")
+    shutil.rmtree(where / "tests")
+    shutil.copytree(ROOT / "tests", where / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.png", "*.pyc"))
+    return where
+
+
+def run(name: str, children: int, survivors: bool, again: bool = False) -> float:
+    where = refresh(name) if again else stage(name)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
     proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(children)], cwd=where,
                           env=env, capture_output=True, text=True)
@@ -341,13 +360,15 @@ def main() -> int:
     parser.add_argument("--max-children", type=int, default=2)
     parser.add_argument("--survivors", action="store_true", help="list surviving mutants")
     parser.add_argument("--named", action="store_true", help="only the hand-written mutants of issue 18")
+    parser.add_argument("--again", action="store_true",
+                        help="recheck a finished stage with the current tests (only the mutants they reach)")
     args = parser.parse_args()
     if args.named:
         return run_named(args.names)  # names: words of the descriptions to pick
     unknown = sorted(set(args.names) - set(TARGETS))
     if unknown and not args.named:
         parser.error(f"unknown file(s) {unknown}; choose from {list(TARGETS)}")
-    scores = {name: run(name, args.max_children, args.survivors) for name in args.names or TARGETS}
+    scores = {name: run(name, args.max_children, args.survivors, args.again) for name in args.names or TARGETS}
     low = [name for name, score in scores.items() if not score >= GOAL]
     if low:
         print(f"below {GOAL:.0%}: {', '.join(low)}")

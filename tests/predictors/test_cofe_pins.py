@@ -69,13 +69,15 @@ class SquareBase(torch.nn.Module):
         return value, {"base": float(value.detach())}
 
 
+@pytest.mark.parametrize("anchor", ["first", "first_valid"])
 @pytest.mark.parametrize("detach", [True, False])
-def test_joint_loss_by_hand_and_detach_correction(detach):
-    """Kills: `detach_correction` ignored, the wrong loss weight, and the correction
-    supervised with the history; calls `CoFEJoint.loss` itself."""
+def test_joint_loss_by_hand_and_detach_correction(detach, anchor):
+    """Kills: `detach_correction` ignored, the wrong loss weight, the correction supervised
+    with the history, and (first_valid) a reconstruction that ignores the valid mask; calls
+    `CoFEJoint.loss` itself."""
     torch.manual_seed(0)
     batch = tiny_batch()
-    cofe = CoFENet(8, 4, 1)
+    cofe = CoFENet(8, 4, 1, anchor=anchor)
     joint = CoFEJoint(cofe, SquareBase(), weight=0.25, detach=detach)
     loss, parts = joint.loss(batch)
     with torch.no_grad():
@@ -138,3 +140,121 @@ def test_the_base_predicts_from_the_corrected_history():
     np.testing.assert_allclose(pred.history, corrected, atol=1e-6)
     raw = model.base.predict(obs, 2)  # the same base without the correction predicts otherwise
     assert not np.allclose(raw.trajectories, pred.trajectories)
+
+
+# ------------------------------------------------------------------ config, state, registry
+def test_cofe_widths_come_from_the_defaults_then_the_module_budget_then_the_user():
+    model = CoFE(base="vrnn")
+    defaults = {k: CoFE.default_config[k] for k in ("hidden", "mid", "layers", "anchor")}
+    assert model.cofe_config() == defaults
+    assert model.cofe_config("cpu") == defaults  # a budget without a "model" entry
+    assert model.cofe_config("no-such-budget") == defaults
+    assert model.cofe_config("test") == {**defaults, "hidden": 16, "mid": 8}
+    assert CoFE(base="vrnn", hidden=24).cofe_config("test") == {**defaults, "hidden": 24, "mid": 8}
+
+
+def test_the_model_config_records_base_cofe_and_the_joint_settings():
+    model = CoFE(base="vrnn", loss_weight=0.5, detach_correction=False)
+    config = model.model_config("test")
+    assert config == {"base": model.base.model_config("test"), "cofe": model.cofe_config("test"), "mode": "e2e",
+                      "loss_weight": 0.5, "detach_correction": False}
+    assert config["base"] != model.base.model_config(None)  # the test budget shrinks the base
+    assert CoFE(base="vrnn", detach_correction=True).model_config("test")["detach_correction"] is True
+
+
+def test_e2e_setup_gives_the_base_its_budget_and_trains_one_joint_module():
+    scenes = synthetic_scenes(4, seed=11)
+    model = CoFE(base="vrnn", loss_weight=0.5, detach_correction=False)
+    model.setup(scenes, "test")
+    assert model.base.budget == "test" and model.extra == {}
+    assert model.resolved == model.model_config("test")
+    assert isinstance(model.model, CoFEJoint) and model.model.base is model.base.model
+    assert model.model.weight == 0.5 and model.model.detach is False
+    assert [p.shape for p in model.cofe_net.parameters()] == [p.shape for p in CoFENet(16, 8, 2).parameters()]
+
+    def order(predictor, seed, bucket):
+        return [b.history.numpy().tobytes() for b in predictor.train_batches(2, np.random.default_rng(seed), bucket)]
+
+    assert order(model, 0, 0) == order(model.base, 0, 0)  # the base's batches, with the rng given
+    assert order(model, 0, 0) != order(model, 1, 0)
+    assert order(model, 0, 3) == order(model.base, 0, 3)
+
+
+def test_untrained_cofe_says_what_to_do():
+    model = CoFE(base="vrnn")
+    obs = synthetic_scenes(2, seed=1).observation()
+    for call in (lambda: model.correct(obs), model.state):
+        with pytest.raises(RuntimeError, match=r"^CoFE is not trained: call fit\(\) or load\(\) first$"):
+            call()
+
+
+def test_state_round_trip_keeps_the_budget_and_the_scores(tmp_path):
+    scenes = synthetic_scenes(4, seed=12)
+    model = CoFE(base="tutr", mode="pre")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    assert model.state()["budget"] == "test"
+    again = CoFE(base="tutr", mode="pre")
+    again.load_state(model.state())
+    assert again.budget == "test"
+    obs = scenes.observation()
+    model.seed(0)
+    again.seed(0)
+    ours, base = model.predict(obs, 3), model.base.predict(dataclasses.replace(obs, history=model.correct(obs)), 3)
+    assert ours.scores is not None and np.array_equal(ours.scores, base.scores)  # TUTR ranks its modes
+    assert ours.history.dtype == np.float64
+    np.testing.assert_array_equal(again.predict(obs, 3).trajectories, ours.trajectories)
+
+
+def test_bf16_reaches_the_correction():
+    scenes = synthetic_scenes(4, seed=13)
+    model = CoFE(base="vrnn")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    obs = scenes.observation()
+    fp32 = model.correct(obs)
+    model.set_precision("bf16")
+    bf16 = model.correct(obs)
+    assert not np.array_equal(fp32, bf16) and np.abs(fp32 - bf16).max() < 0.5
+    from egotraj_bench.predictors.cofe import corrected_scenes
+
+    assert not np.array_equal(corrected_scenes(model.cofe_net, scenes, None, "bf16").history,
+                              corrected_scenes(model.cofe_net, scenes, None, "fp32").history)
+
+
+def test_corrected_scenes_copy_and_tag_their_benchmark():
+    from egotraj_bench.predictors.cofe import corrected_scenes
+
+    scenes = synthetic_scenes(3, seed=14)
+    scenes = dataclasses.replace(scenes, provenance={**scenes.provenance, "benchmark": "Toy-v0", "other": 1})
+    before = scenes.history.copy()
+    net = CoFENet(8, 4, 1)
+    tagged = corrected_scenes(net, scenes, "cofe-ab12", "fp32")
+    assert tagged.provenance == {**scenes.provenance, "benchmark": "Toy-v0+cofe-ab12"}
+    assert scenes.provenance["benchmark"] == "Toy-v0" and np.array_equal(scenes.history, before)
+    np.testing.assert_allclose(tagged.history, correct_history(net, before, scenes.valid), atol=0)
+    assert corrected_scenes(net, scenes, None).provenance["benchmark"] == "Toy-v0"  # no tag: unchanged
+    untitled = dataclasses.replace(scenes, provenance={"other": 1})
+    assert corrected_scenes(net, untitled, "cofe-ab12").provenance == {"other": 1}
+
+
+def test_variants_and_their_registration_by_hand():
+    from egotraj_bench.predictors.cofe import cofe_variants, register_cofe_variants
+
+    from egotraj_bench.registry import Registry
+
+    registry = Registry("predictor", versioned=False)
+    registry.register("vrnn+cofe", "egotraj_bench.predictors.cofe:CoFE", kwargs={"base": "vrnn"})  # first: skipped
+    registry.register("vrnn", "egotraj_bench.predictors.vrnn:VRNN")
+    registry.register("moflow", "egotraj_bench.predictors.moflow:MoFlow")  # no history hook attribute: pre
+    registry.register("cv", "egotraj_bench.predictors.classical:ConstantVelocity")
+    target = "egotraj_bench.predictors.cofe:CoFE"
+    assert cofe_variants(registry) == [("vrnn+cofe", target, {"base": "vrnn", "mode": "e2e"}),
+                                       ("moflow+cofe", target, {"base": "moflow", "mode": "pre"})]
+    assert cofe_variants(registry, names=["moflow"]) == [("moflow+cofe", target, {"base": "moflow", "mode": "pre"})]
+    assert ("vrnn+cofe", target, {"base": "vrnn", "mode": "e2e"}) in cofe_variants()  # the global registry
+    assert register_cofe_variants(registry, names=["cv", "moflow"]) == ["moflow+cofe"]
+    spec = registry.spec("moflow+cofe")
+    assert (spec.target, spec.kwargs) == (target, {"base": "moflow", "mode": "pre"})
+    assert spec.metadata.get("summary") == "moflow behind T2FPV's CoFE history correction (pre)"
+    assert registry.spec("vrnn+cofe").kwargs == {"base": "vrnn"}  # an existing entry is kept ...
+    assert register_cofe_variants(registry, replace=True) == ["vrnn+cofe", "moflow+cofe"]
+    assert registry.spec("vrnn+cofe").kwargs == {"base": "vrnn", "mode": "e2e"}  # ... unless replace=True
