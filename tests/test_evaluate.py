@@ -389,3 +389,145 @@ def test_estimates_prefer_the_same_budget_then_the_same_benchmark(tmp_path):
     assert estimate(job, tmp_path) == (400.0, "same budget")  # the budget before the benchmark
     put("B-v0", "e", "cpu-converged", 50.0)
     assert estimate(job, tmp_path) == (50.0, "same budget")
+
+
+# ------------------------------------------------------------------ what the console and records say
+def test_the_console_says_what_ran_what_was_skipped_and_what_failed(tbd_options, tmp_path, temporary_predictor,
+                                                                     capsys):
+    class Broken(eb.Predictor):
+        def predict(self, obs, k):
+            raise RuntimeError("boom")
+
+    temporary_predictor("broken", Broken)
+    results = tmp_path / "r"
+    eb.evaluate(TBD, ["cv", "broken"], benchmark_options=tbd_options, results_dir=results, on_error="skip")
+    err = capsys.readouterr().err
+    record = read_record(next(results.rglob("*.json")))
+    assert "evaluate: 100%" in err and "2/2" in err and "job/s" in err  # the progress bar, in jobs
+    assert f"cv/{TBD} minADE@20={round(record['metrics']['minADE@20'], 3)}" in err
+    failed = next(results.rglob("*.log"))
+    assert f"failed: broken on {TBD}/test seed 0: RuntimeError: boom (traceback in {failed})" in err
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, save_predictions=True)
+    err = capsys.readouterr().err
+    assert "1 job(s) skipped: their records exist (same job key; --force reruns them)" in err
+    assert "1 skipped job(s) have no predictions file; --force reruns them to write one" in err
+    eb.evaluate(TBD, ["cv"], k_list=[1, 20], benchmark_options=tbd_options, results_dir=results)
+    assert ("1 job(s) have records with other settings or code; new records are written beside them, "
+            "none is replaced") in capsys.readouterr().err
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    assert capsys.readouterr().err == ""  # progress=False: silent
+
+
+def test_an_evaluation_error_lists_one_failure_per_line():
+    error = EvaluationError({"a on X": "boom", "b on Y": "bang"}, not_run=2)
+    assert str(error).splitlines()[1:] == ["  a on X: boom", "  b on Y: bang"]
+    assert "2 job(s) not started, rerun to continue" in str(error)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"on_error": "ignore"}, "on_error must be 'raise' or 'skip'"),
+    ({"timeout": 0}, "timeout must be a positive number of seconds, got 0"),
+    ({"save_predictions": True}, "save_predictions needs a results_dir to write the files to"),
+])
+def test_bad_evaluate_arguments_say_what_is_wrong(tbd_options, kwargs, message):
+    with pytest.raises((ValueError, eb.EgoTrajError), match=f"^{message}$"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, **kwargs)
+
+
+def test_a_short_timeout_is_allowed_and_the_executor_gets_its_resources(tbd_options, monkeypatch):
+    import importlib
+
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")
+    seen = {}
+    real = evaluate_module.get_executor
+
+    def spy(executor, **kwargs):
+        seen.update(kwargs)
+        return real("sequential", timeout=kwargs["timeout"])
+
+    monkeypatch.setattr(evaluate_module, "get_executor", spy)
+    with pytest.warns(UserWarning):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, timeout=30.5, workers=3,
+                    threads_per_worker=2, ray_address="ray://x:1")
+    assert seen == {"timeout": 30.5, "workers": 3, "threads_per_worker": 2, "ray_address": "ray://x:1"}
+
+
+def test_without_results_dir_the_warning_points_at_the_caller(tbd_options):
+    with pytest.warns(UserWarning, match=r"^evaluate\(\) without results_dir saves nothing; pass results_dir to "
+                                         r"keep the records and skip finished jobs on rerun$") as caught:
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False)
+    assert caught[0].filename == __file__
+
+
+def test_split_budget_and_shard_reach_the_jobs(tbd_options, tmp_path, temporary_predictor):
+    budgets = []
+
+    class Learner(eb.Predictor):
+        learned = True
+        budgets = {"cpu": {}, "test": {}}  # noqa: RUF012
+
+        def fit(self, train, val=None, *, seed=0, budget="cpu", **options):
+            budgets.append(budget)  # returns None: evaluate keeps the predictor itself
+
+        def predict(self, obs, k):
+            return eb.make_predictor("cv").predict(obs, k)
+
+    temporary_predictor("learner", Learner)
+    results = tmp_path / "r"
+    frame = eb.evaluate(TBD, ["learner", "cv"], split="val", budget="test", benchmark_options=tbd_options,
+                        results_dir=results, progress=False)
+    assert set(frame["split"]) == {"val"} and budgets == ["test"]
+    by_name = {r["predictor"]: r for r in map(read_record, results.rglob("*.json"))}
+    assert by_name["learner"]["budget"] == "test" and by_name["cv"]["budget"] is None  # classical: no budget
+    eb.evaluate(TBD, ["learner"], budget=None, benchmark_options=tbd_options, results_dir=tmp_path / "b",
+                progress=False)
+    assert budgets[-1] == "cpu"  # a learned job without a budget trains with the default one
+    shards = [eb.evaluate(TBD, ["cv", "kalman", "interp-cv"], seeds=[0, 1], shard=(i, 2), progress=False,
+                          benchmark_options=tbd_options, results_dir=tmp_path / "s") for i in (0, 1)]
+    assert sum(len(s) for s in shards) == 6 and all(len(s) for s in shards)  # each job in one shard
+
+
+def test_the_record_says_how_and_how_long_it_ran(tbd_options, tmp_path):
+    results = tmp_path / "r"
+    eb.evaluate(TBD, ["cv", "vrnn"], budget="test", benchmark_options=tbd_options, results_dir=results,
+                progress=False)
+    by_name = {r["predictor"]: r for r in map(read_record, results.rglob("*.json"))}
+    assert by_name["vrnn"]["provenance"]["precision"] == "fp32" and by_name["cv"]["provenance"]["precision"] is None
+    for record in by_name.values():
+        elapsed = record["elapsed_s"]
+        assert isinstance(elapsed, float) and elapsed > 0 and elapsed == round(elapsed, 3)
+        assert record["created"].endswith("Z")
+
+
+def test_scores_rank_the_candidates_the_metrics_keep(tbd_options, tmp_path, temporary_predictor):
+    """Two candidates, the far one scored higher: minADE@1 must score the far one (the
+    predictor's ranking), in small batches too and in the saved predictions."""
+    class Ranked(eb.Predictor):
+        def predict(self, obs, k):
+            still = np.repeat(obs.history[:, -1][:, None, None], 12, 2)
+            near = eb.make_predictor("cv").predict(obs, 1).trajectories
+            far = still + 100.0
+            scores = np.tile([0.1, 0.9], (len(obs.history), 1))
+            return eb.Prediction(np.concatenate([near, far], 1), scores)
+
+    temporary_predictor("ranked", Ranked)
+    frame = eb.evaluate(TBD, ["ranked"], k_list=[1, 2], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        progress=False, batch_size=3, save_predictions=True)
+    assert frame["minADE@1"].iloc[0] > 50 and frame["minADE@2"].iloc[0] < 50
+    record = read_record(next((tmp_path / "r").rglob("*.json")))
+    from egotraj_bench.data.l2 import sha256_of
+    from egotraj_bench.predictions import read_predictions
+
+    path = next((tmp_path / "r").rglob(record["predictions_file"]["file"]))
+    assert np.allclose(read_predictions(path).scores[:, 1], 0.9)
+    assert record["predictions_file"]["sha256"] == sha256_of(path)
+
+
+def test_a_nested_results_folder_is_made_and_a_path_under_a_file_is_refused(tbd_options, tmp_path):
+    nested = tmp_path / "a" / "b" / "c"
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=nested, progress=False)
+    assert list(nested.rglob("*.json"))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(eb.EgoTrajError, match=r"^results folder .*file/sub is not writable \(Not a directory\); "
+                                              r"choose another with --results-dir$"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=tmp_path / "file" / "sub", progress=False)
