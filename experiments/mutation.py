@@ -18,10 +18,10 @@ that before trusting a score (a run where no mutant is reached by any test is an
     python experiments/mutation.py --named         # the named bugs of issue 18 (a few minutes)
     python experiments/mutation.py --again cofe    # after adding tests: recheck only what they reach
 
-`--again` keeps a finished stage's mutants and verdicts, copies the repository's current
-tests into it and lets mutmut rerun only the mutants whose functions the new or changed
-tests cover (its incremental mode); the source file itself must be unchanged since the
-stage was made (else a fresh run is needed and `--again` says so).
+`--again` reruns only the mutants the last run of a file did not kill, in a fresh stage with
+the repository's current tests, and keeps the other verdicts (added tests cannot un-kill a
+mutant); the source file must be unchanged since that run (else `--again` says to run
+afresh). The merged verdicts are written to the stage's `verdicts.json`.
 
 Prints `file  killed/total  score` per file; exit status 1 when a file scores below 80%
 (with --named: when a named mutant survives).
@@ -291,28 +291,37 @@ def statuses(where: Path) -> dict[str, str]:
     return found
 
 
-def refresh(name: str) -> Path:
-    """An existing stage with the repository's current tests (its mutants and verdicts kept)."""
+def previous_verdicts(name: str) -> dict[str, str]:
+    """The verdicts of a finished stage, for `--again` (its source file must be unchanged)."""
     repo_file, inside, _ = TARGETS[name]
     where = STAGES / name
     if not (where / "mutants").is_dir():
         raise SystemExit(f"{name}: no finished stage at {where}; run without --again first")
     if (where / inside).read_bytes() != (ROOT / repo_file).read_bytes():
         raise SystemExit(f"{name}: {repo_file} changed since its stage was made; run without --again")
-    shutil.rmtree(where / "tests")
-    shutil.copytree(ROOT / "tests", where / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.png", "*.pyc"))
-    return where
+    merged = where / "verdicts.json"  # an earlier --again run: its merged verdicts
+    found = json.loads(merged.read_text()) if merged.exists() else statuses(where)
+    (STAGES / f"{name}.previous.json").write_text(json.dumps(found, indent=1, sort_keys=True))  # kept if this fails
+    return found
 
 
 def run(name: str, children: int, survivors: bool, again: bool = False) -> float:
-    where = refresh(name) if again else stage(name)
+    """Mutate one file and score it. `again`: rerun only the mutants the last run did not
+    kill, in a fresh stage with the current tests, and keep the other verdicts (added tests
+    cannot un-kill a mutant; changed ones could, so after weakening a test run afresh)."""
+    before = previous_verdicts(name) if again else {}
+    recheck = sorted(k for k, v in before.items() if v in NOT_KILLED)
+    where = stage(name)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
-    proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(children)], cwd=where,
-                          env=env, capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(children), *recheck],
+                          cwd=where, env=env, capture_output=True, text=True)
     (where / "run.log").write_text(proc.stdout + proc.stderr)
     if proc.returncode != 0:
         raise SystemExit(f"{name}: mutmut failed (see {where / 'run.log'}):\n{(proc.stdout + proc.stderr)[-3000:]}")
     found = statuses(where)
+    if again:
+        found = {**before, **{k: found.get(k, before[k]) for k in recheck}}
+        (where / "verdicts.json").write_text(json.dumps(found, indent=1, sort_keys=True))
     if not found or all(s == "no tests" for s in found.values()):
         raise SystemExit(f"{name}: no mutant was reached by a test: the tests do not import the mutated copy")
     equivalent = {key: why for key, status in found.items() if status in NOT_KILLED
