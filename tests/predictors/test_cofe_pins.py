@@ -258,3 +258,60 @@ def test_variants_and_their_registration_by_hand():
     assert registry.spec("vrnn+cofe").kwargs == {"base": "vrnn"}  # an existing entry is kept ...
     assert register_cofe_variants(registry, replace=True) == ["vrnn+cofe", "moflow+cofe"]
     assert registry.spec("vrnn+cofe").kwargs == {"base": "vrnn", "mode": "e2e"}  # ... unless replace=True
+
+
+def test_fit_hands_cofe_and_the_base_their_settings(monkeypatch, tmp_path):
+    """pre mode: CoFE alone trains first (its budget of that name, else `paper`) with the
+    caller's seed, progress, cache and a `cofe/` checkpoint folder; the base then trains on
+    corrected train and val scenes tagged with the CoFE cache key, in `base/`, with the
+    caller's options. e2e: the shared trainer gets all of them unchanged."""
+    import hashlib
+    import json
+
+    from egotraj_bench.predictors.cofe import CoFEModule
+    from egotraj_bench.predictors.torch_base import TorchPredictor
+
+    from egotraj_bench.registry import make_predictor
+
+    calls: dict = {}
+    real_module_fit, tutr_class = CoFEModule.fit, type(make_predictor("tutr"))
+    real_base_fit = tutr_class.fit
+
+    def module_fit(self, train, val=None, **kw):
+        calls["module"] = (self, train, val, kw)
+        return real_module_fit(self, train, val, **{**kw, "budget": "test", "checkpoint_dir": None})
+
+    def base_fit(self, train, val=None, **kw):
+        calls["base"] = (train, val, kw)
+        return real_base_fit(self, train, val, **{**kw, "budget": "test", "checkpoint_dir": None})
+
+    monkeypatch.setattr(CoFEModule, "fit", module_fit)
+    monkeypatch.setattr(tutr_class, "fit", base_fit)
+    train, val = synthetic_scenes(4, seed=21), synthetic_scenes(3, seed=22)
+    train = dataclasses.replace(train, provenance={**train.provenance, "benchmark": "Toy-v0"})
+    val = dataclasses.replace(val, provenance={**val.provenance, "benchmark": "Toy-v0"})
+    model = CoFE(base="tutr", mode="pre")
+    model.fit(train, val, seed=3, budget="cpu", checkpoint_dir=tmp_path, progress=False, use_cache=False,
+              max_steps_per_epoch=1)
+    module, got_train, got_val, kw = calls["module"]
+    assert got_train is train and got_val is val and model.budget == "cpu"
+    assert kw == {"seed": 3, "budget": "cpu", "progress": False, "use_cache": False, "checkpoint_dir": tmp_path / "cofe"}
+    tag = "cofe-" + hashlib.sha256(json.dumps({"cofe": module.resolved, "budget": "cpu", "seed": 3},
+                                              sort_keys=True).encode()).hexdigest()[:8]
+    base_train, base_val, kw = calls["base"]
+    assert base_train.provenance["benchmark"] == base_val.provenance["benchmark"] == f"Toy-v0+{tag}"
+    assert not np.array_equal(base_train.history, train.history) and not np.array_equal(base_val.history, val.history)
+    assert kw == {"seed": 3, "budget": "cpu", "progress": False, "use_cache": False,
+                  "checkpoint_dir": tmp_path / "base", "max_steps_per_epoch": 1}
+    # a budget CoFE alone does not have: it trains with its paper one
+    monkeypatch.setattr(CoFEModule, "budgets", {k: v for k, v in CoFEModule.budgets.items() if k != "cpu"})
+    CoFE(base="tutr", mode="pre").fit(train, None, seed=3, budget="cpu", progress=False, use_cache=False)
+    assert calls["module"][3]["budget"] == "paper" and calls["module"][3]["checkpoint_dir"] is None
+    assert calls["base"][1] is None  # no val: none corrected
+    # e2e: the shared trainer gets the caller's settings unchanged (defaults: progress and cache on)
+    seen = {}
+    monkeypatch.setattr(TorchPredictor, "fit", lambda self, train, val=None, **kw: seen.update(
+        train=train, val=val, **kw) or self)
+    CoFE(base="vrnn").fit(train, val, seed=5, budget="test", checkpoint_dir=tmp_path, max_steps_per_epoch=2)
+    assert seen == {"train": train, "val": val, "seed": 5, "budget": "test", "checkpoint_dir": tmp_path,
+                    "progress": True, "use_cache": True, "max_steps_per_epoch": 2}
