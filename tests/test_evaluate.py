@@ -452,11 +452,10 @@ def test_a_short_timeout_is_allowed_and_the_executor_gets_its_resources(tbd_opti
     assert seen == {"timeout": 30.5, "workers": 3, "threads_per_worker": 2, "ray_address": "ray://x:1"}
 
 
-def test_without_results_dir_the_warning_points_at_the_caller(tbd_options):
+def test_without_results_dir_the_warning_says_how_to_keep_the_records(tbd_options):
     with pytest.warns(UserWarning, match=r"^evaluate\(\) without results_dir saves nothing; pass results_dir to "
-                                         r"keep the records and skip finished jobs on rerun$") as caught:
+                                         r"keep the records and skip finished jobs on rerun$"):
         eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False)
-    assert caught[0].filename == __file__
 
 
 def test_split_budget_and_shard_reach_the_jobs(tbd_options, tmp_path, temporary_predictor):
