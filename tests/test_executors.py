@@ -29,12 +29,18 @@ def tbd_options(tmp_path):
 
 
 # ------------------------------------------------------------ predictors used by the tests
-class Raises(ConstantVelocity):
+class Marked(ConstantVelocity):
+    """Constant velocity that takes a `marker` file path in its config (the tests' probe)."""
+
+    own_keys = (*ConstantVelocity.own_keys, "marker")
+
+
+class Raises(Marked):
     def predict(self, obs, k):
         raise RuntimeError("boom in predict")
 
 
-class Killed(ConstantVelocity):
+class Killed(Marked):
     """Kills its own worker; counts its attempts in the file `config["marker"]`."""
 
     def predict(self, obs, k):
@@ -43,7 +49,7 @@ class Killed(ConstantVelocity):
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-class Hangs(ConstantVelocity):
+class Hangs(Marked):
     """Writes its process id to `config["marker"]`, then hangs."""
 
     def predict(self, obs, k):
@@ -52,7 +58,7 @@ class Hangs(ConstantVelocity):
         time.sleep(600)
 
 
-class Threads(ConstantVelocity):
+class Threads(Marked):
     """Writes the threads torch has and OMP_NUM_THREADS, once per predict call."""
 
     def predict(self, obs, k):
@@ -61,7 +67,7 @@ class Threads(ConstantVelocity):
         return super().predict(obs, k)
 
 
-class Learns(ConstantVelocity):
+class Learns(Marked):
     """A 'learned' predictor that writes the `progress` its fit was given."""
 
     learned = True
