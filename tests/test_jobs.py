@@ -511,9 +511,20 @@ def test_the_identity_holds_the_options_the_benchmark_resolves(benchmark_factori
         resolve(Job("cv", "Scaled-v3", benchmark_options={"extra": Opaque()}))
 
 
+class TakesAnything(eb.Predictor):
+    """A user predictor that keeps any config it is given (the base class does)."""
+
+    def predict(self, obs, k):
+        return eb.make_predictor("cv").predict(obs, k)
+
+
 def test_resolve_alone_refuses_a_config_json_cannot_hold(tbd):
-    with pytest.raises(PlanError, match=r"^config of predictor 'cv' must be JSON values"):
-        resolve(Job("cv", TBD, predictor_config={"f": Opaque()}, benchmark_options=tbd))
+    predictor_registry.register("takes-anything", TakesAnything, replace=True)
+    try:
+        with pytest.raises(PlanError, match=r"^config of predictor 'takes-anything' must be JSON values"):
+            resolve(Job("takes-anything", TBD, predictor_config={"f": Opaque()}, benchmark_options=tbd))
+    finally:
+        predictor_registry.unregister("takes-anything")
 
 
 def test_the_memo_tells_splits_and_option_sets_apart(tbd, tmp_path):
