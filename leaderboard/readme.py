@@ -79,7 +79,9 @@ def results_block(long: pd.DataFrame) -> str:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
     verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
     if verdicts:
-        lines += ["The paper's claims on these suites (evidence and intervals in LEADERBOARD.md, *Findings*):", ""]
+        lines += ["The paper's claims on these suites (evidence and intervals in LEADERBOARD.md, *Findings*; the "
+                  "intervals resample test agents, not seeds, so a verdict on cells with fewer than three seeds "
+                  "may still move as the run adds them):", ""]
         lines += [f"- {f.claim}: **{f.verdict}**" for f in verdicts]
         lines.append("")
     lines.append(END)
