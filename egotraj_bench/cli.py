@@ -202,9 +202,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     long = leaderboard.long_frame(args.results_dir)
     path = leaderboard.write(long, args.out or DEFAULT_LEADERBOARD)
     if args.readme is not None:
-        from egotraj_bench.leaderboard import readme
-
-        print(f"results section of {readme.update(args.readme, long)} rewritten")
+        print(f"results section of {leaderboard.update_readme(args.readme, long)} rewritten")
     print(leaderboard.main_table(long))
     print(f"\nwritten to {path} with RUNS.md and the figures beside it ({len(results)} records)")
     return 0

@@ -1,6 +1,7 @@
 """Leaderboards from result records: one long frame, one aggregation, tables, figures, exports."""
 
 from egotraj_bench.leaderboard.aggregate import AggregationError, aggregate, long_frame
+from egotraj_bench.leaderboard.readme import update as update_readme
 from egotraj_bench.leaderboard.render import (
     export_main,
     k_table,
@@ -27,5 +28,6 @@ __all__ = [
     "render",
     "runs",
     "strata_table",
+    "update_readme",
     "write",
 ]

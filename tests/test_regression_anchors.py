@@ -132,7 +132,7 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     """The evidence that training on the real-data benchmarks works (it replaces a slow test
     that only checked a finite loss): validation improved on its first epoch, the kept
     checkpoint is the epoch of the lowest validation minADE@20, and early stopping stopped
-    before the cap (and ran past the best epoch: its patience)."""
+    before the cap."""
     record = json.loads(path.read_text())
     training = record["training"]
     curve = training["val_curve"]
@@ -140,4 +140,5 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     assert min(curve) < curve[0]
     assert curve[training["best_epoch"] - 1] == min(curve)
     if training["stopped_early"]:
-        assert training["best_epoch"] < training["epochs_run"] < training["epoch_cap"]
+        # the best epoch may be the last: a gain below min_improvement is kept but counts against patience
+        assert training["best_epoch"] <= training["epochs_run"] < training["epoch_cap"]
