@@ -65,7 +65,7 @@ def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> f
     return float(avg.iloc[0]) if len(avg) else None
 
 
-def pooled_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
+def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
                 ) -> tuple[float, float, float, int] | None:
     """Paired A - B averaged over the given folds as the suite AVG is (each fold weighs the
     same; agents resampled within their fold; seed means per agent), or None when a cell is
@@ -155,7 +155,7 @@ def cofe_helps(long: pd.DataFrame, suite: str) -> list[Finding]:
         if avg_base is None or avg_cofe is None:
             out.append(Finding(claim, paper_text, f"no full {suite} AVG of both", "not measured"))
             continue
-        pair = pooled_pair(long, f"{base}+cofe", base, folds, "minADE@20")
+        pair = fold_average_pair(long, f"{base}+cofe", base, folds, "minADE@20")
         text = f"AVG {avg_cofe:.3f} vs {avg_base:.3f} ({(avg_cofe / avg_base - 1) * 100:+.1f}%)"
         out.append(_tested(claim, paper_text, text, pair))
     return out
@@ -170,7 +170,7 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     if avg_b is None or avg_m is None:
         out.append(Finding(claim, paper_text, f"no full {suite} AVG of both", "not measured"))
     else:
-        pair = pooled_pair(long, "biflow", "moflow", folds, "minADE@20")
+        pair = fold_average_pair(long, "biflow", "moflow", folds, "minADE@20")
         text = f"AVG {avg_b:.3f} vs {avg_m:.3f} ({(avg_b / avg_m - 1) * 100:+.1f}%)"
         out.append(_tested(claim, paper_text, text, pair))
     # best on average among every row with a full AVG; a paired test against the runner-up
@@ -187,7 +187,7 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     rival_value = float(avg["minADE@20"].iloc[1 if rank == 1 else 0])
     text = f"BiFlow ranks {rank} of {len(avg)}; " + ("runner-up" if rank == 1 else "best") + \
         f": {rival} {rival_value:.3f}"
-    out.append(_tested(claim, paper_text, text, pooled_pair(long, "biflow", rival, folds, "minADE@20"),
+    out.append(_tested(claim, paper_text, text, fold_average_pair(long, "biflow", rival, folds, "minADE@20"),
                        what=f"BiFlow - {rival}"))
     return out
 
@@ -249,7 +249,7 @@ def crowd(long: pd.DataFrame) -> Finding:
             b = float(_one_row(part, "biflow")["minADE@20"].mean())
             m = float(_one_row(part, "moflow")["minADE@20"].mean())
             text = f"{bench}: {b:.3f} vs {m:.3f} ({(b / m - 1) * 100:+.1f}%)"
-            return _tested(claim, paper_text, text, pooled_pair(long, "biflow", "moflow", [bench], "minADE@20"))
+            return _tested(claim, paper_text, text, fold_average_pair(long, "biflow", "moflow", [bench], "minADE@20"))
     return Finding(claim, paper_text, "no BiFlow and MoFlow records on EgoSim-Crowd", "not measured")
 
 

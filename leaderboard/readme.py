@@ -72,9 +72,9 @@ def results_block(long: pd.DataFrame) -> str:
     rows = suite_rows(long)
     if rows:
         lines += [markdown(["Predictor", f"{SUITE} AVG", "folds (seeds)", CROWD], rows), ""]
-        suites = long[long["benchmark"].isin([*(registry_members(SUITE) or ()), CROWD])]
-        if training_note(suites):
-            lines += [training_note(suites), ""]
+        note = training_note(long[long["benchmark"].isin([*(registry_members(SUITE) or ()), CROWD])])
+        if note:
+            lines += [note, ""]
     else:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
     verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]

@@ -195,7 +195,7 @@ def runs(results: Results) -> str:
             "(the record file name ends with it), revision = git commit (+: with uncommitted changes), data = checksum prefix of the "
             "test files, agents = whether per-agent errors are saved (for `compare`); the budget and the key tell "
             "two settings of one predictor apart.\n\n"
-            + (tables.training_note(long) + "\n\n" if tables.training_note(long) else "")
+            + "".join(f"{note}\n\n" for note in [tables.training_note(long)] if note)
             + tables.runs_table(long) + "\n")
 
 
