@@ -109,6 +109,9 @@ class SequentialExecutor(Executor):
 
 
 def _child(fn: Callable[[Job], Outcome], job: Job, conn: Any, threads: int | None, job_bars: bool) -> None:
+    # a forked child inherits the CLI's SIGTERM-as-Ctrl-C handler: a terminated worker just
+    # dies (its parent ends the run; the job is rerun next time), it writes no failure
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     prepare_worker(threads, job_bars)
     outcome = capture(fn, job)
     try:

@@ -252,8 +252,10 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
                              shard=shard, workers=workers, threads_per_worker=threads_per_worker)
             summary["failures"].update(frame.attrs.get("failures") or {})
-    finally:  # also after a failure or Ctrl-C: what finished replaces what it made stale
-        summary["superseded"] = supersede([p for p in planned if p.stale])
+            # at once, not at the end: a run killed later leaves no stale twin of a fresh record
+            summary["superseded"] += supersede([p for p in todo if p.stale])
+    finally:  # also after a failure, Ctrl-C or SIGTERM: what finished replaces what it made stale
+        summary["superseded"] += supersede([p for p in planned if p.stale])
     if render and run_file.leaderboard is not None:
         summary["leaderboard"] = write_leaderboard(run_file)
     return summary
@@ -266,7 +268,7 @@ def supersede(items: list[PlannedJob]) -> list[Path]:
         if not item.job.record_path(item.entry.results_dir).exists():
             continue  # the job failed or did not run: its old record stays
         root = item.entry.results_dir
-        for path in item.stale:
+        for path in (p for p in item.stale if p.exists()):  # moved already by an earlier call
             for part in [path, *path.parent.glob(path.stem + ".*.npz")]:
                 target = root / SUPERSEDED_DIR / part.relative_to(root)
                 target.parent.mkdir(parents=True, exist_ok=True)

@@ -278,3 +278,25 @@ def test_ray_tasks_ask_for_a_gpu_only_for_cuda_jobs():
     assert executor.resources(Job("biflow", "B-v0", predictor_config={"device": "cuda"})) == {"num_cpus": 2, "num_gpus": 1}
     assert executor.resources(Job("biflow", "B-v0", predictor_config={"device": "auto"}))["num_gpus"] == 0
     assert executor.resources(Job("cv", "B-v0"))["num_gpus"] == 0
+
+
+def _sigterm_handler_name(job):
+    import signal
+
+    handler = signal.getsignal(signal.SIGTERM)
+    return getattr(handler, "__name__", str(handler))
+
+
+def test_a_process_worker_dies_on_sigterm_rather_than_raising_the_clis_ctrl_c():
+    """The CLI turns SIGTERM into an exception; a forked worker must not inherit that, or a
+    `kill` of the whole run would turn each running job into a recorded failure."""
+    import signal
+
+    from egotraj_bench.cli import _terminate
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        results = list(eb.executors.ProcessExecutor(workers=1).map(_sigterm_handler_name, ["job"]))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert results == [("job", str(signal.SIG_DFL))]

@@ -138,6 +138,54 @@ def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, 
     assert "still" in (tmp_path / "BOARD.md").read_text()
 
 
+def _stale_after_edit(run_toml, still, tmp_path):
+    """Run once, edit Still's code: its four records (two seeds, still and still-far) go stale."""
+    runfile.run(runfile.load(run_toml), progress=False)
+    still.write_text(SOURCE + "\n# edited: a new code fingerprint\n")
+    return sorted((tmp_path / "out" / TBD / "still").glob("test-seed*.json"))
+
+
+def test_a_stale_record_moves_aside_as_soon_as_its_seed_is_rerun(run_toml, still, tmp_path, monkeypatch):
+    old = _stale_after_edit(run_toml, still, tmp_path)
+    real, seen = runfile.evaluate, []
+
+    def spy(benchmarks, predictors, seeds, **kwargs):
+        seen.append((list(seeds), sorted(p.name for p in (tmp_path / "out" / TBD / "still").glob("*.json"))))
+        return real(benchmarks, predictors, seeds, **kwargs)
+
+    monkeypatch.setattr(runfile, "evaluate", spy)
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    (seed0, before0), (seed1, before1) = seen
+    assert seed0 == [0] and before0 == [p.name for p in old]
+    assert seed1 == [1] and old[0].name not in before1 and old[1].name in before1  # seed 0's went at once
+    assert len(before1) == 2  # seed 0's fresh record and seed 1's stale one, never two of a seed
+
+
+def test_sigterm_during_a_run_still_moves_the_superseded_records_aside(run_toml, still, tmp_path, monkeypatch,
+                                                                       capsys):
+    """`kill` (or the end of a session) mid-run: the CLI exits 143 and the records that were
+    rerun before the signal do not stay beside their stale twins."""
+    import os
+    import signal
+
+    old = _stale_after_edit(run_toml, still, tmp_path)
+    real = runfile.evaluate
+
+    def killed_in_seed_1(benchmarks, predictors, seeds, **kwargs):
+        if seeds == [1]:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(benchmarks, predictors, seeds, **kwargs)
+
+    monkeypatch.setattr(runfile, "evaluate", killed_in_seed_1)
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["run", str(run_toml), "--quiet"]) == 143
+    assert "terminated; finished jobs are saved" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is before  # the CLI's handler is gone again
+    left = sorted(p.name for p in (tmp_path / "out" / TBD / "still").glob("*.json"))
+    assert old[0].name not in left and old[1].name in left  # seed 0 rerun and moved; seed 1 untouched
+    assert (tmp_path / "out" / SUPERSEDED_DIR / TBD / "still" / old[0].name).exists()
+
+
 @pytest.mark.parametrize("text, words", [
     ("[[entry]]\nbenchmarks = ['X-v0']\n", "`predictors` must be a non-empty list"),
     ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nseeds = [-1]\n", "`seeds` must be"),
