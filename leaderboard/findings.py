@@ -4,7 +4,8 @@ Each finding says what the paper claims, what we measured, and a verdict:
 
 - **confirmed**: our evidence goes the paper's way and, where a paired test applies, its 95%
   bootstrap interval excludes 0 (`significance.fold_average_interval`: the AVG over folds the
-  tables print, each fold weighing the same, agents resampled within their fold);
+  tables print, each fold weighing the same, agents and the seeds of cells with several
+  resampled within their fold, so the spread between training runs counts as well);
 - **refuted**: the interval excludes 0 the other way;
 - **not significant**: the interval contains 0, or no paired test is possible (records
   without per-agent errors). The degradation claim compares different agents (clean and
@@ -29,6 +30,7 @@ from egotraj_bench.leaderboard.significance import (
     RESAMPLES,
     CompareError,
     fold_average_interval,
+    per_agent_errors,
     per_agent_means,
 )
 
@@ -65,11 +67,36 @@ def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> f
     return float(avg.iloc[0]) if len(avg) else None
 
 
+@dataclass
+class PairedAverage:
+    """A - B on a suite AVG with its interval, and what it rests on."""
+
+    diff: float
+    low: float
+    high: float
+    agents: int
+    seeds_a: tuple[int, int]  # fewest and most seeds of a fold
+    seeds_b: tuple[int, int]
+
+    @property
+    def seeds(self) -> str:
+        """`3/3 seeds`, `1-3/1 seeds`: per side, the seeds per fold."""
+        def side(low: int, high: int) -> str:
+            return str(low) if low == high else f"{low}-{high}"
+        many = max(self.seeds_a[1], self.seeds_b[1]) > 1
+        return f"{side(*self.seeds_a)}/{side(*self.seeds_b)} seed{'s' if many else ''}"
+
+    @property
+    def resampled(self) -> str:
+        return "seeds and agents resampled" if max(self.seeds_a[1], self.seeds_b[1]) > 1 else \
+            "agents resampled, one training run per side"
+
+
 def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
-                ) -> tuple[float, float, float, int] | None:
+                      ) -> PairedAverage | None:
     """Paired A - B averaged over the given folds as the suite AVG is (each fold weighs the
-    same; agents resampled within their fold; seed means per agent), or None when a cell is
-    missing or has no per-agent file."""
+    same; agents, and the seeds of cells with several, resampled within their fold), or None
+    when a cell is missing or has no per-agent file."""
     parts_a, parts_b = [], []
     for bench in benchmarks:
         cell_a = _one_row(long[long["benchmark"] == bench], a)
@@ -77,18 +104,21 @@ def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str],
         if cell_a.empty or cell_b.empty or set(cell_a["data"]) != set(cell_b["data"]):
             return None
         try:
-            values_a, _ = per_agent_means(cell_a, metric)
-            values_b, _ = per_agent_means(cell_b, metric)
+            errors_a, errors_b = per_agent_errors(cell_a, metric), per_agent_errors(cell_b, metric)
         except CompareError:
             return None
-        if values_a.shape != values_b.shape:
+        if errors_a.shape[1] != errors_b.shape[1]:
             return None
-        parts_a.append(values_a)
-        parts_b.append(values_b)
+        parts_a.append(errors_a)
+        parts_b.append(errors_b)
     if not parts_a:
         return None
     diff, low, high = fold_average_interval(parts_a, parts_b)
-    return diff, low, high, sum(len(p) for p in parts_a)
+
+    def span(parts: list[np.ndarray]) -> tuple[int, int]:
+        return min(len(p) for p in parts), max(len(p) for p in parts)
+
+    return PairedAverage(diff, low, high, sum(p.shape[1] for p in parts_a), span(parts_a), span(parts_b))
 
 
 def _verdict(low: float, high: float, expected_negative: bool = True) -> str:
@@ -97,15 +127,14 @@ def _verdict(low: float, high: float, expected_negative: bool = True) -> str:
     return "confirmed" if (high < 0) == expected_negative else "refuted"
 
 
-def _tested(claim: str, paper_text: str, text: str, pair: tuple[float, float, float, int] | None,
+def _tested(claim: str, paper_text: str, text: str, pair: PairedAverage | None,
             what: str = "paired") -> Finding:
     """A finding decided by a paired interval, or not significant when there is none."""
     if pair is None:
         return Finding(claim, paper_text, text + "; no per-agent files for a paired test", "not significant")
-    diff, low, high, n = pair
-    return Finding(claim, paper_text, f"{text}; {what}, fold average over {n} agents {diff:+.3f} "
-                                      f"[{low:+.3f}, {high:+.3f}] m",
-                   _verdict(low, high))
+    return Finding(claim, paper_text, f"{text}; {what}, fold average over {pair.agents} agents and {pair.seeds} "
+                                      f"({pair.resampled}) {pair.diff:+.3f} [{pair.low:+.3f}, {pair.high:+.3f}] m",
+                   _verdict(pair.low, pair.high))
 
 
 def _folds(long: pd.DataFrame, suite: str) -> list[str]:

@@ -99,8 +99,9 @@ def _significance(long: pd.DataFrame) -> str:
     found, lacking = significance.main_pairs(long)
     lines = [
         "Paired difference of per-agent minADE@20 on the same test agents (A − B; seed means per agent "
-        f"where there are several), with a {significance.CONFIDENCE:.0%} percentile bootstrap interval over "
-        f"agents ({significance.RESAMPLES} resamples, fixed seed); an interval containing 0 is a tie. "
+        f"where there are several), with a {significance.CONFIDENCE:.0%} percentile bootstrap interval that "
+        f"resamples the agents and, where a row has several seeds, its seeds ({significance.RESAMPLES} "
+        "resamples, fixed seed); an interval containing 0 is a tie. "
         "`egotraj-bench compare A B -b BENCH` gives any other pair."]
     if found:
         lines.append(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
@@ -157,7 +158,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
                   "Each claim of the paper against our records, with its verdict (`leaderboard/findings.py`): "
                   "**confirmed** or **refuted** where a paired 95% bootstrap interval over the same test agents "
                   "excludes 0 (for a suite AVG: the mean over folds, each fold weighing the same, agents "
-                  "resampled within their fold), **not significant** where it contains 0 (or no paired "
+                  "and the seeds of cells with several resampled within their fold), **not significant** where it contains 0 (or no paired "
                   "test is possible: records without per-agent errors), **not measured** where records are "
                   "missing. Our benchmarks are simulated ego-view versions of the paper's scenes: a verdict is "
                   "about this stand-in, at our CPU budgets, not about the real data.", claims]

@@ -3,8 +3,9 @@
 Two rows are compared on one benchmark through their per-agent errors (saved beside each
 record, `records.write_per_agent`): the difference A - B per agent (seed means per agent
 where a row has several seeds), its mean, and a 95% percentile bootstrap interval of that
-mean (`scipy.stats.bootstrap`, resampling agents, fixed seed). Both rows must have scored
-the same agents (same test data checksum). An interval that contains 0 is a tie.
+mean that resamples the agents and, where a row has several seeds, its seeds (fixed
+bootstrap seed; `fold_average_interval`). Both rows must have scored the same agents (same
+test data checksum). An interval that contains 0 is a tie.
 """
 
 from __future__ import annotations
@@ -56,44 +57,50 @@ class Comparison:
         return f"{self.a} lower" if self.diff < 0 else f"{self.b} lower"
 
 
-def paired_interval(a: np.ndarray, b: np.ndarray, confidence: float = CONFIDENCE,
-                    resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
-    """(mean of a - b, low, high): paired percentile bootstrap over agents."""
-    from scipy.stats import bootstrap
-
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
-        raise CompareError(f"paired errors need two 1-d arrays of one length >= 2, got {a.shape} and {b.shape}")
-    result = bootstrap((a, b), lambda x, y, axis=-1: np.mean(x - y, axis=axis), paired=True, vectorized=True,
-                       n_resamples=resamples, confidence_level=confidence, method="percentile",
-                       random_state=np.random.default_rng(seed), batch=200)
-    interval = result.confidence_interval
-    return float(np.mean(a - b)), float(interval.low), float(interval.high)
+def _seed_rows(part: np.ndarray) -> np.ndarray:
+    """Per-agent errors as [seeds, agents] float64 (a 1-d array is one seed)."""
+    part = np.asarray(part, dtype=np.float64)
+    return part[None] if part.ndim == 1 else part
 
 
 def fold_average_interval(a_parts: list[np.ndarray], b_parts: list[np.ndarray], confidence: float = CONFIDENCE,
                           resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
     """(mean over folds of the mean of a - b, low, high): the paired percentile bootstrap of
-    a suite AVG, where every fold weighs the same. Agents are resampled within each fold, so
-    the interval is about the AVG the tables print, not a mean pooled over agents (in which
-    Univ's 80,000 agents would outvote the other four folds)."""
+    a suite AVG, where every fold weighs the same (one fold: a single benchmark).
+
+    Each part is one fold's per-agent errors, `[agents]` for one seed or `[seeds, agents]`.
+    Agents are resampled within each fold, so the interval is about the AVG the tables print,
+    not a mean pooled over agents (in which Univ's 80,000 agents would outvote the other four
+    folds). Where a side has several seeds, each resample also draws that side's seeds with
+    replacement, per fold and side (seed 0 of two predictors is no pair), so the interval
+    holds the spread between training runs as well as that of the test agents. With 3 seeds
+    that part is still a little narrow (a bootstrap of n units keeps (n-1)/n of the variance).
+    """
     if not a_parts or len(a_parts) != len(b_parts):
         raise CompareError(f"need the same folds on both sides, got {len(a_parts)} and {len(b_parts)}")
-    diffs = []
+    folds = []
     for a, b in zip(a_parts, b_parts, strict=True):
-        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
-            raise CompareError(f"paired errors need two 1-d arrays of one length >= 2, got {a.shape} and {b.shape}")
-        diffs.append(a - b)
+        a, b = _seed_rows(a), _seed_rows(b)
+        if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or a.shape[1] < 2 or not len(a) or not len(b):
+            raise CompareError(f"paired errors need the same agents (>= 2) on both sides, got {a.shape} and {b.shape}")
+        folds.append((a, b))
     rng = np.random.default_rng(seed)
     averages = np.zeros(resamples)
-    for d in diffs:
-        chunk = max(1, 2_000_000 // len(d))  # resamples drawn at once: bounded memory for big folds
+    for a, b in folds:
+        agents = a.shape[1]
+        chunk = max(1, 2_000_000 // agents)  # resamples drawn at once: bounded memory for big folds
         for start in range(0, resamples, chunk):
-            stop = min(start + chunk, resamples)
-            averages[start:stop] += d[rng.integers(0, len(d), size=(stop - start, len(d)))].mean(axis=1) / len(diffs)
+            count = min(start + chunk, resamples) - start
+            if len(a) == 1 and len(b) == 1:
+                diffs = np.broadcast_to(a[0] - b[0], (count, agents))
+            else:  # per resample, each side's seed mean over a draw of its seeds with replacement
+                weights_a = rng.multinomial(len(a), np.full(len(a), 1 / len(a)), size=count) / len(a)
+                weights_b = rng.multinomial(len(b), np.full(len(b), 1 / len(b)), size=count) / len(b)
+                diffs = weights_a @ a - weights_b @ b
+            picked = rng.integers(0, agents, size=(count, agents))
+            averages[start:start + count] += np.take_along_axis(diffs, picked, axis=1).mean(axis=1) / len(folds)
     low, high = np.quantile(averages, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return float(np.mean([d.mean() for d in diffs])), float(low), float(high)
+    return float(np.mean([(a.mean(axis=0) - b.mean(axis=0)).mean() for a, b in folds])), float(low), float(high)
 
 
 def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
@@ -109,8 +116,9 @@ def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
     return hit
 
 
-def per_agent_means(rows: pd.DataFrame, metric: str) -> tuple[np.ndarray, int]:
-    """Per-agent seed means of one metric over a cell's records (all need per-agent files)."""
+def per_agent_errors(rows: pd.DataFrame, metric: str) -> np.ndarray:
+    """[seeds, agents]: one metric's per-agent errors of each of a cell's records (all need
+    per-agent files)."""
     arrays = []
     for record in rows.to_dict("records"):
         if not record["per_agent"] or not isinstance(record["path"], str):
@@ -122,7 +130,13 @@ def per_agent_means(rows: pd.DataFrame, metric: str) -> tuple[np.ndarray, int]:
         arrays.append(values[metric])
     if len({len(a) for a in arrays}) > 1:
         raise CompareError(f"{rows['row'].iloc[0]}: seeds scored different numbers of agents")
-    return np.mean(arrays, axis=0), len(arrays)
+    return np.stack(arrays)
+
+
+def per_agent_means(rows: pd.DataFrame, metric: str) -> tuple[np.ndarray, int]:
+    """Per-agent seed means of one metric over a cell's records, and how many seeds."""
+    errors = per_agent_errors(rows, metric)
+    return errors.mean(axis=0), len(errors)
 
 
 def compare(long: pd.DataFrame, a: str, b: str, benchmark: str | None = None, k: int = 20,
@@ -146,14 +160,13 @@ def compare(long: pd.DataFrame, a: str, b: str, benchmark: str | None = None, k:
                                f"{', '.join(sorted(d[:8] or '?' for d in data))}); a paired test needs the same agents")
         for metric in metrics:
             name = f"{metric}@{k}"
-            values_a, seeds_a = per_agent_means(cell_a, name)
-            values_b, seeds_b = per_agent_means(cell_b, name)
-            if values_a.shape != values_b.shape:
-                raise CompareError(f"{a} and {b} on {bench}: {len(values_a)} and {len(values_b)} agents")
-            diff, low, high = paired_interval(values_a, values_b)
+            errors_a, errors_b = per_agent_errors(cell_a, name), per_agent_errors(cell_b, name)
+            if errors_a.shape[1] != errors_b.shape[1]:
+                raise CompareError(f"{a} and {b} on {bench}: {errors_a.shape[1]} and {errors_b.shape[1]} agents")
+            diff, low, high = fold_average_interval([errors_a], [errors_b])
             out.append(Comparison(str(cell_a["row"].iloc[0]), str(cell_b["row"].iloc[0]), bench, name,
-                                  len(values_a), seeds_a, seeds_b, float(values_a.mean()), float(values_b.mean()),
-                                  diff, low, high))
+                                  errors_a.shape[1], len(errors_a), len(errors_b), float(errors_a.mean()),
+                                  float(errors_b.mean()), diff, low, high))
     return out
 
 

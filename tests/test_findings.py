@@ -48,7 +48,8 @@ def test_a_uniform_gain_is_confirmed_and_a_uniform_loss_refuted(tmp_path):
     assert found["CoFE helps vrnn"] == "refuted"
     assert found["CoFE helps sgnet"] == "not measured"
     text = {f.claim: f.ours for f in findings.findings(long_frame(tmp_path))}
-    assert any(f"paired, fold average over {AGENTS * 5} agents -0.100 [-0.100, -0.100]" in ours
+    assert any(f"paired, fold average over {AGENTS * 5} agents and 1/1 seed (agents resampled, one training "
+               "run per side) -0.100 [-0.100, -0.100]" in ours
                for ours in text.values())
 
 
@@ -118,15 +119,21 @@ def test_an_avg_claim_is_tested_on_the_fold_average_not_on_agents_pooled(tmp_pat
     assert pooled > 0  # the other estimand would say CoFE hurts
     found = {f.claim.split(":")[0]: f for f in findings.findings(long_frame(tmp_path))}["CoFE helps tutr (end-to-end baseline)"]
     assert found.verdict == "confirmed"
-    assert "fold average over 3120 agents -0.230 [-0.230, -0.230]" in found.ours
+    assert "fold average over 3120 agents and 1/1 seed (agents resampled, one training run per side) " \
+        "-0.230 [-0.230, -0.230]" in found.ours
+
+
+def _scipy_paired_interval(a, b):
+    """The plain paired percentile bootstrap of mean(a - b), as scipy computes it."""
+    from scipy.stats import bootstrap
+
+    result = bootstrap((a, b), lambda x, y, axis=-1: np.mean(x - y, axis=axis), paired=True, vectorized=True,
+                       n_resamples=2000, method="percentile", random_state=np.random.default_rng(0))
+    return float(np.mean(a - b)), float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
 def test_the_fold_average_interval_weighs_folds_equally_and_covers_its_estimate():
-    from egotraj_bench.leaderboard.significance import (
-        CompareError,
-        fold_average_interval,
-        paired_interval,
-    )
+    from egotraj_bench.leaderboard.significance import CompareError, fold_average_interval
 
     rng = np.random.default_rng(1)
     small, big = rng.normal(-1.0, 0.5, 50), rng.normal(1.0, 0.5, 5000)
@@ -135,7 +142,38 @@ def test_the_fold_average_interval_weighs_folds_equally_and_covers_its_estimate(
     # the small fold dominates the spread: its mean's std is 0.5 / sqrt(50) / 2 per fold weight
     assert low < diff < high and (high - low) == pytest.approx(2 * 1.96 * 0.5 / np.sqrt(50) / 2, rel=0.15)
     one = rng.normal(0.2, 1.0, 400)  # one fold: the plain paired bootstrap's estimand
-    ours, theirs = fold_average_interval([one], [np.zeros(400)]), paired_interval(one, np.zeros(400))
+    ours, theirs = fold_average_interval([one], [np.zeros(400)]), _scipy_paired_interval(one, np.zeros(400))
     assert ours[0] == pytest.approx(theirs[0]) and np.allclose(ours[1:], theirs[1:], atol=0.02)
     with pytest.raises(CompareError):
         fold_average_interval([one], [np.zeros(399)])
+
+
+def test_seeds_are_resampled_so_one_lucky_run_cannot_carry_a_verdict():
+    """A's two training runs are 1 m better and 1 m worse than B on every agent: their mean
+    ties B exactly, so agents alone give the zero-width interval [0, 0]. Drawing A's seeds
+    with replacement gives a seed mean of -1, 0 or +1 m with probability 1/4, 1/2, 1/4, so the
+    95% interval is exactly [-1, +1]: a tie that admits either sign."""
+    from egotraj_bench.leaderboard.significance import fold_average_interval
+
+    base = np.linspace(0.5, 1.5, 200)
+    a = np.stack([base - 1.0, base + 1.0])
+    assert fold_average_interval([a.mean(axis=0)], [base]) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    assert fold_average_interval([a], [base]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
+    # the same on B's side, and with B's seeds identical nothing changes
+    assert fold_average_interval([base], [a]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
+    assert fold_average_interval([a], [np.stack([base, base, base])]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
+
+
+def test_a_finding_on_three_seeds_says_so_and_widens_with_their_spread(tmp_path):
+    """BiFlow 0.1 m better than MoFlow on every agent in seed mean, but its three runs spread
+    by +-0.3 m: agents alone would confirm; with the seeds resampled it is not significant."""
+    for i, bench in enumerate(FOLDS):
+        for seed, shift in enumerate((-0.4, -0.1, 0.2)):
+            put(tmp_path, "biflow", bench, errors(shift, i), seed=seed)
+            put(tmp_path, "moflow", bench, errors(0.0, i), seed=seed)
+    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
+    claim = found["BiFlow beats MoFlow on average"]
+    assert "3/3 seeds (seeds and agents resampled) -0.100 [" in claim.ours
+    low, high = (float(x) for x in claim.ours.split("[")[1].split("]")[0].split(", "))
+    # five folds, each drawing its own three seeds: the AVG's seed part has std 0.245/sqrt(3)/sqrt(5)
+    assert low < -0.1 < high and low < -0.15 and high > 0 and claim.verdict == "not significant"

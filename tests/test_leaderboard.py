@@ -20,7 +20,7 @@ from egotraj_bench.leaderboard import (
 )
 from egotraj_bench.leaderboard.aggregate import bin_key, suite_members
 from egotraj_bench.leaderboard.export import parse_latex_cells
-from egotraj_bench.leaderboard.significance import CompareError, compare, paired_interval
+from egotraj_bench.leaderboard.significance import CompareError, compare, fold_average_interval
 
 from egotraj_bench.jobs import identity_key
 from egotraj_bench.records import RECORD_SCHEMA, write_per_agent, write_record
@@ -186,12 +186,12 @@ def test_bins_sort_numerically():
 def test_bootstrap_of_identical_predictions_is_zero_and_of_a_one_metre_shift_is_one():
     rng = np.random.default_rng(1)
     errors = np.round(rng.uniform(0, 3, size=500), 2)
-    assert paired_interval(errors, errors) == (0.0, 0.0, 0.0)
+    assert fold_average_interval([errors], [errors]) == (0.0, 0.0, 0.0)
     shifted = errors + 1.0
-    diff, low, high = paired_interval(shifted, errors)
+    diff, low, high = fold_average_interval([shifted], [errors])
     assert diff == pytest.approx(1.0, abs=1e-12) and (low, high) == pytest.approx((1.0, 1.0), abs=1e-12)
     noisy = errors + rng.normal(0.3, 0.5, size=500)
-    diff, low, high = paired_interval(noisy, errors)
+    diff, low, high = fold_average_interval([noisy], [errors])
     assert low < diff < high and 0 < low and high < 0.5
 
 
