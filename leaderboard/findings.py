@@ -19,19 +19,19 @@ Nothing is tuned to move a verdict: the claims and thresholds are fixed here, in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
 from egotraj_bench.leaderboard import paper
 from egotraj_bench.leaderboard.aggregate import aggregate, fold_name
 from egotraj_bench.leaderboard.significance import (
-    BOOTSTRAP_SEED,
     CONFIDENCE,
-    RESAMPLES,
     CompareError,
+    fold_average,
     fold_average_interval,
     per_agent_errors,
-    per_agent_means,
+    resampled_averages,
 )
 
 CLEAN_SUITE = "ETH-UCY-v0"
@@ -67,6 +67,18 @@ def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> f
     return float(avg.iloc[0]) if len(avg) else None
 
 
+def seeds_text(*sides: list[np.ndarray]) -> str:
+    """`3/3 seeds`, `1-3/1 seeds`, `1/1 seed`: per side, the seeds per fold it rests on."""
+    spans = [(min(len(p) for p in parts), max(len(p) for p in parts)) for parts in sides]
+    text = "/".join(str(low) if low == high else f"{low}-{high}" for low, high in spans)
+    return f"{text} seed{'s' if max(high for _, high in spans) > 1 else ''}"
+
+
+def resampled_text(*sides: list[np.ndarray]) -> str:
+    several = max(len(p) for parts in sides for p in parts) > 1
+    return "seeds and agents resampled" if several else "agents resampled, one training run per side"
+
+
 @dataclass
 class PairedAverage:
     """A - B on a suite AVG with its interval, and what it rests on."""
@@ -75,21 +87,8 @@ class PairedAverage:
     low: float
     high: float
     agents: int
-    seeds_a: tuple[int, int]  # fewest and most seeds of a fold
-    seeds_b: tuple[int, int]
-
-    @property
-    def seeds(self) -> str:
-        """`3/3 seeds`, `1-3/1 seeds`: per side, the seeds per fold."""
-        def side(low: int, high: int) -> str:
-            return str(low) if low == high else f"{low}-{high}"
-        many = max(self.seeds_a[1], self.seeds_b[1]) > 1
-        return f"{side(*self.seeds_a)}/{side(*self.seeds_b)} seed{'s' if many else ''}"
-
-    @property
-    def resampled(self) -> str:
-        return "seeds and agents resampled" if max(self.seeds_a[1], self.seeds_b[1]) > 1 else \
-            "agents resampled, one training run per side"
+    seeds: str  # seeds_text
+    resampled: str  # resampled_text
 
 
 def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
@@ -114,11 +113,8 @@ def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str],
     if not parts_a:
         return None
     diff, low, high = fold_average_interval(parts_a, parts_b)
-
-    def span(parts: list[np.ndarray]) -> tuple[int, int]:
-        return min(len(p) for p in parts), max(len(p) for p in parts)
-
-    return PairedAverage(diff, low, high, sum(p.shape[1] for p in parts_a), span(parts_a), span(parts_b))
+    return PairedAverage(diff, low, high, sum(p.shape[1] for p in parts_a), seeds_text(parts_a, parts_b),
+                         resampled_text(parts_a, parts_b))
 
 
 def _verdict(low: float, high: float, expected_negative: bool = True) -> str:
@@ -221,31 +217,35 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     return out
 
 
-def _pooled_arrays(long: pd.DataFrame, predictor: str, benchmarks: list[str], metric: str) -> np.ndarray | None:
-    arrays = []
+def _fold_errors(long: pd.DataFrame, predictor: str, benchmarks: list[str], metric: str) -> list[np.ndarray] | None:
+    """Per fold, a predictor's per-agent errors [seeds, agents]; None where a cell or file is missing."""
+    parts = []
     for bench in benchmarks:
         cell = _one_row(long[long["benchmark"] == bench], predictor)
         if cell.empty:
             return None
         try:
-            arrays.append(per_agent_means(cell, metric)[0])
+            parts.append(per_agent_errors(cell, metric))
         except CompareError:
             return None
-    return np.concatenate(arrays) if arrays else None
+    return parts or None
 
 
-def gain_difference(m1: np.ndarray, b1: np.ndarray, m20: np.ndarray, b20: np.ndarray) -> tuple[float, float, float]:
-    """Relative gain of B over M at K = 1 minus that at K = 20, with a paired 95% bootstrap
-    interval over agents (all four arrays are errors of the same agents)."""
-    from scipy.stats import bootstrap
+def _gain_gap(m1: Any, b1: Any, m20: Any, b20: Any) -> Any:
+    """BiFlow's relative gain over MoFlow at K = 1 minus that at K = 20 (arrays or floats)."""
+    return (m1 - b1) / m1 - (m20 - b20) / m20
 
-    def statistic(a, b, c, d, axis=-1):
-        return (a.mean(axis) - b.mean(axis)) / a.mean(axis) - (c.mean(axis) - d.mean(axis)) / c.mean(axis)
 
-    data = tuple(np.asarray(x, dtype=np.float64) for x in (m1, b1, m20, b20))
-    result = bootstrap(data, statistic, paired=True, vectorized=True, n_resamples=RESAMPLES, method="percentile",
-                       confidence_level=CONFIDENCE, random_state=np.random.default_rng(BOOTSTRAP_SEED), batch=200)
-    return float(statistic(*data)), float(result.confidence_interval.low), float(result.confidence_interval.high)
+def gain_difference(m1: list[np.ndarray], b1: list[np.ndarray], m20: list[np.ndarray], b20: list[np.ndarray]
+                    ) -> tuple[float, float, float]:
+    """Relative gain of B over M on the suite AVG at K = 1 minus that at K = 20, with a paired
+    95% bootstrap interval: per fold, one draw of agents for all four (the same agents), one
+    draw of seeds per predictor (its K = 1 and K = 20 errors are the same training runs)."""
+    folds = [{"m1": a, "b1": b, "m20": c, "b20": d} for a, b, c, d in zip(m1, b1, m20, b20, strict=True)]
+    replicates = resampled_averages(folds, groups={"m1": "m", "m20": "m", "b1": "b", "b20": "b"})
+    gaps = _gain_gap(*(replicates[name] for name in ("m1", "b1", "m20", "b20")))
+    low, high = np.quantile(gaps, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
+    return float(_gain_gap(*(fold_average(x) for x in (m1, b1, m20, b20)))), float(low), float(high)
 
 
 def small_k_gain(long: pd.DataFrame, suite: str) -> Finding:
@@ -259,14 +259,17 @@ def small_k_gain(long: pd.DataFrame, suite: str) -> Finding:
         gains[k] = (m - b) / m
     text = f"AVG gain {gains[1] * 100:+.1f}% at K = 1, {gains[20] * 100:+.1f}% at K = 20"
     folds = _folds(long, suite)
-    arrays = [_pooled_arrays(long, name, folds, metric) for metric in ("minADE@1", "minADE@20")
-              for name in ("moflow", "biflow")]
-    if any(a is None for a in arrays) or len({len(a) for a in arrays}) > 1:
+    parts = [_fold_errors(long, name, folds, metric) for metric in ("minADE@1", "minADE@20")
+             for name in ("moflow", "biflow")]
+    if any(p is None for p in parts) or \
+            any(len({x.shape[1] for x in fold}) > 1 for fold in zip(*parts, strict=True)):
         return Finding(claim, paper_text, text + "; no per-agent files for a paired test", "not significant")
-    diff, low, high = gain_difference(*arrays)
-    return Finding(claim, paper_text, f"{text}; pooled gain difference (K=1 - K=20) {diff * 100:+.1f} "
-                   f"[{low * 100:+.1f}, {high * 100:+.1f}] points over {len(arrays[0])} agents",
-                   _verdict(low, high, expected_negative=False))
+    m1, b1, m20, b20 = parts
+    diff, low, high = gain_difference(m1, b1, m20, b20)
+    agents = sum(x.shape[1] for x in m1)
+    return Finding(claim, paper_text, f"{text}; fold-average gain difference (K=1 - K=20) {diff * 100:+.1f} "
+                   f"[{low * 100:+.1f}, {high * 100:+.1f}] points over {agents} agents and {seeds_text(b1, m1)} "
+                   f"({resampled_text(b1, m1)})", _verdict(low, high, expected_negative=False))
 
 
 def crowd(long: pd.DataFrame) -> Finding:

@@ -63,44 +63,65 @@ def _seed_rows(part: np.ndarray) -> np.ndarray:
     return part[None] if part.ndim == 1 else part
 
 
-def fold_average_interval(a_parts: list[np.ndarray], b_parts: list[np.ndarray], confidence: float = CONFIDENCE,
-                          resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
-    """(mean over folds of the mean of a - b, low, high): the paired percentile bootstrap of
-    a suite AVG, where every fold weighs the same (one fold: a single benchmark).
+def resampled_averages(folds: list[dict[str, np.ndarray]], groups: dict[str, str] | None = None,
+                       resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> dict[str, np.ndarray]:
+    """Bootstrap replicates [resamples] of each named array's suite AVG: the mean over folds
+    of its mean over the fold's agents (and seeds), every fold weighing the same.
 
-    Each part is one fold's per-agent errors, `[agents]` for one seed or `[seeds, agents]`.
-    Agents are resampled within each fold, so the interval is about the AVG the tables print,
-    not a mean pooled over agents (in which Univ's 80,000 agents would outvote the other four
-    folds). Where a side has several seeds, each resample also draws that side's seeds with
-    replacement, per fold and side (seed 0 of two predictors is no pair), so the interval
-    holds the spread between training runs as well as that of the test agents. With 3 seeds
-    that part is still a little narrow (a bootstrap of n units keeps (n-1)/n of the variance).
+    `folds[i][name]` holds per-agent errors `[seeds, agents]` (or `[agents]`, one seed); in
+    one fold every array scores the same agents in the same order. Each resample draws the
+    agents of each fold with replacement once, for every array (a paired test), and, for an
+    array with several seeds, its seeds with replacement, once per fold for all arrays of
+    one `groups` label (one predictor scored at two K is one set of training runs); other
+    labels draw apart (seed 0 of two predictors is no pair). With 3 seeds the seed part is
+    a little narrow: a bootstrap of n units keeps (n-1)/n of their variance.
     """
-    if not a_parts or len(a_parts) != len(b_parts):
-        raise CompareError(f"need the same folds on both sides, got {len(a_parts)} and {len(b_parts)}")
-    folds = []
-    for a, b in zip(a_parts, b_parts, strict=True):
-        a, b = _seed_rows(a), _seed_rows(b)
-        if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or a.shape[1] < 2 or not len(a) or not len(b):
-            raise CompareError(f"paired errors need the same agents (>= 2) on both sides, got {a.shape} and {b.shape}")
-        folds.append((a, b))
+    groups = groups or {}
+    names = list(folds[0]) if folds else []
     rng = np.random.default_rng(seed)
-    averages = np.zeros(resamples)
-    for a, b in folds:
-        agents = a.shape[1]
-        chunk = max(1, 2_000_000 // agents)  # resamples drawn at once: bounded memory for big folds
+    out = {name: np.zeros(resamples) for name in names}
+    for fold in folds:
+        arrays = {name: _seed_rows(fold[name]) for name in names}
+        agents = {a.shape[1] for a in arrays.values()}
+        if len(agents) != 1 or min(agents) < 2 or any(a.ndim != 2 or not len(a) for a in arrays.values()):
+            raise CompareError("paired errors need the same agents (>= 2) in every array of a fold, got "
+                               + ", ".join(f"{name} {a.shape}" for name, a in arrays.items()))
+        count_agents = agents.pop()
+        chunk = max(1, 2_000_000 // count_agents)  # resamples drawn at once: bounded memory for big folds
         for start in range(0, resamples, chunk):
             count = min(start + chunk, resamples) - start
-            if len(a) == 1 and len(b) == 1:
-                diffs = np.broadcast_to(a[0] - b[0], (count, agents))
-            else:  # per resample, each side's seed mean over a draw of its seeds with replacement
-                weights_a = rng.multinomial(len(a), np.full(len(a), 1 / len(a)), size=count) / len(a)
-                weights_b = rng.multinomial(len(b), np.full(len(b), 1 / len(b)), size=count) / len(b)
-                diffs = weights_a @ a - weights_b @ b
-            picked = rng.integers(0, agents, size=(count, agents))
-            averages[start:start + count] += np.take_along_axis(diffs, picked, axis=1).mean(axis=1) / len(folds)
-    low, high = np.quantile(averages, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return float(np.mean([(a.mean(axis=0) - b.mean(axis=0)).mean() for a, b in folds])), float(low), float(high)
+            weights: dict[str, np.ndarray] = {}
+            for name, array in arrays.items():
+                label = groups.get(name, name)
+                if len(array) > 1 and (label, len(array)) not in weights:
+                    draws = rng.multinomial(len(array), np.full(len(array), 1 / len(array)), size=count)
+                    weights[(label, len(array))] = draws / len(array)
+            picked = rng.integers(0, count_agents, size=(count, count_agents))
+            for name, array in arrays.items():
+                rows = np.broadcast_to(array[0], (count, count_agents)) if len(array) == 1 else \
+                    weights[(groups.get(name, name), len(array))] @ array
+                out[name][start:start + count] += np.take_along_axis(rows, picked, axis=1).mean(axis=1) / len(folds)
+    return out
+
+
+def fold_average(parts: list[np.ndarray]) -> float:
+    """The suite AVG of per-agent errors: mean over folds of the mean over seeds and agents."""
+    return float(np.mean([_seed_rows(p).mean() for p in parts]))
+
+
+def fold_average_interval(a_parts: list[np.ndarray], b_parts: list[np.ndarray], confidence: float = CONFIDENCE,
+                          resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """(AVG of a - AVG of b, low, high): the paired percentile bootstrap of a suite AVG gap,
+    every fold weighing the same (one fold: a single benchmark); `resampled_averages` says
+    what is drawn. Each part is one fold's per-agent errors, `[agents]` or `[seeds, agents]`.
+    Per fold, not pooled: in a mean pooled over agents Univ's 80,000 agents would outvote the
+    other four folds."""
+    if not a_parts or len(a_parts) != len(b_parts):
+        raise CompareError(f"need the same folds on both sides, got {len(a_parts)} and {len(b_parts)}")
+    folds = [{"a": a, "b": b} for a, b in zip(a_parts, b_parts, strict=True)]
+    replicates = resampled_averages(folds, resamples=resamples, seed=seed)
+    low, high = np.quantile(replicates["a"] - replicates["b"], [(1 - confidence) / 2, (1 + confidence) / 2])
+    return fold_average(a_parts) - fold_average(b_parts), float(low), float(high)
 
 
 def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:

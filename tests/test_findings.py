@@ -73,8 +73,27 @@ def test_noise_around_zero_is_not_significant_and_missing_files_are_never_confir
 def test_the_small_k_gain_is_the_difference_of_relative_gains():
     """Hand-computed: MoFlow 2.0 -> BiFlow 1.0 at K = 1 (50%), 1.0 -> 0.9 at K = 20 (10%)."""
     ones = np.ones(20)
-    diff, low, high = findings.gain_difference(2 * ones, ones, ones, 0.9 * ones)
+    diff, low, high = findings.gain_difference([2 * ones], [ones], [ones], [0.9 * ones])
     assert (diff, low, high) == pytest.approx((0.4, 0.4, 0.4))
+
+
+def test_the_small_k_gain_is_taken_on_the_fold_average_like_its_claim():
+    """Fold 1 (10 agents): MoFlow 2.0 -> BiFlow 1.0 at K = 1; fold 2 (1000 agents): 2.0 -> 2.0.
+    K = 20 is 1.0 -> 1.0 everywhere. The AVG the claim states: MoFlow 2.0, BiFlow 1.5 at K = 1,
+    a 25% gain; pooled over agents it would be (2.0 - 1.99) / 2.0 = 0.5%."""
+    few, many = np.ones(10), np.ones(1000)
+    diff, low, high = findings.gain_difference([2 * few, 2 * many], [few, 2 * many], [few, many], [few, many])
+    assert (diff, low, high) == pytest.approx((0.25, 0.25, 0.25))
+
+
+def test_the_small_k_gain_draws_each_predictors_seeds_once_for_both_k():
+    """BiFlow's two runs: one 50% better than MoFlow at both K, one no better. The gain gap
+    (K=1 minus K=20) is 0 in every draw when a run's K = 1 and K = 20 errors are drawn
+    together, as they must be (they are one trained model); drawn apart it would spread."""
+    ones = np.ones(50)
+    runs_1, runs_20 = np.stack([ones, 2 * ones]), np.stack([0.5 * ones, ones])
+    diff, low, high = findings.gain_difference([2 * ones], [runs_1], [ones], [runs_20])
+    assert (diff, low, high) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
 
 
 def test_small_k_verdict_follows_the_interval(tmp_path):
