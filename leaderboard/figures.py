@@ -119,7 +119,8 @@ def by_k(long: pd.DataFrame, path: Path, k_list: tuple[int, ...] = (1, 3, 5, 20)
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1.5, 4.2), squeeze=False)
     rows = sorted({r for _, c in panels for r in c["row"]},
-                  key=lambda r: next(tuple(c.loc[c["row"] == r, "order"].iloc[0]) for _, c in panels if r in set(c["row"])))
+                  key=lambda r: (next(tuple(c.loc[c["row"] == r, "order"].iloc[0]) for _, c in panels
+                                      if r in set(c["row"])), r))  # ties by name: the same colours every run
     colors = plt.get_cmap("tab20")
     styles = {row: (colors(i % 20), "-" if i < 10 else "--") for i, row in enumerate(rows)}
     for ax, (title, chosen) in zip(axes[0], panels, strict=True):
