@@ -7,6 +7,7 @@ User errors (unknown ids, missing data, malformed files) print one line starting
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -158,9 +159,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     plan = summary["plan"]
     print(tabulate(plan, headers="keys", tablefmt="github", showindex=False, missingval="-"))
     total = plan["estimate_h"].dropna().sum()
+    # estimates are the job times of earlier records, each measured beside its parallel peers
+    workers = (args.workers or os.cpu_count() or 1) if args.executor in ("process", "ray") else 1
+    wall = f" (about {total / workers:.1f} h on {workers} workers)" if workers > 1 else ""
     print(f"\n{int(plan['jobs'].sum())} job(s) planned, {int(plan['done'].sum())} done, "
           f"{int(plan['to run'].sum())} to run ({int(plan['stale'].sum())} stale); about {total:.1f} h "
-          f"for those with an estimate, {int(plan['unestimated'].sum())} without")
+          f"of job time{wall} for those with an estimate, {int(plan['unestimated'].sum())} without")
     if args.dry_run:
         return 0
     if summary["superseded"]:

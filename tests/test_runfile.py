@@ -214,7 +214,11 @@ def test_unknown_ids_in_an_entry_fail_at_planning_with_the_entry_named(tmp_path)
 def test_the_cli_dry_run_prints_the_plan(run_toml, capsys):
     assert main(["run", str(run_toml), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "| main " in out and "7 job(s) planned, 0 done, 7 to run" in out
+    assert "| main " in out and "7 job(s) planned, 0 done, 7 to run" in out and "h of job time for" in out
+    runfile.run(runfile.load(run_toml), progress=False)  # records with job times: estimates for a rerun
+    next(run_toml.parent.joinpath("out", TBD, "still").glob("*seed0*.json")).unlink()
+    assert main(["run", str(run_toml), "--dry-run", "--executor", "process", "--workers", "2"]) == 0
+    assert "on 2 workers) for those with an estimate, 0 without" in capsys.readouterr().out
     assert main(["run", str(run_toml.with_name("missing.toml"))]) == 2
     assert "error: run file" in capsys.readouterr().err
 
