@@ -153,6 +153,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from egotraj_bench.leaderboard import runfile
 
     run_file = runfile.load(args.file)
+    if args.render_only:
+        if run_file.leaderboard is None:
+            raise EgoTrajError(f"{args.file} names no leaderboard (`leaderboard = ...` in [defaults]): nothing to render")
+        print(f"leaderboard written to {runfile.write_leaderboard(run_file)}")
+        return 0
     summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet)
@@ -236,8 +241,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     found = significance.compare(long, args.a, args.b, args.benchmark, k=args.k)
     print(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
     print(f"\nA − B per agent, seed means per agent; {significance.CONFIDENCE:.0%} paired percentile bootstrap "
-          f"over agents ({significance.RESAMPLES} resamples, seed {significance.BOOTSTRAP_SEED}); "
-          "an interval containing 0 is a tie.")
+          f"over agents and, where a row has several, its seeds ({significance.RESAMPLES} resamples, seed "
+          f"{significance.BOOTSTRAP_SEED}); an interval containing 0 is a tie.")
     return 0
 
 
@@ -507,6 +512,8 @@ def build_parser() -> argparse.ArgumentParser:
                        parents=[user])
     p.add_argument("file", type=Path, metavar="FILE.toml")
     p.add_argument("--dry-run", action="store_true", help="print the plan per entry with a time estimate; run nothing")
+    p.add_argument("--render-only", action="store_true",
+                   help="rewrite the leaderboard (and README section) from the records there; run nothing")
     p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"))
     p.add_argument("--workers", type=int, default=None, metavar="N")
     p.add_argument("--threads-per-worker", type=int, default=None, metavar="T")

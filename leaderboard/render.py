@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -130,8 +131,25 @@ def _paper(long: pd.DataFrame) -> str:
     return "\n\n".join(parts)
 
 
-def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None) -> str:
-    """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link."""
+@dataclass
+class Section:
+    """A section of its own (a run file entry with its own results folder, e.g. the ablation):
+    a title, a paragraph, and its records as rows x K with the spread over seeds."""
+
+    title: str
+    intro: str
+    long: pd.DataFrame
+    k_list: tuple[int, ...]
+
+    def markdown(self) -> str:
+        table = tables.k_spread_table(self.long, self.k_list) if not self.long.empty else ""
+        return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet."])
+
+
+def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None,
+           sections: Sequence[Section] = ()) -> str:
+    """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link;
+    `sections` come after the main results, before the paper's reference rows."""
     long = _long(results)
     pictures = pictures or {}
     parts = [f"# {title}", INTRO]
@@ -186,21 +204,26 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
                   "Agents binned by the noise of their observed history (bins in numeric order; Agents = "
                   "agents in the bin).", strata]
         picture("strata", "error by noise stratum")
+    parts += [section.markdown() for section in sections]
     parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
 
 
-def runs(results: Results) -> str:
+def runs(results: Results, sections: Sequence[Section] = ()) -> str:
     long = _long(results)
-    return (f"# Runs behind the leaderboard\n\nOne row per record ({len(long)}): key = job key prefix "
+    text = (f"# Runs behind the leaderboard\n\nOne row per record ({len(long)}): key = job key prefix "
             "(the record file name ends with it), revision = git commit (+: with uncommitted changes), data = checksum prefix of the "
             "test files, agents = whether per-agent errors are saved (for `compare`); the budget and the key tell "
             "two settings of one predictor apart.\n\n"
             + "".join(f"{note}\n\n" for note in [tables.training_note(long)] if note)
             + tables.runs_table(long) + "\n")
+    for section in sections:
+        if not section.long.empty:
+            text += f"\n## {section.title}\n\n" + tables.runs_table(section.long) + "\n"
+    return text
 
 
-def write(results: Results, path: str | os.PathLike, pictures: bool = True) -> Path:
+def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = ()) -> Path:
     """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically)."""
     target = Path(path)
     long = _long(results)
@@ -216,5 +239,5 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True) -> P
             made = draw(long, folder / f"{key}.png")
             if made:
                 drawn[key] = made
-    atomic_write_text(target.parent / RUNS_FILE, runs(long))
-    return atomic_write_text(target, render(long, pictures=drawn))
+    atomic_write_text(target.parent / RUNS_FILE, runs(long, sections))
+    return atomic_write_text(target, render(long, pictures=drawn, sections=sections))

@@ -287,10 +287,37 @@ def write_leaderboard(run_file: RunFile) -> Path:
 
     folder = run_file.results_dirs()[0]
     long = leaderboard.long_frame(folder)
-    written = leaderboard.write(long, run_file.leaderboard)
+    written = leaderboard.write(long, run_file.leaderboard, sections=own_sections(run_file))
     if run_file.readme is not None:
         readme.update(run_file.readme, long)
     return written
+
+
+def own_sections(run_file: RunFile) -> list[Any]:
+    """A leaderboard section for each entry with a results folder of its own (the ablation):
+    its benchmarks x predictors at its K list, with the spread over seeds."""
+    from egotraj_bench.leaderboard.render import Section
+
+    from egotraj_bench import leaderboard
+
+    main = run_file.results_dirs()[0]
+    sections = []
+    for entry in run_file.entries:
+        if entry.results_dir == main:
+            continue
+        frame = leaderboard.long_frame(entry.results_dir) if entry.results_dir.is_dir() else pd.DataFrame()
+        if not frame.empty:
+            frame = frame[frame["benchmark"].isin(entry.benchmarks) & frame["predictor"].isin(entry.predictors)]
+        rows = [f"`{name}`" + (f": {run_file.variants[name]['summary']}" if name in run_file.variants and
+                               run_file.variants[name].get("summary") else "") for name in entry.predictors]
+        relative = os.path.relpath(entry.results_dir, run_file.leaderboard.parent if run_file.leaderboard else ".")
+        intro = (f"Entry `{entry.name}` of `{run_file.path.name}`, records in `{relative}/`: "
+                 f"{', '.join(entry.benchmarks)}, seeds {', '.join(map(str, entry.seeds))}, {entry.budget} budget; "
+                 "minADE / minFDE in metres, mean ± std over seeds (number of seeds).\n\n"
+                 + "\n".join(f"- {row}" for row in rows))
+        title = f"{entry.name[:1].upper()}{entry.name[1:]} ({', '.join(entry.benchmarks)})"
+        sections.append(Section(title, intro, frame, tuple(entry.k_list)))
+    return sections
 
 
 def _say(message: str, verbose: bool) -> None:

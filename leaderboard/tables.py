@@ -222,6 +222,34 @@ def k_tables(long: pd.DataFrame, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
     return "\n\n".join(parts)
 
 
+def k_spread_table(long: pd.DataFrame, k_list: Sequence[int]) -> str:
+    """Per benchmark: rows x K, `ADE ± std / FDE ± std (seeds)` (a run file's own entries,
+    e.g. the ablation, whose point is the spread between small differences)."""
+    parts = []
+    values = [f"min{m}@{k}" for k in k_list for m in ("ADE", "FDE")]
+    for bench in sorted(long["benchmark"].unique()):
+        cells = aggregate(long[long["benchmark"] == bench], values)
+        cells = cells[cells["kind"] == "fold"]
+        ks = [k for k in k_list if cells[f"minADE@{k}"].notna().any()]
+        if cells.empty or not ks:
+            continue
+        rows = []
+        for record in cells.sort_values(["order", "row"]).to_dict("records"):
+            pairs = []
+            for k in ks:
+                ade, fde = f"minADE@{k}", f"minFDE@{k}"
+                if pd.isna(record[ade]):
+                    pairs.append(MISSING)
+                    continue
+                n = int(record[f"{ade}_n"])
+                deviation = (lambda v: f" ± {v:.2f}") if n > 1 else (lambda v: "")
+                pairs.append(f"{record[ade]:.2f}{deviation(record[f'{ade}_std'])} / "
+                             f"{record[fde]:.2f}{deviation(record[f'{fde}_std'])} ({n})")
+            rows.append([escape(record["row"]), *pairs])
+        parts.append(f"### {bench}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
+    return "\n\n".join(parts)
+
+
 # ------------------------------------------------------------------------------ joint
 JOINT = (("JADE@20", "JADE@20", 2), ("JFDE@20", "JFDE@20", 2), ("MR@20", "MR@20 (%)", 1),
          ("collision_rate", "Collisions (%)", 1))

@@ -301,3 +301,20 @@ def test_versions_of_a_benchmark_are_never_shown_under_one_name():
     header, rows = parse_tables(main_table(records))[0]
     assert header == ["Predictor", "EgoSim-Crowd-v0 (n=40)", "EgoSim-Crowd-v1 (n=40)"]
     assert rows[0][1:] == ["0.30/0.90", "0.50/1.10"]  # one predictor: nothing to mark
+
+
+def test_the_k_spread_table_gives_mean_std_and_seeds_per_k():
+    """Two seeds of minADE@1 1.0 and 1.2 -> 1.10 ± 0.14 (sample std 0.1414); one seed has no ±."""
+    from egotraj_bench.leaderboard.tables import k_spread_table
+
+    records = [make_record("biflow", "EgoSim-Crowd-v1", 0.5 + 0.1 * s, seed=s, **{"minADE@1": 1.0 + 0.2 * s,
+                                                                                 "minFDE@1": 2.0})
+               for s in (0, 1)]
+    records.append(make_record("moflow", "EgoSim-Crowd-v1", 0.6, **{"minADE@1": 1.5, "minFDE@1": 3.0}))
+    text = k_spread_table(long_frame(records), (1, 10, 20))
+    assert text.startswith("### EgoSim-Crowd-v1")
+    header, rows = parse_tables(text)[0]
+    assert header == ["Predictor", "K=1", "K=20"]  # nobody has K=10: no empty column
+    cells = {row[0]: row[1:] for row in rows}
+    assert cells["biflow"] == ["1.10 ± 0.14 / 2.00 ± 0.00 (2)", "0.55 ± 0.07 / 1.10 ± 0.14 (2)"]
+    assert cells["moflow"] == ["1.50 / 3.00 (1)", "0.60 / 1.20 (1)"]

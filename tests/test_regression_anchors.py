@@ -78,13 +78,17 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
     pictures = {f"bars_{suite}": BOARD / f"bars_{suite}.png" for suite in dict.fromkeys(long["suite"].dropna())}
     pictures.update({key: BOARD / f"{key}.png" for key in ("by_k", "degradation", "strata")})
     pictures = {key: path for key, path in pictures.items() if path.exists()}
-    stale = "stale: rerun `egotraj-bench leaderboard` and commit LEADERBOARD.md, RUNS.md and the PNGs"
-    assert render.render(long, pictures=pictures) == (BOARD / "LEADERBOARD.md").read_text(), stale
-    assert render.runs(long) == (BOARD / "RUNS.md").read_text(), stale
+    from egotraj_bench.leaderboard import runfile
+
+    sections = runfile.own_sections(runfile.load(BOARD / "runs.toml"))  # the ablation's own folder
+    stale = ("stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only` and commit LEADERBOARD.md, "
+             "RUNS.md, the PNGs and the README")
+    assert render.render(long, pictures=pictures, sections=sections) == (BOARD / "LEADERBOARD.md").read_text(), stale
+    assert render.runs(long, sections) == (BOARD / "RUNS.md").read_text(), stale
     from egotraj_bench.leaderboard import readme
 
     assert readme.results_block(long) in (REPO / "README.md").read_text(), \
-        "the README's results section is stale: rerun `egotraj-bench leaderboard --readme README.md`"
+        "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
 
 
 def committed(benchmark: str, predictor: str, budget: str | None = None) -> dict:

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from egotraj_bench.leaderboard import runfile
 
@@ -14,6 +15,7 @@ from egotraj_bench.cli import main
 from egotraj_bench.records import SUPERSEDED_DIR, read_record
 from egotraj_bench.registry import predictor_registry
 from tests.fixtures import write_tbd
+from tests.test_leaderboard import parse_tables
 
 REPO = Path(__file__).resolve().parents[1]
 TBD = "EgoTraj-TBD-v0"
@@ -136,6 +138,47 @@ def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, 
     assert moved.exists() and moved.with_name(moved.stem + ".agents.npz").exists()
     # the leaderboard reads one record per setting and seed again
     assert "still" in (tmp_path / "BOARD.md").read_text()
+
+
+def test_an_entry_with_its_own_results_folder_gets_its_own_leaderboard_section(run_toml, tmp_path):
+    """Like the ablation: its records stay in their folder, its section shows them by K with
+    the spread over seeds, its variants say what they are, RUNS.md lists its records."""
+    run_toml.write_text(run_toml.read_text() + f"""
+[variants.still-near]
+base = "still"
+config = {{ offset = 0.5 }}
+summary = "Still, half a metre off"
+
+[[entry]]
+name = "study"
+results_dir = "own"
+benchmarks = ["{TBD}"]
+predictors = ["still", "still-near"]
+k_list = [1, 10]
+""")
+    runfile.run(runfile.load(run_toml), progress=False)
+    own = [read_record(p) for p in sorted((tmp_path / "own").rglob("*.json"))]
+    assert sorted((r["predictor"], r["seed"]) for r in own) == [("still", 0), ("still", 1),
+                                                                ("still-near", 0), ("still-near", 1)]
+    board = (tmp_path / "BOARD.md").read_text()
+    section = board.split(f"## Study ({TBD})")[1].split("\n## ")[0]
+    assert "records in `own/`" in section and "- `still-near`: Still, half a metre off" in section
+    near = [r["metrics"] for r in own if r["predictor"] == "still-near"]
+    mean = np.mean([m["minADE@10"] for m in near])
+    header, rows = parse_tables(section)[0]
+    assert header == ["Predictor", "K=1", "K=10"]  # the entry's own K list
+    cells = {row[0]: row[1:] for row in rows}
+    assert cells["still-near"][1].startswith(f"{mean:.2f} ± 0.00 / ") and cells["still-near"][1].endswith("(2)")
+    assert "## Study" in (tmp_path / "RUNS.md").read_text()
+    (tmp_path / "BOARD.md").unlink()
+    assert main(["run", str(run_toml), "--render-only"]) == 0  # the same document, nothing run
+    assert (tmp_path / "BOARD.md").read_text() == board
+
+
+def test_render_only_needs_a_leaderboard_to_write(run_toml, capsys):
+    run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"\n', ""))
+    assert main(["run", str(run_toml), "--render-only"]) == 2
+    assert "names no leaderboard" in capsys.readouterr().err
 
 
 def _stale_after_edit(run_toml, still, tmp_path):
