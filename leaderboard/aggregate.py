@@ -264,14 +264,18 @@ def _labels(frame: pd.DataFrame, omit_budget: str | None) -> dict[str, str]:
             continue
         differing = sorted({k for ident in settings.values() for k in ident
                             if len({_digest(other.get(k)) for other in settings.values()}) > 1})
+        # a key only newer records have (one value, the rest None) is said only if nothing else tells them apart
+        newer_only = {k for k in differing
+                      if len({_digest(other.get(k)) for other in settings.values() if other.get(k) is not None}) == 1}
         mine: dict[str, str] = {}
         for key, identity in settings.items():
-            shown = [k for k in differing if not (k == "budget" and identity.get(k) == omit_budget)]
+            shown = [k for k in differing if k not in newer_only
+                     and not (k == "budget" and identity.get(k) == omit_budget)]
             difference = _difference(identity, shown, settings.values())
             mine[key] = f"{predictor} ({difference})" if difference else str(predictor)
         if len(set(mine.values())) < len(mine):  # unsaid values made two settings alike: say them all
-            mine = {key: f"{predictor} ({_difference(identity, differing, settings.values())})"
-                    for key, identity in settings.items()}
+            said = {key: _difference(identity, differing, settings.values()) for key, identity in settings.items()}
+            mine = {key: f"{predictor} ({text})" if text else str(predictor) for key, text in said.items()}
         labels.update(mine)
     return labels
 

@@ -118,13 +118,17 @@ def test_a_label_too_long_leaves_out_the_newest_budget_in_every_row():
         "ac-vrnn+cofe (cpu)": "0.50", "ac-vrnn+cofe": "0.40", "vrnn (cpu)": "0.70", "vrnn": "0.60"}
 
 
-def test_a_key_older_records_lack_is_said_only_by_the_setting_that_has_it():
+def test_a_key_older_records_lack_is_said_only_when_nothing_else_tells_the_rows_apart():
     old = make_record("moflow+cofe", "EgoTraj-TBD-v0", 0.5, budget="cpu")
     new = make_record("moflow+cofe", "EgoTraj-TBD-v0", 0.4, budget="cpu-converged")
     new["job"]["batch_size"] = 256  # keyed for samplers whose draws depend on the batch
     new["created"] = "2026-12-14T00:00:00Z"
     cells = body(parse_tables(main_table([old, new]))[0])
-    assert sorted(cells) == ["moflow+cofe (batch 256)", "moflow+cofe (cpu)"]
+    assert sorted(cells) == ["moflow+cofe", "moflow+cofe (cpu)"]  # the budgets differ: that says it
+    same = make_record("moflow+cofe", "EgoTraj-TBD-v0", 0.5, budget="cpu-converged")
+    same["created"] = "2026-12-13T00:00:00Z"
+    cells = body(parse_tables(main_table([same, new]))[0])
+    assert sorted(cells) == ["moflow+cofe", "moflow+cofe (batch 256)"]  # only the batch differs
 
 
 def test_the_training_note_counts_patience_stops_and_the_epochs():
