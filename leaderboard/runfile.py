@@ -20,7 +20,7 @@ import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
@@ -36,6 +36,9 @@ from egotraj_bench.evaluate import estimate, evaluate
 from egotraj_bench.jobs import Job, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
+
+if TYPE_CHECKING:
+    from egotraj_bench.leaderboard.render import Section
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options"}
@@ -293,7 +296,7 @@ def write_leaderboard(run_file: RunFile) -> Path:
     return written
 
 
-def own_sections(run_file: RunFile) -> list[Any]:
+def own_sections(run_file: RunFile) -> list[Section]:
     """A leaderboard section for each entry with a results folder of its own (the ablation):
     its benchmarks x predictors at its K list, with the spread over seeds."""
     from egotraj_bench.leaderboard.render import Section
