@@ -143,10 +143,15 @@ def _folds(long: pd.DataFrame, suite: str) -> list[str]:
 def degradation(long: pd.DataFrame, suite: str) -> Finding:
     claim = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene)"
     ratios: dict[str, list[float]] = {}
+    other_budget: list[str] = []
     clean_part, ego_part = long[long["suite"] == CLEAN_SUITE], long[long["suite"] == suite]
     for predictor in sorted(set(clean_part["predictor"]) & set(ego_part["predictor"])):
-        clean = aggregate(_one_row(clean_part, predictor), ["minADE@20"])
-        ego = aggregate(_one_row(ego_part, predictor), ["minADE@20"])
+        clean_rows, ego_rows = _one_row(clean_part, predictor), _one_row(ego_part, predictor)
+        if set(clean_rows["budget"].fillna("")) != set(ego_rows["budget"].fillna("")):
+            other_budget.append(predictor)  # a longer schedule on one side would pass for noise
+            continue
+        clean = aggregate(clean_rows, ["minADE@20"])
+        ego = aggregate(ego_rows, ["minADE@20"])
         clean = clean[clean["kind"] == "fold"].assign(fold=lambda f: [fold_name(c, s) for c, s in
                                                                       zip(f["column"], f["suite"], strict=True)])
         ego = ego[ego["kind"] == "fold"].assign(fold=lambda f: [fold_name(c, s) for c, s in
@@ -154,9 +159,11 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
         both = clean.merge(ego, on="fold", suffixes=("_clean", "_ego"))
         if len(both):
             ratios[predictor] = list(both["minADE@20_ego"] / both["minADE@20_clean"])
+    skipped = (f"; not compared, trained with another budget on one side: {', '.join(other_budget)}"
+               if other_budget else "")
     if not ratios:
         return Finding(claim, "all methods worse on T2FPV-ETH than on clean ETH-UCY", "no predictor has records "
-                       f"on both {CLEAN_SUITE} and {suite}", "not measured")
+                       f"of one budget on both {CLEAN_SUITE} and {suite}{skipped}", "not measured")
     worse = {p: sum(r > 1 for r in values) for p, values in ratios.items()}
     cases = sum(len(v) for v in ratios.values())
     degraded = sum(worse.values())
@@ -164,7 +171,7 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
     return Finding(claim, "all methods worse on T2FPV-ETH than on clean ETH-UCY",
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "
-                   "paired test", verdict)
+                   f"paired test{skipped}", verdict)
 
 
 def cofe_helps(long: pd.DataFrame, suite: str) -> list[Finding]:

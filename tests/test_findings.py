@@ -15,11 +15,11 @@ FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "
 AGENTS = 30
 
 
-def put(folder, predictor, benchmark, ade20, ade1=None, seed=0, suite=EGO):
+def put(folder, predictor, benchmark, ade20, ade1=None, seed=0, suite=EGO, budget=None):
     """A record with per-agent minADE@1/@20 (arrays, one value per agent) beside it."""
     ade20 = np.asarray(ade20, dtype=np.float64)
     ade1 = ade20 * 2 if ade1 is None else np.asarray(ade1, dtype=np.float64)
-    record = make_record(predictor, benchmark, float(ade20.mean()), seed=seed, agents=len(ade20),
+    record = make_record(predictor, benchmark, float(ade20.mean()), seed=seed, agents=len(ade20), budget=budget,
                          **{"minADE@1": float(ade1.mean())})
     record["suite"] = suite
     path = folder / benchmark / predictor / f"test-seed{seed}.json"
@@ -114,6 +114,20 @@ def test_degradation_compares_the_same_fold_name_clean_and_ego(tmp_path):
     claim = found["Ego-view noise degrades every predictor"]
     assert claim.verdict == "not significant"  # cv worse on 5/5, biflow better on its 1 fold
     assert "cv x" in claim.ours and "(5/5 folds worse)" in claim.ours and "(0/1 folds worse)" in claim.ours
+
+
+def test_degradation_compares_a_learned_predictor_only_at_one_budget(tmp_path):
+    """BiFlow clean with the short `cpu` schedule, ego-view with the converged one: a ratio
+    would blend the schedule into the noise, so it is left out and said."""
+    for i, fold in enumerate(("ETH", "Hotel", "Univ", "Zara1", "Zara2")):
+        put(tmp_path, "cv", f"ETH-UCY-{fold}-v0", errors(0.0, i), suite="ETH-UCY-v0")
+        put(tmp_path, "cv", f"EgoSim-ETH-{fold}-v1", errors(0.4, i))
+        put(tmp_path, "biflow", f"EgoSim-ETH-{fold}-v1", errors(0.5, i), budget="cpu-converged")
+    put(tmp_path, "biflow", "ETH-UCY-Hotel-v0", errors(0.0, 1), suite="ETH-UCY-v0", budget="cpu")
+    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
+    claim = found["Ego-view noise degrades every predictor"]
+    assert claim.verdict == "confirmed" and "cv x" in claim.ours and "biflow x" not in claim.ours
+    assert claim.ours.endswith("not compared, trained with another budget on one side: biflow")
 
 
 def test_the_leaderboard_has_the_findings_section(tmp_path):
