@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from datetime import datetime, timezone
 from functools import lru_cache
@@ -341,6 +341,7 @@ def evaluate(
     workers: int | None = None,
     threads_per_worker: int | None = None,
     ray_address: str | None = None,
+    on_record: Callable[[Job, dict[str, Any]], None] | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -358,6 +359,8 @@ def evaluate(
     `workers` x `threads_per_worker` CPUs; one task of `threads_per_worker` CPUs per job),
     or an `Executor`. `shard=(i, n)` runs only the i-th (0-based) of n disjoint slices of
     the plan, chosen by job key, so n machines sharing `results_dir` split one run.
+    `on_record(job, record)` is called in this process right after each new record is saved
+    (the run file moves the stale record it replaces aside there and then).
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -415,6 +418,8 @@ def evaluate(
             if folder is not None:
                 outcome = save_record(outcome, job.record_path(folder), overwrite=force)
                 job.failure_path(folder).unlink(missing_ok=True)
+            if on_record is not None:
+                on_record(job, outcome)
             outcome = {key: value for key, value in outcome.items() if key not in PRIVATE_KEYS}
             records.append(outcome)
             k = max(job.k_list)

@@ -240,6 +240,12 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": []}
     if dry_run:
         return summary
+    stale = {p.job.key: p for p in planned if p.stale}
+
+    def replaced(job: Job, record: dict[str, Any]) -> None:  # as each record lands, even if the run is killed
+        if job.key in stale:
+            summary["superseded"].extend(supersede([stale[job.key]]))
+
     try:
         for entry, seed in ((e, s) for e in run_file.entries for s in e.seeds):
             # Seed by seed: the first seed of the whole entry is done before a second one
@@ -253,11 +259,10 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
                              predictor_config=entry.predictor_config(), stratify=entry.stratify,
                              benchmark_options=entry.benchmark_options or None, executor=executor,
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
-                             shard=shard, workers=workers, threads_per_worker=threads_per_worker)
+                             shard=shard, workers=workers, threads_per_worker=threads_per_worker,
+                             on_record=replaced)
             summary["failures"].update(frame.attrs.get("failures") or {})
-            # at once, not at the end: a run killed later leaves no stale twin of a fresh record
-            summary["superseded"] += supersede([p for p in todo if p.stale])
-    finally:  # also after a failure, Ctrl-C or SIGTERM: what finished replaces what it made stale
+    finally:  # a record saved while a signal hit, or written by another shard: move its stale twin too
         summary["superseded"] += supersede([p for p in planned if p.stale])
     if render and run_file.leaderboard is not None:
         summary["leaderboard"] = write_leaderboard(run_file)

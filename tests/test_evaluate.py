@@ -75,6 +75,20 @@ def test_records_hold_provenance_and_reruns_skip(tbd_options, tmp_path):
     assert set(frame["elapsed_s"]) == {json.loads(f.read_text())["elapsed_s"] for f in files}
 
 
+def test_on_record_sees_each_new_record_once_it_is_on_disk_and_never_a_skipped_one(tbd_options, tmp_path):
+    results, seen = tmp_path / "results", []
+
+    def on_record(job, record):
+        seen.append((job.predictor, job.seed, job.record_path(results).is_file(), record["job_key"] == job.key))
+
+    eb.evaluate(TBD, ["cv"], seeds=[0, 1], benchmark_options=tbd_options, results_dir=results, progress=False,
+                on_record=on_record)
+    assert sorted(seen) == [("cv", 0, True, True), ("cv", 1, True, True)]
+    eb.evaluate(TBD, ["cv", "kalman"], seeds=[0], benchmark_options=tbd_options, results_dir=results,
+                progress=False, on_record=on_record)
+    assert seen[2:] == [("kalman", 0, True, True)]  # cv seed 0 was skipped: its record existed
+
+
 def test_an_interrupted_run_keeps_finished_jobs(tbd_options, tmp_path, temporary_predictor):
     class Interrupting(eb.Predictor):
         def predict(self, obs, k):

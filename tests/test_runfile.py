@@ -204,6 +204,24 @@ def test_a_stale_record_moves_aside_as_soon_as_its_seed_is_rerun(run_toml, still
     assert len(before1) == 2  # seed 0's fresh record and seed 1's stale one, never two of a seed
 
 
+def test_a_stale_record_moves_aside_the_moment_its_replacement_is_saved(run_toml, still, tmp_path, monkeypatch):
+    """Not at the end of the seed's batch: a run killed (SIGKILL: no `finally`) while other
+    jobs of the batch still train leaves no stale twin beside a fresh record."""
+    _stale_after_edit(run_toml, still, tmp_path)
+    real, twins = runfile.evaluate, []
+
+    def spy(benchmarks, predictors, seeds, on_record=None, **kwargs):
+        def watched(job, record):
+            on_record(job, record)
+            folder = tmp_path / "out" / TBD / job.predictor
+            twins.append(len(list(folder.glob(f"test-seed{job.seed}-*.json"))))
+        return real(benchmarks, predictors, seeds, on_record=watched, **kwargs)
+
+    monkeypatch.setattr(runfile, "evaluate", spy)
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    assert twins == [1, 1, 1, 1]  # still and still-far, two seeds: one record of a seed at every moment
+
+
 def test_sigterm_during_a_run_still_moves_the_superseded_records_aside(run_toml, still, tmp_path, monkeypatch,
                                                                        capsys):
     """`kill` (or the end of a session) mid-run: the CLI exits 143 and the records that were
