@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -210,14 +210,26 @@ def _with_status(item: PlannedJob) -> PlannedJob:
     return item
 
 
-def plan_table(planned: list[PlannedJob]) -> pd.DataFrame:
+def job_estimate(item: PlannedJob, run_file: RunFile | None = None) -> tuple[float | None, str | None]:
+    """`evaluate.estimate` from the entry's own results folder, else from the run file's main
+    one, and for a variant without records of its own, from those of its base predictor
+    (the ablation's BiFlow variants cost about what BiFlow does)."""
+    folders = list(dict.fromkeys([item.entry.results_dir, *(run_file.results_dirs()[:1] if run_file else [])]))
+    variant = (run_file.variants.get(item.job.predictor) if run_file else None) or {}
+    jobs = [item.job] + ([replace(item.job, predictor=variant["base"])] if variant.get("base") else [])
+    found = [estimate(job, folder) for job in jobs for folder in folders]
+    found = [hit for hit in found if hit[0] is not None]
+    return next((hit for hit in found if hit[1] == "same budget"), found[0] if found else (None, None))
+
+
+def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
     """One row per entry: jobs done, to run (new or stale) and the time estimate, with how
     many estimates came from records of the same budget and how many from another one."""
     rows = []
     for name in dict.fromkeys(p.entry.name for p in planned):
         items = [p for p in planned if p.entry.name == name]
         todo = [p for p in items if p.status != "done"]
-        estimates = [estimate(p.job, p.entry.results_dir) for p in todo]
+        estimates = [job_estimate(p, run_file) for p in todo]
         known = [seconds for seconds, _ in estimates if seconds is not None]
         rows.append({"entry": name, "jobs": len(items), "done": len(items) - len(todo),
                      "stale": sum(p.status == "stale" for p in items), "to run": len(todo),
@@ -236,7 +248,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     """Plan the run file; unless `dry_run`, run what is not done entry by entry, move the
     records it supersedes aside and regenerate the leaderboard. Returns a summary."""
     planned = plan(run_file, shard)
-    table = plan_table(planned)
+    table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": []}
     if dry_run:
         return summary

@@ -175,6 +175,28 @@ k_list = [1, 10]
     assert (tmp_path / "BOARD.md").read_text() == board
 
 
+def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_folder(run_toml):
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    run_toml.write_text(run_toml.read_text() + f"""
+[variants.still-near]
+base = "still"
+config = {{ offset = 0.5 }}
+
+[[entry]]
+name = "study"
+results_dir = "own"
+benchmarks = ["{TBD}"]
+predictors = ["still-near"]
+""")
+    run = runfile.load(run_toml)
+    table = runfile.run(run, dry_run=True, progress=False)["plan"].set_index("entry")
+    assert table.loc["study", ["to run", "same budget", "unestimated"]].tolist() == [2, 2, 0]
+    still = [read_record(p)["elapsed_s"] for p in (run_toml.parent / "out" / TBD / "still").glob("*.json")]
+    item = next(p for p in runfile.plan(run) if p.entry.name == "study")
+    assert runfile.job_estimate(item, run) == (pytest.approx(float(np.median(still))), "same budget")
+    assert runfile.job_estimate(item) == (None, None)  # without the run file: no base, no main folder
+
+
 def test_render_only_needs_a_leaderboard_to_write(run_toml, capsys):
     run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"\n', ""))
     assert main(["run", str(run_toml), "--render-only"]) == 2
