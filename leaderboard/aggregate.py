@@ -336,6 +336,15 @@ def aggregate(long: pd.DataFrame, values: Sequence[str], keys: Sequence[str] = (
     return pd.concat([cells, *suites], ignore_index=True)[out_columns]
 
 
+def suite_avg_per_seed(rows: pd.DataFrame, folds: Sequence[str], values: Sequence[str]) -> pd.DataFrame:
+    """One row per seed that has every fold: the mean of its fold means, i.e. the suite AVG
+    of one training run per fold; its spread over seeds is the spread of the AVG."""
+    part = rows[rows["benchmark"].isin(folds)]
+    fold_means = part.groupby(["seed", "benchmark"])[list(values)].mean().reset_index()
+    complete = fold_means.groupby("seed").filter(lambda group: group["benchmark"].nunique() == len(folds))
+    return complete.groupby("seed")[list(values)].mean()
+
+
 def _suite_cells(cells: pd.DataFrame, values: Sequence[str], keys: Sequence[str], how: str) -> pd.DataFrame:
     rows = []
     in_suite = cells[cells["suite"].notna()]

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from egotraj_bench.leaderboard import paper
-from egotraj_bench.leaderboard.aggregate import aggregate, fold_name
+from egotraj_bench.leaderboard.aggregate import aggregate, fold_name, suite_avg_per_seed
 from egotraj_bench.leaderboard.significance import (
     CONFIDENCE,
     CompareError,
@@ -56,6 +56,17 @@ def _one_row(long: pd.DataFrame, predictor: str) -> pd.DataFrame:
         label = rows["row"].value_counts().index[0]
         rows = rows[rows["row"] == label]
     return rows
+
+
+def _avg_text(long: pd.DataFrame, suite: str, predictor: str, metric: str, avg: float) -> str:
+    """`0.899 ± 0.012 (3)`: the AVG the tables print, with its spread over the seeds that have
+    every fold (their number in brackets; no ± for one)."""
+    rows = _one_row(long[long["suite"] == suite], predictor)
+    per_seed = suite_avg_per_seed(rows, _folds(long, suite), [metric])[metric]
+    if per_seed.empty:
+        return f"{avg:.3f}"
+    deviation = f" ± {per_seed.std(ddof=1):.3f}" if len(per_seed) > 1 else ""
+    return f"{avg:.3f}{deviation} ({len(per_seed)})"
 
 
 def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> float | None:
@@ -188,7 +199,8 @@ def cofe_helps(long: pd.DataFrame, suite: str) -> list[Finding]:
             out.append(Finding(claim, paper_text, f"no full {suite} AVG of both", "not measured"))
             continue
         pair = fold_average_pair(long, f"{base}+cofe", base, folds, "minADE@20")
-        text = f"AVG {avg_cofe:.3f} vs {avg_base:.3f} ({(avg_cofe / avg_base - 1) * 100:+.1f}%)"
+        text = (f"AVG {_avg_text(long, suite, f'{base}+cofe', 'minADE@20', avg_cofe)} vs "
+                f"{_avg_text(long, suite, base, 'minADE@20', avg_base)} ({(avg_cofe / avg_base - 1) * 100:+.1f}%)")
         out.append(_tested(claim, paper_text, text, pair))
     return out
 
@@ -203,7 +215,8 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
         out.append(Finding(claim, paper_text, f"no full {suite} AVG of both", "not measured"))
     else:
         pair = fold_average_pair(long, "biflow", "moflow", folds, "minADE@20")
-        text = f"AVG {avg_b:.3f} vs {avg_m:.3f} ({(avg_b / avg_m - 1) * 100:+.1f}%)"
+        text = (f"AVG {_avg_text(long, suite, 'biflow', 'minADE@20', avg_b)} vs "
+                f"{_avg_text(long, suite, 'moflow', 'minADE@20', avg_m)} ({(avg_b / avg_m - 1) * 100:+.1f}%)")
         out.append(_tested(claim, paper_text, text, pair))
     # best on average among every row with a full AVG; a paired test against the runner-up
     cells = aggregate(long[long["suite"] == suite], ["minADE@20"])

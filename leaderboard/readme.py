@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 import pandas as pd
-from egotraj_bench.leaderboard.aggregate import registry_members
+from egotraj_bench.leaderboard.aggregate import registry_members, suite_avg_per_seed
 from egotraj_bench.leaderboard.findings import findings
 from egotraj_bench.leaderboard.tables import markdown, training_note
 
@@ -49,9 +49,7 @@ def suite_rows(long: pd.DataFrame) -> list[list[str]]:
     for row in sorted(dict.fromkeys(part["row"]), key=lambda r: (part.loc[part["row"] == r, "order"].iloc[0], r)):
         mine = part[part["row"] == row]
         eth = mine[mine["benchmark"].isin(folds)]
-        fold_means = eth.groupby(["seed", "benchmark"])[[ADE, FDE]].mean().reset_index()
-        complete = fold_means.groupby("seed").filter(lambda g: g["benchmark"].nunique() == len(folds))
-        avg = complete.groupby("seed")[[ADE, FDE]].mean()
+        avg = suite_avg_per_seed(eth, folds, [ADE, FDE])
         seeds_per_fold = eth.groupby("benchmark")["seed"].nunique()
         low, high = (int(seeds_per_fold.min()), int(seeds_per_fold.max())) if len(seeds_per_fold) else (0, 0)
         seeds = f"{low}-{high} seeds" if low != high else "1 seed" if high == 1 else f"{high} seeds"

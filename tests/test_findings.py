@@ -206,6 +206,8 @@ def test_a_finding_on_three_seeds_says_so_and_widens_with_their_spread(tmp_path)
             put(tmp_path, "moflow", bench, errors(0.0, i), seed=seed)
     found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
     claim = found["BiFlow beats MoFlow on average"]
+    # per-seed AVGs 0.8, 1.1, 1.4 (mean 1.1, sample std 0.3); MoFlow's three runs are alike at 1.2
+    assert claim.ours.startswith("AVG 1.100 ± 0.300 (3) vs 1.200 ± 0.000 (3) (-8.3%)")
     assert "3/3 seeds (seeds and agents resampled) -0.100 [" in claim.ours
     low, high = (float(x) for x in claim.ours.split("[")[1].split("]")[0].split(", "))
     # five folds, each drawing its own three seeds: the AVG's seed part has std 0.245/sqrt(3)/sqrt(5)
