@@ -230,8 +230,10 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     rank = order.index("biflow") + 1
     rival = order[1] if rank == 1 else order[0]
     rival_value = float(avg["minADE@20"].iloc[1 if rank == 1 else 0])
-    text = f"BiFlow ranks {rank} of {len(avg)}; " + ("runner-up" if rank == 1 else "best") + \
-        f": {rival} {rival_value:.3f}"
+    biflow_value = float(avg.loc[avg["predictor"] == "biflow", "minADE@20"].iloc[0])
+    text = (f"BiFlow ranks {rank} of {len(avg)} with {_avg_text(long, suite, 'biflow', 'minADE@20', biflow_value)}; "
+            + ("runner-up" if rank == 1 else "best")
+            + f": {rival} {_avg_text(long, suite, rival, 'minADE@20', rival_value)}")
     out.append(_tested(claim, paper_text, text, fold_average_pair(long, "biflow", rival, folds, "minADE@20"),
                        what=f"BiFlow - {rival}"))
     return out

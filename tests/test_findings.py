@@ -48,6 +48,8 @@ def test_a_uniform_gain_is_confirmed_and_a_uniform_loss_refuted(tmp_path):
     assert found["CoFE helps vrnn"] == "refuted"
     assert found["CoFE helps sgnet"] == "not measured"
     text = {f.claim: f.ours for f in findings.findings(long_frame(tmp_path))}
+    best = next(ours for claim, ours in text.items() if claim.startswith("BiFlow is the best"))
+    assert best.startswith("BiFlow ranks 1 of 4 with 1.100 (1); runner-up: moflow 1.200 (1); BiFlow - moflow")
     assert any(f"paired, fold average over {AGENTS * 5} agents and 1/1 seed (agents resampled, one training "
                "run per side) -0.100 [-0.100, -0.100]" in ours
                for ours in text.values())
