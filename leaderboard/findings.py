@@ -33,6 +33,7 @@ from egotraj_bench.leaderboard.significance import (
     per_agent_errors,
     resampled_averages,
 )
+from egotraj_bench.leaderboard.tables import plus_minus
 
 CLEAN_SUITE = "ETH-UCY-v0"
 CROWD = ("EgoSim-Crowd-v1", "EgoSim-Crowd-v0")
@@ -65,8 +66,7 @@ def _avg_text(long: pd.DataFrame, suite: str, predictor: str, metric: str, avg: 
     per_seed = suite_avg_per_seed(rows, _folds(long, suite), [metric])[metric]
     if per_seed.empty:
         return f"{avg:.3f}"
-    deviation = f" ± {per_seed.std(ddof=1):.3f}" if len(per_seed) > 1 else ""
-    return f"{avg:.3f}{deviation} ({len(per_seed)})"
+    return f"{plus_minus(avg, per_seed.std(ddof=1), len(per_seed), digits=3)} ({len(per_seed)})"
 
 
 def _suite_avg(long: pd.DataFrame, suite: str, predictor: str, metric: str) -> float | None:
@@ -102,27 +102,35 @@ class PairedAverage:
     resampled: str  # resampled_text
 
 
+def paired_fold_errors(long: pd.DataFrame, predictors: list[str], benchmarks: list[str], metric: str
+                       ) -> list[list[np.ndarray]] | None:
+    """Per predictor, per fold: its per-agent errors [seeds, agents], where all of them scored
+    the same test data; None when a cell, a per-agent file or that match is missing."""
+    parts: list[list[np.ndarray]] = [[] for _ in predictors]
+    for bench in benchmarks:
+        cells = [_one_row(long[long["benchmark"] == bench], name) for name in predictors]
+        if any(cell.empty for cell in cells) or len({frozenset(cell["data"]) for cell in cells}) > 1:
+            return None
+        try:
+            errors = [per_agent_errors(cell, metric) for cell in cells]
+        except CompareError:
+            return None
+        if len({e.shape[1] for e in errors}) > 1:
+            return None
+        for mine, e in zip(parts, errors, strict=True):
+            mine.append(e)
+    return parts if benchmarks else None
+
+
 def fold_average_pair(long: pd.DataFrame, a: str, b: str, benchmarks: list[str], metric: str
                       ) -> PairedAverage | None:
     """Paired A - B averaged over the given folds as the suite AVG is (each fold weighs the
     same; agents, and the seeds of cells with several, resampled within their fold), or None
     when a cell is missing or has no per-agent file."""
-    parts_a, parts_b = [], []
-    for bench in benchmarks:
-        cell_a = _one_row(long[long["benchmark"] == bench], a)
-        cell_b = _one_row(long[long["benchmark"] == bench], b)
-        if cell_a.empty or cell_b.empty or set(cell_a["data"]) != set(cell_b["data"]):
-            return None
-        try:
-            errors_a, errors_b = per_agent_errors(cell_a, metric), per_agent_errors(cell_b, metric)
-        except CompareError:
-            return None
-        if errors_a.shape[1] != errors_b.shape[1]:
-            return None
-        parts_a.append(errors_a)
-        parts_b.append(errors_b)
-    if not parts_a:
+    found = paired_fold_errors(long, [a, b], benchmarks, metric)
+    if found is None:
         return None
+    parts_a, parts_b = found
     diff, low, high = fold_average_interval(parts_a, parts_b)
     return PairedAverage(diff, low, high, sum(p.shape[1] for p in parts_a), seeds_text(parts_a, parts_b),
                          resampled_text(parts_a, parts_b))
@@ -239,20 +247,6 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     return out
 
 
-def _fold_errors(long: pd.DataFrame, predictor: str, benchmarks: list[str], metric: str) -> list[np.ndarray] | None:
-    """Per fold, a predictor's per-agent errors [seeds, agents]; None where a cell or file is missing."""
-    parts = []
-    for bench in benchmarks:
-        cell = _one_row(long[long["benchmark"] == bench], predictor)
-        if cell.empty:
-            return None
-        try:
-            parts.append(per_agent_errors(cell, metric))
-        except CompareError:
-            return None
-    return parts or None
-
-
 def _gain_gap(m1: Any, b1: Any, m20: Any, b20: Any) -> Any:
     """BiFlow's relative gain over MoFlow at K = 1 minus that at K = 20 (arrays or floats)."""
     return (m1 - b1) / m1 - (m20 - b20) / m20
@@ -281,12 +275,10 @@ def small_k_gain(long: pd.DataFrame, suite: str) -> Finding:
         gains[k] = (m - b) / m
     text = f"AVG gain {gains[1] * 100:+.1f}% at K = 1, {gains[20] * 100:+.1f}% at K = 20"
     folds = _folds(long, suite)
-    parts = [_fold_errors(long, name, folds, metric) for metric in ("minADE@1", "minADE@20")
-             for name in ("moflow", "biflow")]
-    if any(p is None for p in parts) or \
-            any(len({x.shape[1] for x in fold}) > 1 for fold in zip(*parts, strict=True)):
+    at_1, at_20 = (paired_fold_errors(long, ["moflow", "biflow"], folds, f"minADE@{k}") for k in (1, 20))
+    if at_1 is None or at_20 is None:
         return Finding(claim, paper_text, text + "; no per-agent files for a paired test", "not significant")
-    m1, b1, m20, b20 = parts
+    (m1, b1), (m20, b20) = at_1, at_20
     diff, low, high = gain_difference(m1, b1, m20, b20)
     agents = sum(x.shape[1] for x in m1)
     return Finding(claim, paper_text, f"{text}; fold-average gain difference (K=1 - K=20) {diff * 100:+.1f} "

@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import registry_members, suite_avg_per_seed
 from egotraj_bench.leaderboard.findings import findings
-from egotraj_bench.leaderboard.tables import markdown, training_note
+from egotraj_bench.leaderboard.tables import markdown, plus_minus, training_note
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
@@ -30,9 +30,7 @@ MISSING = "–"
 
 def spread(values: pd.Series) -> str:
     """`1.23 ± 0.04` over seeds (± 0.00 for one seed would claim a spread: it says `(1 seed)`)."""
-    if len(values) == 1:
-        return f"{values.iloc[0]:.2f}"
-    return f"{values.mean():.2f} ± {values.std(ddof=1):.2f}"
+    return plus_minus(values.mean(), values.std(ddof=1), len(values))
 
 
 def cell(per_seed: pd.DataFrame) -> str:

@@ -86,20 +86,23 @@ def resampled_averages(folds: list[dict[str, np.ndarray]], groups: dict[str, str
         if len(agents) != 1 or min(agents) < 2 or any(a.ndim != 2 or not len(a) for a in arrays.values()):
             raise CompareError("paired errors need the same agents (>= 2) in every array of a fold, got "
                                + ", ".join(f"{name} {a.shape}" for name, a in arrays.items()))
+        for label in set(groups.values()):
+            if len({len(a) for name, a in arrays.items() if groups.get(name) == label}) > 1:
+                raise CompareError(f"the arrays of group {label!r} share one seed draw but hold different seed counts")
         count_agents = agents.pop()
         chunk = max(1, 2_000_000 // count_agents)  # resamples drawn at once: bounded memory for big folds
         for start in range(0, resamples, chunk):
             count = min(start + chunk, resamples) - start
-            weights: dict[str, np.ndarray] = {}
+            weights: dict[str, np.ndarray] = {}  # per group label: this chunk's seed draw
             for name, array in arrays.items():
                 label = groups.get(name, name)
-                if len(array) > 1 and (label, len(array)) not in weights:
+                if len(array) > 1 and label not in weights:
                     draws = rng.multinomial(len(array), np.full(len(array), 1 / len(array)), size=count)
-                    weights[(label, len(array))] = draws / len(array)
+                    weights[label] = draws / len(array)
             picked = rng.integers(0, count_agents, size=(count, count_agents))
             for name, array in arrays.items():
                 rows = np.broadcast_to(array[0], (count, count_agents)) if len(array) == 1 else \
-                    weights[(groups.get(name, name), len(array))] @ array
+                    weights[groups.get(name, name)] @ array
                 out[name][start:start + count] += np.take_along_axis(rows, picked, axis=1).mean(axis=1) / len(folds)
     return out
 
@@ -152,12 +155,6 @@ def per_agent_errors(rows: pd.DataFrame, metric: str) -> np.ndarray:
     if len({len(a) for a in arrays}) > 1:
         raise CompareError(f"{rows['row'].iloc[0]}: seeds scored different numbers of agents")
     return np.stack(arrays)
-
-
-def per_agent_means(rows: pd.DataFrame, metric: str) -> tuple[np.ndarray, int]:
-    """Per-agent seed means of one metric over a cell's records, and how many seeds."""
-    errors = per_agent_errors(rows, metric)
-    return errors.mean(axis=0), len(errors)
 
 
 def compare(long: pd.DataFrame, a: str, b: str, benchmark: str | None = None, k: int = 20,

@@ -188,12 +188,15 @@ def spread_table(long: pd.DataFrame, ade: str, fde: str) -> str:
     return markdown(["Predictor", "Benchmark", ade, fde], rows)
 
 
+def plus_minus(mean: float, std: float, n: int, digits: int = 2) -> str:
+    """`1.10 ± 0.14` over n > 1 seeds; one seed has no spread to claim: `1.10`."""
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 else f"{mean:.{digits}f}"
+
+
 def spread(mean: float, std: float, n: int) -> str:
     if pd.isna(mean):
         return MISSING
-    if n > 1:
-        return f"{mean:.2f} ± {std:.2f} ({int(n)})"
-    return f"{mean:.2f} (1)"
+    return f"{plus_minus(mean, std, n)} ({int(n)})"
 
 
 # ---------------------------------------------------------------------------------- K
@@ -242,9 +245,8 @@ def k_spread_table(long: pd.DataFrame, k_list: Sequence[int]) -> str:
                     pairs.append(MISSING)
                     continue
                 n = int(record[f"{ade}_n"])
-                deviation = (lambda v: f" ± {v:.2f}") if n > 1 else (lambda v: "")
-                pairs.append(f"{record[ade]:.2f}{deviation(record[f'{ade}_std'])} / "
-                             f"{record[fde]:.2f}{deviation(record[f'{fde}_std'])} ({n})")
+                pairs.append(f"{plus_minus(record[ade], record[f'{ade}_std'], n)} / "
+                             f"{plus_minus(record[fde], record[f'{fde}_std'], n)} ({n})")
             rows.append([escape(record["row"]), *pairs])
         parts.append(f"### {bench}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
     return "\n\n".join(parts)

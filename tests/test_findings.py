@@ -96,6 +96,10 @@ def test_the_small_k_gain_draws_each_predictors_seeds_once_for_both_k():
     runs_1, runs_20 = np.stack([ones, 2 * ones]), np.stack([0.5 * ones, ones])
     diff, low, high = findings.gain_difference([2 * ones], [runs_1], [ones], [runs_20])
     assert (diff, low, high) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    from egotraj_bench.leaderboard.significance import CompareError
+
+    with pytest.raises(CompareError, match="share one seed draw"):  # one set of runs cannot hold 2 and 3 seeds
+        findings.gain_difference([2 * ones], [runs_1], [ones], [np.stack([ones, ones, ones])])
 
 
 def test_small_k_verdict_follows_the_interval(tmp_path):
