@@ -245,7 +245,7 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
         timeout: float | None = None, progress: bool = True, render: bool = True) -> dict[str, Any]:
-    """Plan the run file; unless `dry_run`, run what is not done entry by entry, move the
+    """Plan the run file; unless `dry_run`, run what is not done seed by seed (`run_order`), move the
     records it supersedes aside and regenerate the leaderboard. Returns a summary."""
     planned = plan(run_file, shard)
     table = plan_table(planned, run_file)
@@ -259,9 +259,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
             summary["superseded"].extend(supersede([stale[job.key]]))
 
     try:
-        for entry, seed in ((e, s) for e in run_file.entries for s in e.seeds):
-            # Seed by seed: the first seed of the whole entry is done before a second one
-            # starts, so a run stopped part-way leaves complete suites rather than one fold.
+        for seed, entry in run_order(run_file):
             todo = [p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"]
             if not todo:
                 continue
@@ -279,6 +277,14 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     if render and run_file.leaderboard is not None:
         summary["leaderboard"] = write_leaderboard(run_file)
     return summary
+
+
+def run_order(run_file: RunFile) -> list[tuple[int, Entry]]:
+    """(seed, entry) batches, seed by seed across the whole file: every entry's first seed
+    before any second one, so a run stopped part-way leaves a complete one-seed leaderboard
+    (every suite, every finding) rather than three seeds of the first entry and nothing else."""
+    seeds = sorted({s for e in run_file.entries for s in e.seeds})
+    return [(seed, entry) for seed in seeds for entry in run_file.entries if seed in entry.seeds]
 
 
 def supersede(items: list[PlannedJob]) -> list[Path]:

@@ -96,17 +96,19 @@ def test_a_run_plans_runs_resumes_and_renders(run_toml, tmp_path):
     assert again["to run"].tolist() == [0, 0] and again["done"].tolist() == [6, 1]
 
 
-def test_an_entry_runs_seed_by_seed_so_a_stopped_run_leaves_whole_suites(run_toml, monkeypatch):
+def test_a_run_goes_seed_by_seed_across_entries_so_a_stopped_run_leaves_whole_suites(run_toml, monkeypatch):
     calls = []
     real = runfile.evaluate
 
-    def spy(benchmarks, predictors, seeds, **kwargs):
-        calls.append(list(seeds))
-        return real(benchmarks, predictors, seeds, **kwargs)
+    def spy(benchmarks, predictors, seeds, k_list=None, **kwargs):
+        calls.append((tuple(predictors), list(seeds), list(k_list)))
+        return real(benchmarks, predictors, seeds, k_list=k_list, **kwargs)
 
     monkeypatch.setattr(runfile, "evaluate", spy)
     runfile.run(runfile.load(run_toml), progress=False, render=False)
-    assert calls == [[0], [1], [0]]  # entry main: seed 0 for every predictor, then seed 1; then more-k
+    main, more_k = ("cv", "still", "still-far"), ("cv",)
+    # seed 0 of every entry (main, then more-k at its own K list) before main's seed 1
+    assert calls == [(main, [0], [1, 3, 5, 20]), (more_k, [0], [1, 10]), (main, [1], [1, 3, 5, 20])]
 
 
 def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path):
