@@ -188,6 +188,9 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     degraded = sum(worse.values())
     text = "; ".join(f"{p} x{np.mean(v):.2f} ({worse[p]}/{len(v)} folds worse)" for p, v in ratios.items())
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
+    on_ego = set(ego_part["predictor"])
+    if len(ratios) < len(on_ego):  # the verdict speaks for the predictors compared, and says how many
+        claim = claim[:-1] + f"; {len(ratios)} of {len(on_ego)} predictors compared)"
     return Finding(claim, "all methods worse on T2FPV-ETH than on clean ETH-UCY",
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "
                    f"paired test{skipped}", verdict)

@@ -120,6 +120,7 @@ def test_degradation_compares_the_same_fold_name_clean_and_ego(tmp_path):
     claim = found["Ego-view noise degrades every predictor"]
     assert claim.verdict == "not significant"  # cv worse on 5/5, biflow better on its 1 fold
     assert "cv x" in claim.ours and "(5/5 folds worse)" in claim.ours and "(0/1 folds worse)" in claim.ours
+    assert "predictors compared" not in claim.claim  # both of the ego-view predictors have a clean row
 
 
 def test_degradation_compares_a_learned_predictor_only_at_one_budget(tmp_path):
@@ -134,6 +135,7 @@ def test_degradation_compares_a_learned_predictor_only_at_one_budget(tmp_path):
     claim = found["Ego-view noise degrades every predictor"]
     assert claim.verdict == "confirmed" and "cv x" in claim.ours and "biflow x" not in claim.ours
     assert claim.ours.endswith("not compared, trained with another budget on one side: biflow")
+    assert claim.claim.endswith("; 1 of 2 predictors compared)")  # the confirmation is cv's alone, and says so
 
 
 def test_the_leaderboard_has_the_findings_section(tmp_path):
