@@ -107,13 +107,19 @@ def test_a_learned_job_reads_train_and_val_keeps_its_budget_and_strips_the_devic
     assert resolve(Job("moflow", TBD, budget="test", batch_size=7, benchmark_options=tbd)).key != job.key
 
 
-def test_precision_enters_the_key_resolved_and_only_when_not_fp32(tbd):
+def test_precision_enters_the_key_resolved_and_only_when_not_fp32(tbd, monkeypatch):
+    from egotraj_bench.predictors import torch_base
+
     default = resolve(Job("vrnn", TBD, benchmark_options=tbd))
     fp32 = resolve(Job("vrnn", TBD, predictor_config={"precision": "fp32"}, benchmark_options=tbd))
-    auto = resolve(Job("vrnn", TBD, predictor_config={"precision": "auto"}, benchmark_options=tbd))
     bf16 = resolve(Job("vrnn", TBD, predictor_config={"precision": "bf16"}, benchmark_options=tbd))
     assert "precision" not in default.identity and default.key == fp32.key
-    assert auto.predictor_config == {"precision": "fp32"}  # resolved where planned (no GPU here)
+    for native_bf16, resolved in ((False, fp32), (True, bf16)):  # a CPU without, then with, AVX512-BF16 / AMX
+        monkeypatch.setattr(torch_base, "cpu_has_fast_bf16", lambda native=native_bf16: native)
+        auto = resolve(Job("vrnn", TBD, predictor_config={"precision": "auto"}, benchmark_options=tbd))
+        # resolved where planned: the key and config of the precision it will run at
+        assert auto.predictor_config == {"precision": "bf16" if native_bf16 else "fp32"}
+        assert auto.key == resolved.key
     assert default.predictor_config == {}  # nothing added that was not asked for
     assert bf16.identity["precision"] == "bf16" and bf16.key != default.key
     assert "precision" not in bf16.identity["config"]
