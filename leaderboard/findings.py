@@ -160,7 +160,8 @@ def _folds(long: pd.DataFrame, suite: str) -> list[str]:
 
 # ------------------------------------------------------------------------- the claims
 def degradation(long: pd.DataFrame, suite: str) -> Finding:
-    claim = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene)"
+    scene = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene"
+    claim = scene + ")"
     ratios: dict[str, list[float]] = {}
     other_budget: list[str] = []
     clean_part, ego_part = long[long["suite"] == CLEAN_SUITE], long[long["suite"] == suite]
@@ -188,10 +189,9 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     degraded = sum(worse.values())
     text = "; ".join(f"{p} x{np.mean(v):.2f} ({worse[p]}/{len(v)} folds worse)" for p, v in ratios.items())
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
-    on_ego = set(ego_part["predictor"])
-    if len(ratios) < len(on_ego):  # the verdict speaks for the predictors compared, and says how many
-        claim = claim[:-1] + f"; {len(ratios)} of {len(on_ego)} predictors compared)"
-    return Finding(claim, "all methods worse on T2FPV-ETH than on clean ETH-UCY",
+    on_ego = set(ego_part["predictor"])  # the verdict speaks for the predictors compared, and says how many
+    scope = f"; {len(ratios)} of {len(on_ego)} predictors compared" if len(ratios) < len(on_ego) else ""
+    return Finding(scene + scope + ")", "all methods worse on T2FPV-ETH than on clean ETH-UCY",
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "
                    f"paired test{skipped}", verdict)
 
