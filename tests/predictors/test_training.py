@@ -380,3 +380,25 @@ def test_every_learned_predictor_has_a_converged_budget(name):
     assert converged["patience"] and converged["epochs"] > cpu["epochs"]
     assert converged.get("model") == cpu.get("model") and converged["batch_size"] == cpu["batch_size"]
     training.TrainConfig.from_budget(converged)  # every setting is known
+
+
+# AC-VRNN's validation curve on EgoSim-ETH-ETH-v1 (seed 0) under the shared rule: best at
+# epoch 2, stopped at epoch 5 by noise; the same model trained on to 1.10 instead of 1.78.
+NOISY_CURVE = [2.34666, 1.98616, 2.42224, 1.99146, 2.06244]
+
+
+@pytest.mark.parametrize("name", ["vrnn", "ac-vrnn", "vrnn+cofe", "ac-vrnn+cofe"])
+def test_the_vrnn_family_trains_through_its_noisy_validation(name):
+    """The shared rule would stop the family on its measured curve; its own budget waits
+    and still stops once six validated epochs bring no gain."""
+    predictor = make_predictor(name)
+    base = getattr(predictor, "base", predictor)
+    shared = training.TrainConfig.from_budget(training.converged(base.budget_settings("cpu")))
+    family = training.TrainConfig.from_budget(base.budget_settings("cpu-converged"))
+    log = [{"val_minADE@20": value} for value in NOISY_CURVE]
+    assert training.Plateau.replay(log, shared).should_stop(shared)
+    assert not training.Plateau.replay(log, family).should_stop(family)
+    assert family.val_max_scenes == 300 and family.patience == 6
+    flat = log + [{"val_minADE@20": 2.0}] * 3  # six epochs since the best (1.986) without a 0.5% gain
+    assert training.Plateau.replay(flat, family).should_stop(family)
+    assert training.Plateau.replay(flat, family).lr_scale == 0.25  # halved after epochs 3 and 6 without a gain
