@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from egotraj_bench.predictors.recurrent_common import RowBatch
 from egotraj_bench.predictors.training import converged
-from egotraj_bench.predictors.vrnn import NOISY_VALIDATION, VRNN, VRNN_BUDGETS, VRNNNet
+from egotraj_bench.predictors.vrnn import VRNN, VRNN_BUDGETS, VRNNNet
 from torch import nn
 
 from egotraj_bench.data.scenes import SceneSet
@@ -38,7 +38,7 @@ AVRNN_BUDGETS: dict[str, dict[str, Any]] = {
     "test": {**VRNN_BUDGETS["test"],
              "model": {**VRNN_BUDGETS["test"]["model"], "gat_hidden": 2, "gat_heads": 2}},
 }
-AVRNN_BUDGETS["cpu-converged"] = converged(AVRNN_BUDGETS["cpu"], **NOISY_VALIDATION)  # docs/predictors.md#budgets
+AVRNN_BUDGETS["cpu-converged"] = converged(AVRNN_BUDGETS["cpu"])  # docs/predictors.md#budgets
 
 
 class GraphAttention(nn.Module):

@@ -44,7 +44,7 @@ from egotraj_bench.fileio import atomic_write_bytes
 if TYPE_CHECKING:
     from egotraj_bench.predictors.torch_base import TorchPredictor
 
-CHECKPOINT_FORMAT = 1  # bump when the checkpoint layout or training semantics change
+CHECKPOINT_FORMAT = 2  # bump when the checkpoint layout or training semantics change
 LAST = "last.pt"
 BEST = "best.pt"
 META = "meta.json"
@@ -153,13 +153,15 @@ class Plateau:
         return bool(config.patience) and self.bad_epochs >= int(config.patience)
 
 
-def converged(budget: dict[str, Any], *, epochs: int = 40, patience: int = 3, plateau_patience: int = 2,
-              min_improvement: float = 0.005, val_scenes: int = 128) -> dict[str, Any]:
+def converged(budget: dict[str, Any], *, epochs: int = 40, patience: int = 6, plateau_patience: int = 3,
+              min_improvement: float = 0.005, val_scenes: int = 300) -> dict[str, Any]:
     """A `cpu` budget trained until validation stops improving, instead of for a fixed
     number of epochs: warmup, then a constant LR halved on plateaus; `epochs` becomes a cap.
-    Its epochs are half as long as the `cpu` budget's and validate on at most `val_scenes`
-    scenes, so the plateau is seen sooner and little is trained past it (the cap, 40 half
-    epochs, is 20 `cpu` epochs: 2.5x the longest `cpu` schedule)."""
+    Its epochs are half as long as the `cpu` budget's, so the plateau is seen sooner and
+    little is trained past it (the cap, 40 half epochs, is 20 `cpu` epochs: 2.5x the longest
+    `cpu` schedule). Patience 6 (3 `cpu` epochs), because validation at a constant LR is
+    noisy: patience 3 stopped MoFlow and TUTR 30% and 19% short of where they went on
+    (experiments/converged-schedule.md)."""
     steps = budget.get("max_steps_per_epoch")
     return {**budget, "epochs": epochs, "patience": patience, "plateau_patience": plateau_patience,
             "plateau_factor": 0.5, "min_improvement": min_improvement, "min_lr": budget.get("lr", 1e-3),
@@ -430,7 +432,8 @@ def fit_predictor(
             if row["best"]:
                 best = {"metric": float(metric), "epoch": epoch}
                 if checkpoint_dir is None:
-                    best["weights"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                    with _weights(model, ema if config.eval_ema else None):  # the weights that were validated
+                        best["weights"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
             log.append(row)
             bar.set_postfix(loss=f"{row['loss']:.3f}", val=f"{row.get(f'val_{config.select_metric}', float('nan')):.3f}",
                             best=f"{best['metric']:.3f}@{best['epoch']}")
@@ -443,7 +446,8 @@ def fit_predictor(
                     "payload": _plain(payload),
                 }, checkpoint_dir / LAST)
                 if row["best"]:
-                    _save_best(predictor, epoch, float(metric), checkpoint_dir)
+                    with _weights(model, ema if config.eval_ema else None):
+                        _save_best(predictor, epoch, float(metric), checkpoint_dir)
                 write_log(log, checkpoint_dir)
             if on_epoch_end is not None:
                 on_epoch_end(epoch, row)

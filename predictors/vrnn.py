@@ -61,14 +61,7 @@ VRNN_BUDGETS: dict[str, dict[str, Any]] = {
              "val_max_scenes": 4, "ema_decay": None,
              "model": {"hidden": 16, "latent": 4, "mid": 8, "variety_samples": 3}},
 }
-# The VRNN family's validation minADE@20 swings 10-30% between half epochs at its constant
-# `cpu` LR (2-4x the other predictors' swings), so the shared stopping rule stopped it on
-# noise: AC-VRNN at epochs 5-8 with its best at 2-5. It waits twice as long (the LR halved
-# after 3 epochs without a gain) and validates on all 300 `cpu` val scenes. On
-# EgoSim-ETH-ETH-v1, seeds 0-2: VRNN 1.221 -> 1.145, AC-VRNN 1.789 -> 1.10 test minADE@20
-# (docs/predictors.md#budgets).
-NOISY_VALIDATION: dict[str, Any] = {"patience": 6, "plateau_patience": 3, "val_scenes": 300}
-VRNN_BUDGETS["cpu-converged"] = converged(VRNN_BUDGETS["cpu"], **NOISY_VALIDATION)
+VRNN_BUDGETS["cpu-converged"] = converged(VRNN_BUDGETS["cpu"])  # docs/predictors.md#budgets
 
 
 class VRNNNet(nn.Module):

@@ -124,7 +124,10 @@ def test_committed_learned_flow_records_beat_constant_velocity(benchmark, predic
         assert ours["metrics"][metric] < cv["metrics"][metric], metric
 
 
-TRAINED = [p for p in record_files(BOARD / "results") if "training" in json.loads(p.read_text())]
+# the leaderboard's learned records and the studies' (which hold the only ones while a
+# change of the training rule has the leaderboard's retrained)
+TRAINED = [p for folder in ("results", "studies") for p in record_files(BOARD / folder)
+           if "training" in json.loads(p.read_text())]
 
 
 def test_there_are_committed_training_summaries():

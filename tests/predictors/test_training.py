@@ -382,23 +382,39 @@ def test_every_learned_predictor_has_a_converged_budget(name):
     training.TrainConfig.from_budget(converged)  # every setting is known
 
 
-# AC-VRNN's validation curve on EgoSim-ETH-ETH-v1 (seed 0) under the shared rule: best at
-# epoch 2, stopped at epoch 5 by noise; the same model trained on to 1.10 instead of 1.78.
+# AC-VRNN's validation curve on EgoSim-ETH-ETH-v1 (seed 0) under the first converged rule
+# (patience 3): best at epoch 2, stopped at epoch 5 by noise; trained on, the same model
+# reached 1.10 instead of 1.78 test minADE@20 (experiments/converged-schedule.md).
 NOISY_CURVE = [2.34666, 1.98616, 2.42224, 1.99146, 2.06244]
 
 
-@pytest.mark.parametrize("name", ["vrnn", "ac-vrnn", "vrnn+cofe", "ac-vrnn+cofe"])
-def test_the_vrnn_family_trains_through_its_noisy_validation(name):
-    """The shared rule would stop the family on its measured curve; its own budget waits
-    and still stops once six validated epochs bring no gain."""
+@pytest.mark.parametrize("name", LEARNED)
+def test_every_converged_budget_trains_through_noisy_validation(name):
+    """No learned predictor stops on the measured noisy curve, and each still stops once six
+    validated epochs bring no gain, the LR halved after the third and the sixth."""
     predictor = make_predictor(name)
-    base = getattr(predictor, "base", predictor)
-    shared = training.TrainConfig.from_budget(training.converged(base.budget_settings("cpu")))
-    family = training.TrainConfig.from_budget(base.budget_settings("cpu-converged"))
-    log = [{"val_minADE@20": value} for value in NOISY_CURVE]
-    assert training.Plateau.replay(log, shared).should_stop(shared)
-    assert not training.Plateau.replay(log, family).should_stop(family)
-    assert family.val_max_scenes == 300 and family.patience == 6
-    flat = log + [{"val_minADE@20": 2.0}] * 3  # six epochs since the best (1.986) without a 0.5% gain
-    assert training.Plateau.replay(flat, family).should_stop(family)
-    assert training.Plateau.replay(flat, family).lr_scale == 0.25  # halved after epochs 3 and 6 without a gain
+    config = training.TrainConfig.from_budget(predictor.budget_settings("cpu-converged"))
+    log = [{f"val_{config.select_metric}": value} for value in NOISY_CURVE]
+    assert not training.Plateau.replay(log, config).should_stop(config)
+    flat = log + [{f"val_{config.select_metric}": 2.0}] * 3  # six epochs since the best (1.986) without a 0.5% gain
+    assert training.Plateau.replay(flat, config).should_stop(config)
+    assert training.Plateau.replay(flat, config).lr_scale == 0.25
+    old_rule = training.TrainConfig.from_budget(training.converged(predictor.budget_settings("cpu"), patience=3,
+                                                                   plateau_patience=2))
+    assert training.Plateau.replay(log, old_rule).should_stop(old_rule)  # what the curve did to the first rule
+
+
+def test_validating_with_ema_weights_keeps_the_ema_weights_as_the_best(tmp_path):
+    """With `eval_ema` the checkpoint kept is the one that was validated: the EMA weights,
+    not the raw ones (with checkpoints on disk and in memory)."""
+    train, val = synthetic(6, seed=3), synthetic(3, seed=4)
+    settings_ = {**RUN, "epochs": 1, "ema_decay": 0.5, "eval_ema": True}
+    on_disk = MoFlow(**TINY).fit(train, val, seed=1, checkpoint_dir=tmp_path, progress=False, **settings_)
+    last = torch.load(tmp_path / training.LAST, weights_only=False)
+    best = torch.load(tmp_path / training.BEST, weights_only=False)["state"]["weights"]
+    for key, value in last["ema"].items():
+        assert torch.equal(torch.as_tensor(best[key]), value.cpu()), key
+    assert any(not torch.equal(last["ema"][k], last["model"][k]) for k in last["model"])  # EMA differs from raw
+    in_memory = MoFlow(**TINY).fit(train, val, seed=1, progress=False, **settings_)
+    for key, value in on_disk.model.state_dict().items():
+        assert torch.allclose(in_memory.model.state_dict()[key], value), key
