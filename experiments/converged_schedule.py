@@ -33,7 +33,9 @@ VARIANTS: dict[str, tuple[tuple[type, ...], dict[str, Any], dict[str, Any]]] = {
     "p6-v300": ((VRNN, ACVRNN), {}, NOW),
     "p6-pp2-v300": ((VRNN, ACVRNN), {}, {**NOW, "plateau_patience": 2}),
 }
-OTHERS_SUFFIX = "p6"  # for these the name says less: MoFlow's `cpu` budget caps validation at 128 scenes
+# For these `p6` is the shipped rule (NOW: up to 300 val scenes, 128 for MoFlow, whose `cpu`
+# budget caps it), unlike the VRNN family's `p6` above; the names are the committed records'.
+OTHERS_SUFFIX = "p6"
 OTHERS = (MoFlow, TUTR, SGNet)
 
 

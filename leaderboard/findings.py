@@ -160,8 +160,8 @@ def _folds(long: pd.DataFrame, suite: str) -> list[str]:
 
 # ------------------------------------------------------------------------- the claims
 def degradation(long: pd.DataFrame, suite: str) -> Finding:
-    scene = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene"
-    claim = scene + ")"
+    opening = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene"
+    paper = "all methods worse on T2FPV-ETH than on clean ETH-UCY"
     ratios: dict[str, list[float]] = {}
     other_budget: list[str] = []
     clean_part, ego_part = long[long["suite"] == CLEAN_SUITE], long[long["suite"] == suite]
@@ -182,7 +182,7 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     skipped = (f"; not compared, trained with another budget on one side: {', '.join(other_budget)}"
                if other_budget else "")
     if not ratios:
-        return Finding(claim, "all methods worse on T2FPV-ETH than on clean ETH-UCY", "no predictor has records "
+        return Finding(opening + ")", paper, "no predictor has records "
                        f"of one budget on both {CLEAN_SUITE} and {suite}{skipped}", "not measured")
     worse = {p: sum(r > 1 for r in values) for p, values in ratios.items()}
     cases = sum(len(v) for v in ratios.values())
@@ -191,7 +191,7 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
     on_ego = set(ego_part["predictor"])  # the verdict speaks for the predictors compared, and says how many
     scope = f"; {len(ratios)} of {len(on_ego)} predictors compared" if len(ratios) < len(on_ego) else ""
-    return Finding(scene + scope + ")", "all methods worse on T2FPV-ETH than on clean ETH-UCY",
+    return Finding(opening + scope + ")", paper,
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "
                    f"paired test{skipped}", verdict)
 
