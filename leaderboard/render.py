@@ -215,7 +215,7 @@ def runs(results: Results, sections: Sequence[Section] = ()) -> str:
             "(the record file name ends with it), revision = git commit (+: with uncommitted changes), data = checksum prefix of the "
             "test files, agents = whether per-agent errors are saved (for `compare`); the budget and the key tell "
             "two settings of one predictor apart.\n\n"
-            + "".join(f"{note}\n\n" for note in [tables.training_note(long)] if note)
+            + "".join(f"{note}\n\n" for note in [tables.training_note(long, capped=True)] if note)
             + tables.runs_table(long) + "\n")
     for section in sections:
         if not section.long.empty:

@@ -405,18 +405,44 @@ def rank_agreement(long: pd.DataFrame, ade: str = "minADE@20", suite: str | None
 
 
 # ------------------------------------------------------------------------------- runs
-def training_note(long: pd.DataFrame) -> str:
+LATE_EPOCHS = 6  # the window in which a capped run's late validation gain is measured
+
+
+def training_note(long: pd.DataFrame, capped: bool = False) -> str:
     """How the learned records' training ended: by patience (validation stopped improving)
-    or by the epoch cap. Empty without training summaries (older records have none)."""
+    or by the epoch cap; with `capped`, which records reached the cap and how much they were
+    still improving there (where the cap, not the model, may set the number). Empty without
+    training summaries (older records have none)."""
     summarised = long[long["stopped_early"].notna()] if "stopped_early" in long else long.iloc[:0]
     if summarised.empty:
         return ""
     early = int(summarised["stopped_early"].astype(bool).sum())
     epochs = pd.to_numeric(summarised["epochs_run"], errors="coerce")
     share = f"{early} of {len(summarised)} ({100 * early / len(summarised):.0f}%; the others reached the epoch cap)"
-    return (f"Training: {share if early < len(summarised) else f'all {early}'} learned records with a training "
+    note = (f"Training: {share if early < len(summarised) else f'all {early}'} learned records with a training "
             f"summary stopped by patience (validation minADE@20 stopped improving), after "
             f"{int(epochs.min())}-{int(epochs.max())} epochs (median {epochs.median():g}).")
+    at_cap = summarised[~summarised["stopped_early"].astype(bool)]
+    if capped and not at_cap.empty:
+        listed = []
+        for r in at_cap.sort_values(["predictor", "benchmark", "seed"]).to_dict("records"):
+            gain = late_gain(r.get("val_curve"))
+            listed.append(f"{escape(r['predictor'])} on {r['benchmark']} seed {r['seed']}"
+                          + ("" if gain is None else f" ({100 * gain:.1f}%)"))
+        note += (f" Reached the cap, with how much lower the best validation minADE@20 was after its last "
+                 f"{LATE_EPOCHS} epochs than before them: " + ", ".join(listed) + ".")
+    return note
+
+
+def late_gain(curve: object) -> float | None:
+    """Relative fall of the best validation value over a run's last `LATE_EPOCHS` epochs
+    (0 when they brought nothing); None for a curve too short or missing."""
+    values = [float(v) for v in curve if isinstance(v, (int, float)) and math.isfinite(v)] \
+        if isinstance(curve, (list, tuple)) else []
+    if len(values) <= LATE_EPOCHS:
+        return None
+    before = min(values[:-LATE_EPOCHS])
+    return (before - min(before, min(values[-LATE_EPOCHS:]))) / before if before > 0 else None
 
 
 def runs_table(long: pd.DataFrame) -> str:

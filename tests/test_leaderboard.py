@@ -145,6 +145,27 @@ def test_the_training_note_counts_patience_stops_and_the_epochs():
     assert training_note(long_frame(records[4:])) == ""
 
 
+def test_the_runs_note_names_the_records_at_the_cap_and_their_late_gain():
+    from egotraj_bench.leaderboard.tables import training_note
+
+    curve = [2.0, 1.5, 1.2, 1.0, 1.02, 0.99, 1.01, 0.98, 0.95, 0.97, 0.96]  # best 1.0 before the last 6, 0.95 in them
+    capped = make_record("biflow", "EgoSim-ETH-Hotel-v1", 0.5, seed=2, budget="cpu-converged")
+    capped["training"] = {"stopped_early": False, "epochs_run": 11, "val_curve": curve}
+    flat = make_record("moflow", "EgoSim-ETH-Univ-v1", 0.5, seed=0, budget="cpu-converged")
+    flat["training"] = {"stopped_early": False, "epochs_run": 8, "val_curve": [1.0, 0.9, 0.95, 0.91, 0.92, 0.93, 0.94, 0.9]}
+    short = make_record("tutr", "EgoSim-ETH-ETH-v1", 0.5, budget="cpu-converged")
+    short["training"] = {"stopped_early": False, "epochs_run": 3, "val_curve": [1.0, 0.9, 0.8]}
+    early = make_record("vrnn", "EgoSim-ETH-ETH-v1", 0.5, budget="cpu-converged")
+    early["training"] = {"stopped_early": True, "epochs_run": 9, "val_curve": curve[:9]}
+    long = long_frame([capped, flat, short, early])
+    note = training_note(long, capped=True)
+    assert note.startswith("Training: 1 of 4 (25%")
+    assert note.endswith("biflow on EgoSim-ETH-Hotel-v1 seed 2 (5.0%), moflow on EgoSim-ETH-Univ-v1 seed 0 (0.0%), "
+                         "tutr on EgoSim-ETH-ETH-v1 seed 0.")  # 1 - 0.95 / 1.0; none below 0.9; curve too short
+    assert "vrnn" not in note  # stopped by patience: not listed
+    assert "Reached the cap" not in training_note(long)  # the README's short form
+
+
 def test_three_seeds_give_mean_std_and_count():
     records = [make_record("cv", "EgoTraj-TBD-v0", ade, 2 * ade, seed=seed)
                for seed, ade in enumerate([0.5, 0.6, 0.7])]
