@@ -232,7 +232,10 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     # best on average among every row with a full AVG; a paired test against the runner-up
     cells = aggregate(long[long["suite"] == suite], ["minADE@20"])
     avg = cells[(cells["kind"] == "avg")].dropna(subset=["minADE@20"]).sort_values("minADE@20")
-    claim = f"BiFlow is the best method on average ({suite} AVG minADE@20)"
+    on_suite = set(long.loc[long["suite"] == suite, "predictor"])  # like degradation: says how many it ranks
+    scope = (f"; {len(avg)} of {len(on_suite)} methods with a full AVG"
+             if len(set(avg["predictor"])) < len(on_suite) else "")
+    claim = f"BiFlow is the best method on average ({suite} AVG minADE@20{scope})"
     paper_text = "best of all methods on T2FPV-ETH AVG"
     if avg.empty or "biflow" not in set(avg["predictor"]) or len(avg) < 2:
         out.append(Finding(claim, paper_text, "BiFlow has no full AVG, or nothing to rank it against", "not measured"))

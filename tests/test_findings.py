@@ -48,11 +48,24 @@ def test_a_uniform_gain_is_confirmed_and_a_uniform_loss_refuted(tmp_path):
     assert found["CoFE helps vrnn"] == "refuted"
     assert found["CoFE helps sgnet"] == "not measured"
     text = {f.claim: f.ours for f in findings.findings(long_frame(tmp_path))}
+    assert "BiFlow is the best method on average (EgoSim-ETH-v1 AVG minADE@20)" in text  # all 4 ranked: no scope
     best = next(ours for claim, ours in text.items() if claim.startswith("BiFlow is the best"))
     assert best.startswith("BiFlow ranks 1 of 4 with 1.100 (1); runner-up: moflow 1.200 (1); BiFlow - moflow")
     assert any(f"paired, fold average over {AGENTS * 5} agents and 1/1 seed (agents resampled, one training "
                "run per side) -0.100 [-0.100, -0.100]" in ours
                for ours in text.values())
+
+
+def test_the_best_method_claim_says_how_many_methods_it_ranks(tmp_path):
+    """SGNet has two folds only: no AVG, so BiFlow ranks first of the two with one; the
+    claim says that two of the three methods on the suite were ranked."""
+    for i, bench in enumerate(FOLDS):
+        put(tmp_path, "moflow", bench, errors(0.0, i))
+        put(tmp_path, "biflow", bench, errors(-0.1, i))
+    for i, bench in enumerate(FOLDS[:2]):
+        put(tmp_path, "sgnet", bench, errors(-0.5, i))  # better, but not on every fold yet
+    claims = [f.claim for f in findings.findings(long_frame(tmp_path)) if f.claim.startswith("BiFlow is the best")]
+    assert claims == ["BiFlow is the best method on average (EgoSim-ETH-v1 AVG minADE@20; 2 of 3 methods with a full AVG)"]
 
 
 def test_noise_around_zero_is_not_significant_and_missing_files_are_never_confirmed(tmp_path):
