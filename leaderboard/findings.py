@@ -158,6 +158,12 @@ def _folds(long: pd.DataFrame, suite: str) -> list[str]:
     return list(suite_members(suite, sorted(long.loc[long["suite"] == suite, "benchmark"].unique())))
 
 
+def _scope(counted: set[str], present: set[str], what: str) -> str:
+    """The claim's note on how many of the suite's predictors its verdict rests on; empty
+    when it rests on all of them."""
+    return f"; {len(counted)} of {len(present)} {what}" if len(counted) < len(present) else ""
+
+
 # ------------------------------------------------------------------------- the claims
 def degradation(long: pd.DataFrame, suite: str) -> Finding:
     opening = f"Ego-view noise degrades every predictor (clean ETH-UCY fold -> {suite} fold of the same scene"
@@ -189,8 +195,8 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     degraded = sum(worse.values())
     text = "; ".join(f"{p} x{np.mean(v):.2f} ({worse[p]}/{len(v)} folds worse)" for p, v in ratios.items())
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
-    on_ego = set(ego_part["predictor"])  # the verdict speaks for the predictors compared, and says how many
-    scope = f"; {len(ratios)} of {len(on_ego)} predictors compared" if len(ratios) < len(on_ego) else ""
+    # the verdict speaks for the predictors compared, and says how many
+    scope = _scope(set(ratios), set(ego_part["predictor"]), "predictors compared")
     return Finding(opening + scope + ")", paper,
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "
                    f"paired test{skipped}", verdict)
@@ -232,9 +238,8 @@ def biflow_vs_moflow(long: pd.DataFrame, suite: str) -> list[Finding]:
     # best on average among every row with a full AVG; a paired test against the runner-up
     cells = aggregate(long[long["suite"] == suite], ["minADE@20"])
     avg = cells[(cells["kind"] == "avg")].dropna(subset=["minADE@20"]).sort_values("minADE@20")
-    on_suite = set(long.loc[long["suite"] == suite, "predictor"])  # like degradation: says how many it ranks
-    scope = (f"; {len(avg)} of {len(on_suite)} methods with a full AVG"
-             if len(set(avg["predictor"])) < len(on_suite) else "")
+    scope = _scope(set(avg["predictor"]), set(long.loc[long["suite"] == suite, "predictor"]),
+                   "methods with a full AVG")
     claim = f"BiFlow is the best method on average ({suite} AVG minADE@20{scope})"
     paper_text = "best of all methods on T2FPV-ETH AVG"
     if avg.empty or "biflow" not in set(avg["predictor"]) or len(avg) < 2:

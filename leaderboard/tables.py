@@ -405,7 +405,7 @@ def rank_agreement(long: pd.DataFrame, ade: str = "minADE@20", suite: str | None
 
 
 # ------------------------------------------------------------------------------- runs
-LATE_EPOCHS = 6  # the window in which a capped run's late validation gain is measured
+LATE_EPOCHS = 6  # window of a capped run's late validation gain: the `cpu-converged` patience
 
 
 def training_note(long: pd.DataFrame, capped: bool = False) -> str:
@@ -442,7 +442,7 @@ def late_gain(curve: object) -> float | None:
     if len(values) <= LATE_EPOCHS:
         return None
     before = min(values[:-LATE_EPOCHS])
-    return (before - min(before, min(values[-LATE_EPOCHS:]))) / before if before > 0 else None
+    return (before - min(values)) / before if before > 0 else None
 
 
 def runs_table(long: pd.DataFrame) -> str:
