@@ -59,6 +59,15 @@ def _one_row(long: pd.DataFrame, predictor: str) -> pd.DataFrame:
     return rows
 
 
+def _same_budget(part: pd.DataFrame, like: pd.DataFrame, predictor: str) -> pd.DataFrame:
+    """`part`'s records of `predictor` with the budget of `like`, where it has any: the clean
+    side of a comparison takes the setting that matches the ego-view side, not whichever
+    setting happens to have more records (an older schedule, part-way through a run)."""
+    rows = part[part["predictor"] == predictor]
+    same = rows[rows["budget"].fillna("").isin(set(like["budget"].fillna("")))]
+    return same if len(same) else rows
+
+
 def _avg_text(long: pd.DataFrame, suite: str, predictor: str, metric: str, avg: float) -> str:
     """`0.899 ± 0.012 (3)`: the AVG the tables print, with its spread over the seeds that have
     every fold (their number in brackets; no ± for one)."""
@@ -172,7 +181,8 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     other_budget: list[str] = []
     clean_part, ego_part = long[long["suite"] == CLEAN_SUITE], long[long["suite"] == suite]
     for predictor in sorted(set(clean_part["predictor"]) & set(ego_part["predictor"])):
-        clean_rows, ego_rows = _one_row(clean_part, predictor), _one_row(ego_part, predictor)
+        ego_rows = _one_row(ego_part, predictor)
+        clean_rows = _one_row(_same_budget(clean_part, ego_rows, predictor), predictor)
         if set(clean_rows["budget"].fillna("")) != set(ego_rows["budget"].fillna("")):
             other_budget.append(predictor)  # a longer schedule on one side would pass for noise
             continue

@@ -151,6 +151,23 @@ def test_degradation_compares_a_learned_predictor_only_at_one_budget(tmp_path):
     assert claim.claim.endswith("; 1 of 2 predictors compared)")  # the confirmation is cv's alone, and says so
 
 
+def test_degradation_takes_the_clean_setting_that_matches_the_ego_view_budget(tmp_path):
+    """Part-way through the run, BiFlow has two clean records of the old `cpu` schedule (Hotel,
+    Zara1) and one of the converged one (ETH). The comparison must use the converged one, the
+    ego-view side's budget, not the setting with more records (and call BiFlow incomparable)."""
+    for i, fold in enumerate(("ETH", "Hotel", "Univ", "Zara1", "Zara2")):
+        put(tmp_path, "biflow", f"EgoSim-ETH-{fold}-v1", errors(0.5, i), budget="cpu-converged")
+    put(tmp_path, "biflow", "ETH-UCY-Hotel-v0", errors(0.9, 1), suite="ETH-UCY-v0", budget="cpu")
+    put(tmp_path, "biflow", "ETH-UCY-Zara1-v0", errors(0.9, 3), suite="ETH-UCY-v0", budget="cpu")
+    put(tmp_path, "biflow", "ETH-UCY-ETH-v0", errors(0.0, 0), suite="ETH-UCY-v0", budget="cpu-converged")
+    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
+    claim = found["Ego-view noise degrades every predictor"]
+    assert "not compared" not in claim.ours
+    ratio = (errors(0.5, 0).mean()) / errors(0.0, 0).mean()          # ETH only: 1.5 / 1.0
+    assert f"biflow x{ratio:.2f} (1/1 folds worse)" in claim.ours
+    assert claim.verdict == "confirmed"
+
+
 def test_the_leaderboard_has_the_findings_section(tmp_path):
     for i, bench in enumerate(FOLDS):
         put(tmp_path, "moflow", bench, errors(0.0, i))
