@@ -85,6 +85,15 @@ def is_suite(benchmark_id: str) -> bool:
     return "members" in benchmark_registry.spec(benchmark_id).kwargs
 
 
+def suite_of(benchmark_id: str) -> str | None:
+    """The suite that lists this benchmark among its members, read from the registrations
+    (builds nothing); None for a benchmark in no suite."""
+    for candidate in benchmark_registry.ids():
+        if benchmark_id in benchmark_registry.spec(candidate).kwargs.get("members", ()):
+            return candidate
+    return None
+
+
 def register_benchmark(benchmark_id: str, factory: Callable[..., Benchmark] | str | None = None, /, *,
                        l2_files: Mapping[str, str | os.PathLike] | str | os.PathLike | None = None,
                        replace: bool = False, exist_ok: bool = False, **defaults: Any) -> None:

@@ -255,13 +255,16 @@ def other_records(job: Job, folder: Path) -> list[Path]:
 
 
 def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
-    """Seconds a job should take and where that comes from: the median elapsed time of
-    earlier records of its predictor with the same budget ("same budget"), on this benchmark
-    if there are any, else on any benchmark of the folder; else of another budget ("other
-    budget"), likewise. (None, None) without any."""
+    """Seconds a job should take and where that comes from: the median elapsed time of the
+    closest group of earlier records of its predictor in the folder. Closest is this
+    benchmark, then its suite (its sibling folds), with the same budget ("same budget"),
+    then with another ("other budget"); only then other suites ("other suite"), whose data
+    can be several times larger or smaller (a clean ETH-UCY fold trains on ~6x the rows of its
+    simulated ego-view twin, which outweighs a longer schedule). (None, None) without any."""
     if folder is None:
         return None, None
-    times: dict[tuple[bool, bool], list[float]] = {}
+    suite = bench_mod.suite_of(job.benchmark)
+    times: dict[tuple[bool, bool, bool], list[float]] = {}
     for path in Path(folder).glob(f"*/{job.predictor}/*.json"):
         try:
             record = json.loads(path.read_text())
@@ -269,11 +272,15 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
             continue
         value = record.get("elapsed_s") if isinstance(record, dict) else None
         if isinstance(value, (int, float)):
-            key = (record.get("budget") == job.budget, path.parent.parent.name == job.benchmark)
+            here = path.parent.parent.name == job.benchmark
+            key = (here or (suite is not None and record.get("suite") == suite),
+                   record.get("budget") == job.budget, here)
             times.setdefault(key, []).append(float(value))
-    for key in ((True, True), (True, False), (False, True), (False, False)):
+    for key in ((True, True, True), (True, True, False), (True, False, True), (True, False, False),
+                (False, True, False), (False, False, False)):
         if times.get(key):
-            return float(np.median(times[key])), "same budget" if key[0] else "other budget"
+            return float(np.median(times[key])), ("other suite" if not key[0] else
+                                                   "same budget" if key[1] else "other budget")
     return None, None
 
 

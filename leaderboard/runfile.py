@@ -224,7 +224,8 @@ def job_estimate(item: PlannedJob, run_file: RunFile | None = None) -> tuple[flo
 
 def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
     """One row per entry: jobs done, to run (new or stale) and the time estimate, with how
-    many estimates came from records of the same budget and how many from another one."""
+    many estimates came from records of the same budget, of another one, or only of other
+    suites (`evaluate.estimate`)."""
     rows = []
     for name in dict.fromkeys(p.entry.name for p in planned):
         items = [p for p in planned if p.entry.name == name]
@@ -236,9 +237,10 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
                      "estimate_h": round(sum(known) / 3600, 2) if known else None,
                      "same budget": sum(source == "same budget" for _, source in estimates),
                      "other budget": sum(source == "other budget" for _, source in estimates),
+                     "other suite": sum(source == "other suite" for _, source in estimates),
                      "unestimated": len(todo) - len(known)})
     return pd.DataFrame(rows, columns=["entry", "jobs", "done", "stale", "to run", "estimate_h", "same budget",
-                                       "other budget", "unestimated"])
+                                       "other budget", "other suite", "unestimated"])
 
 
 # ----------------------------------------------------------------------------- running

@@ -383,26 +383,34 @@ def test_a_learned_record_carries_its_training_summary(tbd_options, tmp_path, mo
     assert "training" not in run_job(Job("cv", TBD, benchmark_options=tbd_options))
 
 
-def test_estimates_prefer_the_same_budget_then_the_same_benchmark(tmp_path):
-    """Hand-placed records: the estimate is the median of the closest group, and says
-    whether it came from the job's own budget."""
+def test_estimates_prefer_the_benchmark_and_its_suite_then_the_budget(tmp_path):
+    """Hand-placed records: the estimate is the median of the closest group. A sibling fold
+    with the same budget beats this fold with another; records of another suite (a clean
+    fold trains on ~6x the rows of its simulated twin) come last and are said to."""
     from egotraj_bench.evaluate import estimate
 
-    job = Job("biflow", "B-v0", budget="cpu-converged")
-    def put(bench, name, budget, elapsed):
+    job = Job("biflow", "ETH-UCY-Zara1-v0", budget="cpu-converged")
+    def put(bench, suite, name, budget, elapsed):
         folder = tmp_path / bench / "biflow"
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / f"{name}.json").write_text(json.dumps({"budget": budget, "elapsed_s": elapsed}))
+        (folder / f"{name}.json").write_text(json.dumps({"budget": budget, "suite": suite, "elapsed_s": elapsed}))
 
     assert estimate(job, tmp_path) == (None, None) and estimate(job, None) == (None, None)
-    put("B-v0", "a", "cpu", 100.0)
-    put("A-v0", "b", "cpu", 10.0)
-    assert estimate(job, tmp_path) == (100.0, "other budget")  # this benchmark before another
-    put("A-v0", "c", "cpu-converged", 300.0)
-    put("A-v0", "d", "cpu-converged", 500.0)
-    assert estimate(job, tmp_path) == (400.0, "same budget")  # the budget before the benchmark
-    put("B-v0", "e", "cpu-converged", 50.0)
-    assert estimate(job, tmp_path) == (50.0, "same budget")
+    put("EgoSim-ETH-Zara1-v1", "EgoSim-ETH-v1", "a", "cpu", 5.0)
+    assert estimate(job, tmp_path) == (5.0, "other suite")
+    put("EgoSim-ETH-Zara1-v1", "EgoSim-ETH-v1", "b", "cpu-converged", 50.0)
+    assert estimate(job, tmp_path) == (50.0, "other suite")  # other suite: the budget first
+    put("ETH-UCY-Hotel-v0", "ETH-UCY-v0", "c", "cpu", 600.0)
+    assert estimate(job, tmp_path) == (600.0, "other budget")  # the suite before the budget
+    put("ETH-UCY-Zara1-v0", "ETH-UCY-v0", "d", "cpu", 400.0)
+    assert estimate(job, tmp_path) == (400.0, "other budget")  # this fold before its siblings
+    put("ETH-UCY-ETH-v0", "ETH-UCY-v0", "e", "cpu-converged", 650.0)
+    put("ETH-UCY-Univ-v0", "ETH-UCY-v0", "f", "cpu-converged", 850.0)
+    assert estimate(job, tmp_path) == (750.0, "same budget")  # siblings of the budget before this fold of another
+    put("ETH-UCY-Zara1-v0", "ETH-UCY-v0", "g", "cpu-converged", 700.0)
+    assert estimate(job, tmp_path) == (700.0, "same budget")
+    lone = Job("biflow", "Unregistered-v0", budget="cpu-converged")  # in no suite: only its own records are close
+    assert estimate(lone, tmp_path) == (675.0, "other suite")  # median of 50, 650, 700, 850
 
 
 # ------------------------------------------------------------------ what the console and records say
