@@ -304,10 +304,14 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
 
 
 def _cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
-    """Cheap jobs first: classical before learned, then by earlier elapsed time."""
+    """Classical jobs first, cheapest first (seconds each: their records land at once), then
+    learned ones longest first, so a pool of workers ends on short jobs instead of one
+    worker waiting alone on the longest (the LPT rule); a job without an estimate counts as
+    longest. A stopped run loses little by it: training resumes from its checkpoints."""
     def cost(job: Job) -> tuple[int, float]:
         estimate = estimate_seconds(job, folder)
-        return int(job.learned), estimate if estimate is not None else float("inf")
+        seconds = estimate if estimate is not None else float("inf")
+        return int(job.learned), -seconds if job.learned else seconds
 
     return sorted(jobs, key=cost)
 

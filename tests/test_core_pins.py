@@ -309,6 +309,12 @@ def test_existing_records_messages_estimates_and_plan(tbd, tmp_path, registered)
     order = _cost_order([other, job], results)  # kalman has no estimate: after cv's 4 s
     assert [j.predictor for j in order] == ["cv", "kalman"]
     assert [j.predictor for j in _cost_order([learned, other, job], results)] == ["cv", "kalman", "pin-learner"]
+    for name, elapsed in (("vrnn", 100.0), ("tutr", 10.0)):  # learned: longest first, unknown first of all
+        (results / TBD / name).mkdir(parents=True)
+        (results / TBD / name / "x.json").write_text(json.dumps({"elapsed_s": elapsed}))
+    short, long = resolve(Job("tutr", TBD, benchmark_options=tbd)), resolve(Job("vrnn", TBD, benchmark_options=tbd))
+    assert [j.predictor for j in _cost_order([short, other, long, learned, job], results)] == \
+        ["cv", "kalman", "pin-learner", "vrnn", "tutr"]
     (tmp_path / "file").write_text("")
     with pytest.raises(EgoTrajError, match="results folder .*file is a file; choose a folder with --results-dir$"):
         check_writable(tmp_path / "file")
