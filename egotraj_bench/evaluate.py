@@ -97,6 +97,7 @@ def run_job(job: Job) -> dict[str, Any]:
 
     if not job.identity:
         job = resolve(job)
+    revision = git_revision()  # the tree the job starts from, not the one it ends in (a run outlives edits)
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
     test = benchmark.load(job.split)
@@ -146,7 +147,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "predictor_config": predictor.get_config(),
         "provenance": {
             "package_version": package_version(),
-            "git_revision": git_revision(),
+            "git_revision": revision,
             "benchmark_version": benchmark.version,
             "benchmark_options": job.identity["benchmark_options"],
             "data_sha256": data_sha,
@@ -414,6 +415,7 @@ def evaluate(
     failures: dict[str, JobFailure] = {}
     finished = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
+    git_revision()  # cached before the workers fork: every record names the tree this run started from
     outcomes = runner.map(run_job, todo)
     try:
         for job, outcome in outcomes:

@@ -53,6 +53,24 @@ def test_metrics_match_a_direct_computation(tbd_options):
     assert row["num_agents"] == scenes.num_agents
 
 
+def test_the_record_names_the_revision_the_job_started_from(tbd_options, monkeypatch, temporary_predictor):
+    """A long job outlives commits made beside it: the record must name the tree it started
+    from (read before the work), not whatever the checkout holds when it finishes."""
+    import importlib
+
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # the module, not the function
+    worked = []
+    monkeypatch.setattr(evaluate_module, "git_revision", lambda: "after" if worked else "before")
+
+    class Working(eb.Predictor):
+        def predict(self, obs, k):
+            worked.append(True)  # the checkout moves on while the job runs
+            return eb.make_predictor("cv").predict(obs, k)
+
+    temporary_predictor("working", Working)
+    assert run_job(Job("working", TBD, benchmark_options=tbd_options))["provenance"]["git_revision"] == "before"
+
+
 def test_records_hold_provenance_and_reruns_skip(tbd_options, tmp_path):
     results = tmp_path / "results"
     frame = eb.evaluate(TBD, ["cv", "kalman"], seeds=[0, 1], benchmark_options=tbd_options,
