@@ -265,7 +265,7 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     if folder is None:
         return None, None
     suite = bench_mod.suite_of(job.benchmark)
-    times: dict[tuple[bool, bool, bool], list[float]] = {}
+    times: dict[tuple[bool, bool, bool], list[float]] = {}  # (other suite, other budget, sibling): min is closest
     for path in Path(folder).glob(f"*/{job.predictor}/*.json"):
         try:
             record = json.loads(path.read_text())
@@ -274,15 +274,13 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
         value = record.get("elapsed_s") if isinstance(record, dict) else None
         if isinstance(value, (int, float)):
             here = path.parent.parent.name == job.benchmark
-            key = (here or (suite is not None and record.get("suite") == suite),
-                   record.get("budget") == job.budget, here)
-            times.setdefault(key, []).append(float(value))
-    for key in ((True, True, True), (True, True, False), (True, False, True), (True, False, False),
-                (False, True, False), (False, False, False)):
-        if times.get(key):
-            return float(np.median(times[key])), ("other suite" if not key[0] else
-                                                   "same budget" if key[1] else "other budget")
-    return None, None
+            near = here or (suite is not None and record.get("suite") == suite)
+            times.setdefault((not near, record.get("budget") != job.budget, not here), []).append(float(value))
+    if not times:
+        return None, None
+    far, other_budget, _ = closest = min(times)
+    source = "other suite" if far else "other budget" if other_budget else "same budget"
+    return float(np.median(times[closest])), source
 
 
 def estimate_seconds(job: Job, folder: Path | None) -> float | None:

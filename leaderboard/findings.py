@@ -50,22 +50,17 @@ class Finding:
 
 
 # ------------------------------------------------------------------------- helpers
-def _one_row(long: pd.DataFrame, predictor: str) -> pd.DataFrame:
-    """The records of one predictor; with several settings, the one with most records."""
+def _one_row(long: pd.DataFrame, predictor: str, budgets: set[str] | None = None) -> pd.DataFrame:
+    """The records of one predictor; with several settings, the one with most records, among
+    those with one of `budgets` where it has any (the clean side of a comparison takes the
+    ego-view side's budget, not an older schedule that has more records part-way through a run)."""
     rows = long[long["predictor"] == predictor]
+    if budgets is not None and rows["budget"].fillna("").isin(budgets).any():
+        rows = rows[rows["budget"].fillna("").isin(budgets)]
     if rows["row"].nunique() > 1:
         label = rows["row"].value_counts().index[0]
         rows = rows[rows["row"] == label]
     return rows
-
-
-def _same_budget(part: pd.DataFrame, like: pd.DataFrame, predictor: str) -> pd.DataFrame:
-    """`part`'s records of `predictor` with the budget of `like`, where it has any: the clean
-    side of a comparison takes the setting that matches the ego-view side, not whichever
-    setting happens to have more records (an older schedule, part-way through a run)."""
-    rows = part[part["predictor"] == predictor]
-    same = rows[rows["budget"].fillna("").isin(set(like["budget"].fillna("")))]
-    return same if len(same) else rows
 
 
 def _avg_text(long: pd.DataFrame, suite: str, predictor: str, metric: str, avg: float) -> str:
@@ -182,8 +177,9 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     clean_part, ego_part = long[long["suite"] == CLEAN_SUITE], long[long["suite"] == suite]
     for predictor in sorted(set(clean_part["predictor"]) & set(ego_part["predictor"])):
         ego_rows = _one_row(ego_part, predictor)
-        clean_rows = _one_row(_same_budget(clean_part, ego_rows, predictor), predictor)
-        if set(clean_rows["budget"].fillna("")) != set(ego_rows["budget"].fillna("")):
+        budgets = set(ego_rows["budget"].fillna(""))
+        clean_rows = _one_row(clean_part, predictor, budgets)
+        if set(clean_rows["budget"].fillna("")) != budgets:
             other_budget.append(predictor)  # a longer schedule on one side would pass for noise
             continue
         clean = aggregate(clean_rows, ["minADE@20"])
