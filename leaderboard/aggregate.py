@@ -191,6 +191,7 @@ def long_frame(results: Results) -> pd.DataFrame:
             "strata": record.get("strata") or {}, "per_agent": record.get("per_agent"),
             "stopped_early": (record.get("training") or {}).get("stopped_early"),
             "epochs_run": (record.get("training") or {}).get("epochs_run"),
+            "best_epoch": (record.get("training") or {}).get("best_epoch"),
             "val_curve": (record.get("training") or {}).get("val_curve"),
         }
         for name, value in (record.get("metrics") or {}).items():
@@ -199,7 +200,7 @@ def long_frame(results: Results) -> pd.DataFrame:
         rows.append(row)
     columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "num_agents", "elapsed_s",
                "created", "job_key", "path", "setting", "row_setting", "_row_identity", "data", "revision",
-               "strata", "per_agent", "stopped_early", "epochs_run", "val_curve"]
+               "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])
     frame["suite"] = _suites(frame["suite"])
     for name in metric_names:

@@ -411,8 +411,9 @@ LATE_EPOCHS = 6  # window of a capped run's late validation gain: the `cpu-conve
 def training_note(long: pd.DataFrame, capped: bool = False) -> str:
     """How the learned records' training ended: by patience (validation stopped improving)
     or by the epoch cap; with `capped`, which records reached the cap and how much they were
-    still improving there (where the cap, not the model, may set the number). Empty without
-    training summaries (older records have none)."""
+    still improving there, and which stopped at the first chance patience gave (where the cap or
+    the rule, not the model, may set the number). Empty without training summaries (older
+    records have none)."""
     summarised = long[long["stopped_early"].notna()] if "stopped_early" in long else long.iloc[:0]
     if summarised.empty:
         return ""
@@ -431,6 +432,16 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
                           + ("" if gain is None else f" ({100 * gain:.1f}%)"))
         note += (f" Reached the cap, with how much lower the best validation minADE@20 was after its last "
                  f"{LATE_EPOCHS} epochs than before them: " + ", ".join(listed) + ".")
+    kept = pd.to_numeric(summarised.get("best_epoch", pd.Series(index=summarised.index, dtype=float)),
+                         errors="coerce")
+    first = summarised[summarised["stopped_early"].astype(bool) & (kept <= LATE_EPOCHS)]
+    if capped and not first.empty:
+        listed = [f"{escape(r['predictor'])} on {r['benchmark']} seed {r['seed']} (epoch {int(r['best_epoch'])} "
+                  f"of {int(r['epochs_run'])})"
+                  for r in first.sort_values(["predictor", "benchmark", "seed"]).to_dict("records")]
+        note += (f" Stopped at the first chance patience gave, keeping one of the first {LATE_EPOCHS} epochs "
+                 "(an early validation minimum that the later, noisier epochs did not beat: the number may be "
+                 "the stopping rule's more than the model's): " + ", ".join(listed) + ".")
     return note
 
 

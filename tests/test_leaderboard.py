@@ -166,6 +166,23 @@ def test_the_runs_note_names_the_records_at_the_cap_and_their_late_gain():
     assert "Reached the cap" not in training_note(long)  # the README's short form
 
 
+def test_the_runs_note_names_the_records_kept_from_their_first_patience_window():
+    from egotraj_bench.leaderboard.tables import training_note
+
+    def trained(predictor, benchmark, best, run, early=True):
+        record = make_record(predictor, benchmark, 0.5, budget="cpu-converged")
+        record["training"] = {"stopped_early": early, "epochs_run": run, "best_epoch": best}
+        return record
+
+    long = long_frame([trained("vrnn", "ETH-UCY-Hotel-v0", 2, 8), trained("ac-vrnn", "EgoSim-Crowd-v1", 6, 12),
+                       trained("tutr", "EgoSim-Crowd-v1", 7, 13), trained("biflow", "EgoSim-Crowd-v1", 5, 40, False)])
+    note = training_note(long, capped=True)
+    assert note.endswith("the stopping rule's more than the model's): ac-vrnn on EgoSim-Crowd-v1 seed 0 (epoch 6 of 12), "
+                         "vrnn on ETH-UCY-Hotel-v0 seed 0 (epoch 2 of 8).")  # epoch 7 is past the window
+    assert "tutr on" not in note and "biflow on EgoSim-Crowd-v1 seed 0 (epoch" not in note  # later; at the cap
+    assert "first chance" not in training_note(long)  # the README's short form
+
+
 def test_three_seeds_give_mean_std_and_count():
     records = [make_record("cv", "EgoTraj-TBD-v0", ade, 2 * ade, seed=seed)
                for seed, ade in enumerate([0.5, 0.6, 0.7])]
