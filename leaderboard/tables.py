@@ -29,6 +29,7 @@ from egotraj_bench.leaderboard.aggregate import (
 )
 
 MISSING = "–"
+EARLY_MARK = "†"  # a clean degradation cell resting on a record stopped at its first chance (`first_chance`)
 BEST, SECOND = "best", "second"
 
 
@@ -295,7 +296,8 @@ def ego_suite(long: pd.DataFrame) -> str:
 
 
 def degradation_frame(long: pd.DataFrame, ade: str = "minADE@20", suite: str | None = None) -> pd.DataFrame:
-    """Per row and fold name: clean (ETH-UCY) and ego-view (EgoSim-ETH, `ego_suite`) seed means and agents."""
+    """Per row and fold name: clean (ETH-UCY) and ego-view (EgoSim-ETH, `ego_suite`) seed means and
+    agents, and whether a clean record of the cell stopped at its first chance (`first_chance`)."""
     suite = suite or ego_suite(long)
     part = long[long["suite"].isin([CLEAN_SUITE, suite])].copy()
     cells = aggregate(part, [ade])
@@ -308,8 +310,11 @@ def degradation_frame(long: pd.DataFrame, ade: str = "minADE@20", suite: str | N
         "clean": clean.loc[both, ade], "ego": ego.loc[both, ade],
         "clean_agents": clean.loc[both, "agents"], "ego_agents": ego.loc[both, "agents"],
         "order": clean.loc[both, "order"],
-    })
-    return frame.reset_index()
+    }).reset_index()
+    early = first_chance(part[part["suite"] == CLEAN_SUITE])
+    early_cells = {(row, fold_name(b, s)) for row, b, s in zip(early["row"], early["benchmark"], early["suite"], strict=True)}
+    frame["clean_first_chance"] = [(row, fold) in early_cells for row, fold in zip(frame["row"], frame["fold"], strict=True)]
+    return frame
 
 
 def degradation_table(long: pd.DataFrame) -> str:
@@ -323,12 +328,18 @@ def degradation_table(long: pd.DataFrame) -> str:
         texts = []
         for fold in folds:
             hit = frame[(frame["row"] == row) & (frame["fold"] == fold)]
-            clean, ego = (hit["clean"].iloc[0], hit["ego"].iloc[0]) if len(hit) else (None, None)
-            texts.append(MISSING if clean is None else f"{clean:.2f} → {ego:.2f} ×{ego / clean:.1f}")
+            if not len(hit):
+                texts.append(MISSING)
+                continue
+            clean, ego, early = hit["clean"].iloc[0], hit["ego"].iloc[0], bool(hit["clean_first_chance"].iloc[0])
+            texts.append(f"{clean:.2f}{EARLY_MARK if early else ''} → {ego:.2f} ×{ego / clean:.1f}")
         rows.append([escape(row), *texts])
     first = {fold: frame[frame["fold"] == fold].iloc[0] for fold in folds}
     counts = ", ".join(f"{fold} {int(first[fold]['clean_agents'])} → {int(first[fold]['ego_agents'])}" for fold in folds)
-    return markdown(["Predictor", *folds], rows) + f"\n\nTest agents, clean → ego-view: {counts}."
+    note = (f" {EARLY_MARK}: the clean record kept one of its first {LATE_EPOCHS} epochs (stopped at the first "
+            "chance patience gave, RUNS.md), so its error may be high and the ratio low."
+            if frame["clean_first_chance"].any() else "")
+    return markdown(["Predictor", *folds], rows) + f"\n\nTest agents, clean → ego-view: {counts}.{note}"
 
 
 # ----------------------------------------------------------------------------- strata
@@ -432,9 +443,7 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
                           + ("" if gain is None else f" ({100 * gain:.1f}%)"))
         note += (f" Reached the cap, with how much lower the best validation minADE@20 was after its last "
                  f"{LATE_EPOCHS} epochs than before them: " + ", ".join(listed) + ".")
-    kept = pd.to_numeric(summarised.get("best_epoch", pd.Series(index=summarised.index, dtype=float)),
-                         errors="coerce")
-    first = summarised[summarised["stopped_early"].astype(bool) & (kept <= LATE_EPOCHS)]
+    first = first_chance(summarised)
     if capped and not first.empty:
         listed = [f"{escape(r['predictor'])} on {r['benchmark']} seed {r['seed']} (epoch {int(r['best_epoch'])} "
                   f"of {int(r['epochs_run'])})"
@@ -443,6 +452,15 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
                  "(an early validation minimum that the later, noisier epochs did not beat: the number may be "
                  "the stopping rule's more than the model's): " + ", ".join(listed) + ".")
     return note
+
+
+def first_chance(long: pd.DataFrame) -> pd.DataFrame:
+    """The learned records stopped at the first chance patience gave: they kept one of their
+    first `LATE_EPOCHS` epochs, an early validation minimum the later epochs did not beat."""
+    if "stopped_early" not in long or "best_epoch" not in long:
+        return long.iloc[:0]
+    kept = pd.to_numeric(long["best_epoch"], errors="coerce")
+    return long[long["stopped_early"].eq(True) & (kept <= LATE_EPOCHS)]
 
 
 def late_gain(curve: object) -> float | None:

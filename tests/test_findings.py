@@ -15,13 +15,15 @@ FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "
 AGENTS = 30
 
 
-def put(folder, predictor, benchmark, ade20, ade1=None, seed=0, suite=EGO, budget=None):
+def put(folder, predictor, benchmark, ade20, ade1=None, seed=0, suite=EGO, budget=None, training=None):
     """A record with per-agent minADE@1/@20 (arrays, one value per agent) beside it."""
     ade20 = np.asarray(ade20, dtype=np.float64)
     ade1 = ade20 * 2 if ade1 is None else np.asarray(ade1, dtype=np.float64)
     record = make_record(predictor, benchmark, float(ade20.mean()), seed=seed, agents=len(ade20), budget=budget,
                          **{"minADE@1": float(ade1.mean())})
     record["suite"] = suite
+    if training is not None:
+        record["training"] = training
     path = folder / benchmark / predictor / f"test-seed{seed}.json"
     record["per_agent"] = write_per_agent({"minADE@20": ade20, "minFDE@20": 2 * ade20, "minADE@1": ade1,
                                            "minFDE@1": 2 * ade1}, path)
@@ -166,6 +168,28 @@ def test_degradation_takes_the_clean_setting_that_matches_the_ego_view_budget(tm
     ratio = (errors(0.5, 0).mean()) / errors(0.0, 0).mean()          # ETH only: 1.5 / 1.0
     assert f"biflow x{ratio:.2f} (1/1 folds worse)" in claim.ours
     assert claim.verdict == "confirmed"
+
+
+def test_degradation_marks_clean_records_kept_from_their_first_patience_window(tmp_path):
+    """VRNN's clean Hotel run kept epoch 2 of 8: its clean error is likely too high and its
+    ratio too low. The finding and the table say so for that cell only."""
+    from egotraj_bench.leaderboard.tables import degradation_table
+
+    early, late = ({"stopped_early": True, "epochs_run": 8, "best_epoch": 2},
+                   {"stopped_early": True, "epochs_run": 20, "best_epoch": 14})
+    for i, fold in enumerate(("ETH", "Hotel")):
+        put(tmp_path, "vrnn", f"ETH-UCY-{fold}-v0", errors(0.0, i), suite="ETH-UCY-v0", budget="cpu-converged",
+            training=early if fold == "Hotel" else late)
+        put(tmp_path, "vrnn", f"EgoSim-ETH-{fold}-v1", errors(0.4, i), budget="cpu-converged", training=late)
+    long = long_frame(tmp_path)
+    claim = {f.claim.split(" (")[0]: f for f in findings.findings(long)}["Ego-view noise degrades every predictor"]
+    assert claim.ours.endswith("paired test; the clean record kept one of its first 6 epochs, so the ratio may be "
+                               "low: vrnn Hotel")
+    table = degradation_table(long)
+    row = next(line for line in table.splitlines() if line.startswith("| vrnn"))
+    assert "| 1.00 → 1.40 ×1.4" in row and "| 1.10† → 1.50 ×1.4" in row  # ETH unmarked, Hotel marked
+    assert table.endswith("†: the clean record kept one of its first 6 epochs (stopped at the first chance "
+                          "patience gave, RUNS.md), so its error may be high and the ratio low.")
 
 
 def test_the_leaderboard_has_the_findings_section(tmp_path):
