@@ -451,6 +451,9 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
         note += (f" Stopped at the first chance patience gave, keeping one of the first {LATE_EPOCHS} epochs "
                  "(an early validation minimum that the later, noisier epochs did not beat: the number may be "
                  "the stopping rule's more than the model's): " + ", ".join(listed) + ".")
+    elif not first.empty:
+        note += (f" {len(first)} of them stopped at the first chance patience gave, keeping one of their first "
+                 f"{LATE_EPOCHS} epochs (listed in RUNS.md).")
     return note
 
 

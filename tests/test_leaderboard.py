@@ -180,7 +180,8 @@ def test_the_runs_note_names_the_records_kept_from_their_first_patience_window()
     assert note.endswith("the stopping rule's more than the model's): ac-vrnn on EgoSim-Crowd-v1 seed 0 (epoch 6 of 12), "
                          "vrnn on ETH-UCY-Hotel-v0 seed 0 (epoch 2 of 8).")  # epoch 7 is past the window
     assert "tutr on" not in note and "biflow on EgoSim-Crowd-v1 seed 0 (epoch" not in note  # later; at the cap
-    assert "first chance" not in training_note(long)  # the README's short form
+    assert training_note(long).endswith(" 2 of them stopped at the first chance patience gave, keeping one of "
+                                        "their first 6 epochs (listed in RUNS.md).")  # the README's short form
 
 
 def test_three_seeds_give_mean_std_and_count():
