@@ -33,7 +33,7 @@ from egotraj_bench.leaderboard.significance import (
     per_agent_errors,
     resampled_averages,
 )
-from egotraj_bench.leaderboard.tables import LATE_EPOCHS, first_chance, plus_minus
+from egotraj_bench.leaderboard.tables import PATIENCE_EPOCHS, first_chance_cells, plus_minus
 
 CLEAN_SUITE = "ETH-UCY-v0"
 CROWD = ("EgoSim-Crowd-v1", "EgoSim-Crowd-v0")
@@ -192,8 +192,7 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
         both = clean.merge(ego, on="fold", suffixes=("_clean", "_ego"))
         if len(both):
             ratios[predictor] = list(both["minADE@20_ego"] / both["minADE@20_clean"])
-            first = first_chance(clean_rows)
-            folds = {fold_name(b, s) for b, s in zip(first["benchmark"], first["suite"], strict=True)}
+            folds = {fold for _, fold in first_chance_cells(clean_rows)}
             early += [f"{predictor} {fold}" for fold in both["fold"] if fold in folds]
     skipped = (f"; not compared, trained with another budget on one side: {', '.join(other_budget)}"
                if other_budget else "")
@@ -207,7 +206,7 @@ def degradation(long: pd.DataFrame, suite: str) -> Finding:
     verdict = "confirmed" if degraded == cases else "refuted" if degraded == 0 else "not significant"
     # the verdict speaks for the predictors compared, and says how many
     scope = _scope(set(ratios), set(ego_part["predictor"]), "predictors compared")
-    kept_early = (f"; the clean record kept one of its first {LATE_EPOCHS} epochs, so the ratio may be low: "
+    kept_early = (f"; the clean record kept one of its first {PATIENCE_EPOCHS} epochs, so the ratio may be low: "
                   f"{', '.join(early)}" if early else "")
     return Finding(opening + scope + ")", paper,
                    f"minADE@20 ratio ego-view / clean, mean over folds: {text}. Different agents per side, so no "

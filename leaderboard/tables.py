@@ -29,6 +29,9 @@ from egotraj_bench.leaderboard.aggregate import (
 )
 
 MISSING = "–"
+# the `cpu-converged` patience (predictors/training.py:converged): the window of a capped run's
+# late validation gain and of a patience stop at its first chance
+PATIENCE_EPOCHS = 6
 EARLY_MARK = "†"  # a clean degradation cell resting on a record stopped at its first chance (`first_chance`)
 BEST, SECOND = "best", "second"
 
@@ -311,8 +314,7 @@ def degradation_frame(long: pd.DataFrame, ade: str = "minADE@20", suite: str | N
         "clean_agents": clean.loc[both, "agents"], "ego_agents": ego.loc[both, "agents"],
         "order": clean.loc[both, "order"],
     }).reset_index()
-    early = first_chance(part[part["suite"] == CLEAN_SUITE])
-    early_cells = {(row, fold_name(b, s)) for row, b, s in zip(early["row"], early["benchmark"], early["suite"], strict=True)}
+    early_cells = first_chance_cells(part[part["suite"] == CLEAN_SUITE])
     frame["clean_first_chance"] = [(row, fold) in early_cells for row, fold in zip(frame["row"], frame["fold"], strict=True)]
     return frame
 
@@ -336,7 +338,7 @@ def degradation_table(long: pd.DataFrame) -> str:
         rows.append([escape(row), *texts])
     first = {fold: frame[frame["fold"] == fold].iloc[0] for fold in folds}
     counts = ", ".join(f"{fold} {int(first[fold]['clean_agents'])} → {int(first[fold]['ego_agents'])}" for fold in folds)
-    note = (f" {EARLY_MARK}: the clean record kept one of its first {LATE_EPOCHS} epochs (stopped at the first "
+    note = (f" {EARLY_MARK}: the clean record kept one of its first {PATIENCE_EPOCHS} epochs (stopped at the first "
             "chance patience gave, RUNS.md), so its error may be high and the ratio low."
             if frame["clean_first_chance"].any() else "")
     return markdown(["Predictor", *folds], rows) + f"\n\nTest agents, clean → ego-view: {counts}.{note}"
@@ -416,7 +418,6 @@ def rank_agreement(long: pd.DataFrame, ade: str = "minADE@20", suite: str | None
 
 
 # ------------------------------------------------------------------------------- runs
-LATE_EPOCHS = 6  # window of a capped run's late validation gain: the `cpu-converged` patience
 
 
 def training_note(long: pd.DataFrame, capped: bool = False) -> str:
@@ -442,38 +443,45 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
             listed.append(f"{escape(r['predictor'])} on {r['benchmark']} seed {r['seed']}"
                           + ("" if gain is None else f" ({100 * gain:.1f}%)"))
         note += (f" Reached the cap, with how much lower the best validation minADE@20 was after its last "
-                 f"{LATE_EPOCHS} epochs than before them: " + ", ".join(listed) + ".")
+                 f"{PATIENCE_EPOCHS} epochs than before them: " + ", ".join(listed) + ".")
     first = first_chance(summarised)
     if capped and not first.empty:
         listed = [f"{escape(r['predictor'])} on {r['benchmark']} seed {r['seed']} (epoch {int(r['best_epoch'])} "
                   f"of {int(r['epochs_run'])})"
                   for r in first.sort_values(["predictor", "benchmark", "seed"]).to_dict("records")]
-        note += (f" Stopped at the first chance patience gave, keeping one of the first {LATE_EPOCHS} epochs "
+        note += (f" Stopped at the first chance patience gave, keeping one of the first {PATIENCE_EPOCHS} epochs "
                  "(an early validation minimum that the later, noisier epochs did not beat: the number may be "
                  "the stopping rule's more than the model's): " + ", ".join(listed) + ".")
     elif not first.empty:
         note += (f" {len(first)} of them stopped at the first chance patience gave, keeping one of their first "
-                 f"{LATE_EPOCHS} epochs (listed in RUNS.md).")
+                 f"{PATIENCE_EPOCHS} epochs (listed in RUNS.md).")
     return note
 
 
 def first_chance(long: pd.DataFrame) -> pd.DataFrame:
     """The learned records stopped at the first chance patience gave: they kept one of their
-    first `LATE_EPOCHS` epochs, an early validation minimum the later epochs did not beat."""
+    first `PATIENCE_EPOCHS` epochs, an early validation minimum the later epochs did not beat."""
     if "stopped_early" not in long or "best_epoch" not in long:
         return long.iloc[:0]
     kept = pd.to_numeric(long["best_epoch"], errors="coerce")
-    return long[long["stopped_early"].eq(True) & (kept <= LATE_EPOCHS)]
+    return long[long["stopped_early"].eq(True) & (kept <= PATIENCE_EPOCHS)]
+
+
+def first_chance_cells(long: pd.DataFrame) -> set[tuple[str, str]]:
+    """(row, fold name) of every cell with a `first_chance` record: the clean side of a
+    degradation comparison that may be undertrained."""
+    early = first_chance(long)
+    return {(row, fold_name(b, s)) for row, b, s in zip(early["row"], early["benchmark"], early["suite"], strict=True)}
 
 
 def late_gain(curve: object) -> float | None:
-    """Relative fall of the best validation value over a run's last `LATE_EPOCHS` epochs
+    """Relative fall of the best validation value over a run's last `PATIENCE_EPOCHS` epochs
     (0 when they brought nothing); None for a curve too short or missing."""
     values = [float(v) for v in curve if isinstance(v, (int, float)) and math.isfinite(v)] \
         if isinstance(curve, (list, tuple)) else []
-    if len(values) <= LATE_EPOCHS:
+    if len(values) <= PATIENCE_EPOCHS:
         return None
-    before = min(values[:-LATE_EPOCHS])
+    before = min(values[:-PATIENCE_EPOCHS])
     return (before - min(values)) / before if before > 0 else None
 
 
