@@ -8,9 +8,11 @@ benchmarks x predictors x seeds with its own settings. Paths are relative to the
 
 Resuming and staleness. A planned job whose record exists with the same job key is done.
 A record with the same setting and seed but another code fingerprint (the predictor's code
-changed since) is *stale*: the job runs again and, once its new record is written, the stale
-record moves to `<results>/superseded/` (said on the console, never deleted), so the
-leaderboard shows one record per setting and seed, from the current code.
+changed since) or other data checksums (the benchmark's files changed: a new download, or
+a simulator fix that changed what EgoSim generates) is *stale*: the job runs again and, once
+its new record is written, the stale record moves to `<results>/superseded/` (said on the
+console, never deleted), so the leaderboard shows one record per setting and seed, from the
+current code and data.
 """
 
 from __future__ import annotations
@@ -196,7 +198,7 @@ def _with_status(item: PlannedJob) -> PlannedJob:
     """done (its record exists) or run; either way, the records it makes stale."""
     job, folder = item.job, item.entry.results_dir
     own = job.record_path(folder)
-    wanted = setting_of(job.identity)
+    wanted = _less_data_checksums(setting_of(job.identity))
     for path in sorted((folder / job.benchmark / job.predictor).glob(f"{job.split}-seed{job.seed}-*.json")):
         if path == own:
             continue
@@ -204,10 +206,16 @@ def _with_status(item: PlannedJob) -> PlannedJob:
             record = read_record(path)
         except RecordError:
             continue  # evaluate names a corrupt file at a job's own path; others are not ours
-        if setting_of(record.get("job") or {}) == wanted:
+        if _less_data_checksums(setting_of(record.get("job") or {})) == wanted:
             item.stale.append(path)
     item.status = "done" if own.exists() else "stale" if item.stale else "run"
     return item
+
+
+def _less_data_checksums(setting: dict[str, Any]) -> dict[str, Any]:
+    """A setting as the run file plans it: one benchmark id, version and options name one
+    data set, whose files of the day are the ones its records must be made on."""
+    return {k: v for k, v in setting.items() if k != "data_sha256"}
 
 
 def job_estimate(item: PlannedJob, run_file: RunFile | None = None) -> tuple[float | None, str | None]:
@@ -302,7 +310,7 @@ def supersede(items: list[PlannedJob]) -> list[Path]:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 shutil.move(str(part), str(target))
             moved.append(path)
-            _say(f"superseded: {path.relative_to(root)} (older code) moved to {SUPERSEDED_DIR}/", True)
+            _say(f"superseded: {path.relative_to(root)} (older code or data) moved to {SUPERSEDED_DIR}/", True)
     return moved
 
 

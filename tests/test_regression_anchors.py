@@ -55,17 +55,18 @@ def test_classical_records_on_eth_ucy_are_reproduced(path, data_root):
 
 
 def test_egosim_crowd_v0_test_split_keeps_its_noise_statistics():
-    """The README row: 116 scenes, noisy rate 0.353 / 0.489 (all / non-ego), history error
-    0.62 / 0.85 m, to the printed precision."""
+    """The README row: 168 scenes, noisy rate 0.374 / 0.509 (all / non-ego), history error
+    0.57 / 0.78 m, to the printed precision (the crowd is the same on every CPU since its state
+    grid, docs/egosim.md#reproducibility; before it, another machine gave 154 scenes)."""
     from egotraj_bench.egosim.stats import noise_statistics
 
     stats = noise_statistics(eb.load("EgoSim-Crowd-v0", "test"))
-    assert stats["scenes"] == 116
-    assert round(stats["all"]["noisy_rate"], 3) == 0.353
-    assert round(stats["non_ego"]["noisy_rate"], 3) == 0.489
-    assert round(stats["all"]["history_error"], 2) == 0.62
-    assert round(stats["non_ego"]["history_error"], 2) == 0.85
-    assert "| EgoSim-Crowd-v0 (`tbd-like`) | 116 | 0.353 / 0.489 | 0.62 / 0.85 |" in (REPO / "README.md").read_text()
+    assert stats["scenes"] == 168
+    assert round(stats["all"]["noisy_rate"], 3) == 0.374
+    assert round(stats["non_ego"]["noisy_rate"], 3) == 0.509
+    assert round(stats["all"]["history_error"], 2) == 0.57
+    assert round(stats["non_ego"]["history_error"], 2) == 0.78
+    assert "| EgoSim-Crowd-v0 (`tbd-like`) | 168 | 0.374 / 0.509 | 0.57 / 0.78 |" in (REPO / "README.md").read_text()
 
 
 def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():

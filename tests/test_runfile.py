@@ -212,6 +212,24 @@ def _stale_after_edit(run_toml, still, tmp_path):
     return sorted((tmp_path / "out" / TBD / "still").glob("test-seed*.json"))
 
 
+def test_changed_data_files_rerun_and_move_the_records_of_the_old_files_aside(run_toml, tmp_path):
+    """The same benchmark id with other files (a new download; an EgoSim fix that changed the
+    crowd it generates): its records are stale, not a second cell the leaderboard refuses."""
+    runfile.run(runfile.load(run_toml), progress=False)
+    old = sorted((tmp_path / "out" / TBD / "cv").glob("test-seed0-*.json"))
+    write_tbd(tmp_path / "egotraj", num_scenes=12)
+    planned = runfile.plan(runfile.load(run_toml))
+    status = {(p.entry.name, p.job.predictor, p.job.seed): p.status for p in planned}
+    assert set(status.values()) == {"stale"}, status
+    summary = runfile.run(runfile.load(run_toml), progress=False)
+    assert len(summary["superseded"]) == 7
+    current = sorted((tmp_path / "out" / TBD / "cv").glob("test-seed0-*.json"))
+    assert len(current) == 2 and not set(current) & set(old)  # the main and more-k settings, new data
+    assert all(read_record(p)["num_scenes"] == 12 for p in current)
+    assert all((tmp_path / "out" / SUPERSEDED_DIR / TBD / "cv" / p.name).exists() for p in old)
+    assert "still-far" in (tmp_path / "BOARD.md").read_text()  # rendered: no second data version in a column
+
+
 def test_a_stale_record_moves_aside_as_soon_as_its_seed_is_rerun(run_toml, still, tmp_path, monkeypatch):
     old = _stale_after_edit(run_toml, still, tmp_path)
     real, seen = runfile.evaluate, []

@@ -234,6 +234,13 @@ def split_by_time(index_start: np.ndarray, num_steps: int, fractions: tuple[floa
     return out
 
 
+def crowd_sources() -> dict[str, str]:
+    """What a crowd benchmark is made from: the simulator's source, by sha256. A cache that
+    other simulator code wrote (such as one from before its state grid, whose crowd depended
+    on the CPU) is regenerated, never read."""
+    return {"egosim/crowd.py": sha256_of(Path(__file__).with_name("crowd.py"))}
+
+
 def dense_crowd(seed: int) -> Any:
     """The benchmark's crowd: `generate_crowd` with the density of CROWD_DENSITY."""
     import dataclasses
@@ -265,12 +272,12 @@ def egosim_crowd(seed: int = 0, preset: str | Preset | None = None, overrides: M
         for split, picked in split_by_time(index.start, recording.num_steps).items():
             written = write_l2(folder / f"{split}.npz", scenes.subset(picked) if len(picked) else empty_scene_set(),
                                allow_empty=True)
-            write_sidecar(folder / f"{split}.json", {}, chosen, seed, output=written)
+            write_sidecar(folder / f"{split}.json", crowd_sources(), chosen, seed, output=written)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, None, 1.0)
         info["crowd_seed"] = world_seed
-        return load_cached(folder, split, generate, info)
+        return load_cached(folder, split, generate, info, crowd_sources())
 
     return Benchmark(
         id=CROWD_ID,

@@ -36,6 +36,7 @@ from egotraj_bench.egosim.benchmarks import (
     SPLITS,
     _provenance,
     cache_folder,
+    crowd_sources,
     load_cached,
     resolve_preset,
     split_by_time,
@@ -294,13 +295,13 @@ def egosim_crowd_v1(seed: int = 0, preset: str | Preset | None = None, overrides
         parts = simulate_crowd_v1(crowd_jobs(chosen, seed, world_seed, steps), workers or default_workers())
         for split, scenes in parts.items():
             written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
-            write_sidecar(folder / f"{split}.json", {}, chosen, seed, output=written)
+            write_sidecar(folder / f"{split}.json", crowd_sources(), chosen, seed, output=written)
         write_sizes(folder, parts)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, None, 1.0)
         info.update({"crowd_seed": world_seed, "recordings": len(CROWD_RECORDINGS), "steps_per_recording": steps})
-        return load_cached(folder, split, generate, info)
+        return load_cached(folder, split, generate, info, crowd_sources())
 
     return Benchmark(
         id=CROWD_ID_V1,

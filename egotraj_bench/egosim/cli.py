@@ -83,14 +83,6 @@ def simulate_command(args: argparse.Namespace) -> int:
 def run_simulation(source: str, preset_name: str | None, seed: int, overrides: dict[str, str],
                    out: Path | None) -> list[tuple[Path, SceneSet]]:
     """Simulate `source` (see the module docstring); the files written and their scenes."""
-    from egotraj_bench.egosim.benchmarks import (
-        CROWD_ID,
-        FOLD_NAMES,
-        egosim_crowd,
-        egosim_eth_fold,
-        eth_id,
-    )
-
     path = Path(source)
     if path.exists():
         preset = get_preset(preset_name or "tbd-like", **overrides)
@@ -99,25 +91,21 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
         target = folder / f"{path.stem}.npz"
         write_l2(target, scenes)
         return [(target, scenes)]
-    egosim = {eth_id(fold): fold for fold in FOLD_NAMES}
-    folder = out or Path(f"egosim-{source}")
-    written = []
-    if source in egosim or source == CROWD_ID:
-        options: dict[str, Any] = {"seed": seed, "preset": preset_name, "overrides": overrides}
-        bench = egosim_crowd(**options) if source == CROWD_ID else egosim_eth_fold(egosim[source], **options)
-        for split in SPLITS:
-            scenes = bench.load(split)
-            target = folder / f"{split}.npz"
-            write_l2(target, scenes)
-            written.append((target, scenes))
-        return written
     from egotraj_bench.benchmarks import get
 
     bench = get(source)
-    preset = get_preset(preset_name or "tbd-like", **overrides)
+    folder = out or Path(f"egosim-{source}")
+    written = []
     for member in bench.folds():
+        # An EgoSim benchmark (built with a preset) is written as its own construction builds
+        # it (v1: T2FPV's observers, the 14 crowd recordings); any other has its clean part simulated.
+        built = "preset" in member.options
+        if built:
+            member = get(member.id, seed=seed, preset=preset_name, overrides=overrides)
+        preset = get_preset(preset_name or "tbd-like", **overrides)
         for split in SPLITS:
-            scenes = simulate_scenes(member.load(split), f"{member.id}/{split}", preset, seed)
+            scenes = member.load(split) if built else simulate_scenes(member.load(split), f"{member.id}/{split}",
+                                                                        preset, seed)
             target = (folder / member.id if bench.is_suite else folder) / f"{split}.npz"
             write_l2(target, scenes)
             written.append((target, scenes))

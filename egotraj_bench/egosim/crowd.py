@@ -15,6 +15,14 @@ robot-like ego motion.
 Forces are computed over all present people at once with numpy broadcasting; only time (and
 the rare arrival) is a Python loop. The default hall runs in about 3-4 s.
 
+The same seed gives the same crowd on every machine. A crowd is chaotic: a last-bit difference
+in one force (np.exp, np.sin or a BLAS product take CPU-specific code paths) grows within
+minutes into other people in other places. So the simulator uses no BLAS products, and every
+integration step ends by rounding the state (positions, velocities, the robot's heading and
+speed) to a grid of 2^-16 m (15 micrometres), which erases such differences before they grow;
+a difference survives only when a value lands within a last bit of a grid boundary (about
+1e-10 per value and step).
+
     rec = generate_crowd(seed=0)
     rec.positions   # [T, P, 2] metres, NaN where person p is not in the hall
     rec.robot       # [T, 2]
@@ -216,6 +224,14 @@ class CrowdRecording:
         return ~np.isnan(self.positions[..., 0])
 
 
+STATE_GRID = 2.0 ** -16  # m, m/s, rad: what the state is rounded to after every integration step
+
+
+def _on_grid(value: np.ndarray) -> np.ndarray:
+    """`value` rounded to STATE_GRID; exact arithmetic (a power-of-two grid), the same everywhere."""
+    return np.round(value / STATE_GRID) * STATE_GRID
+
+
 def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors and norms of v [..., 2] (zero vectors stay zero)."""
     norm = np.hypot(v[..., 0], v[..., 1])
@@ -339,7 +355,7 @@ def _people_acceleration(people: _People, desired: np.ndarray, robot_pos: np.nda
     if same_group is not None and same_group.any():
         members = same_group | np.eye(n, dtype=bool)
         size = members.sum(axis=1)
-        centroid = (members @ pos) / size[:, None]
+        centroid = np.einsum("ij,jk->ik", members.astype(np.float64), pos) / size[:, None]
         to_centroid, d_centroid = _unit(centroid - pos)
         slack = cfg.group_slack * np.maximum(size - 1, 1)
         pull = np.minimum(cfg.group_strength * np.maximum(d_centroid - slack, 0.0),
@@ -437,7 +453,7 @@ class _Robot:
         if self.blocked_for > self.cfg.robot_patience_s:
             # Turn back: the waypoint whose bearing is furthest from the blocked heading.
             rel = self.waypoints - self.pos
-            bearing_cos = (rel @ [math.cos(self.heading), math.sin(self.heading)]
+            bearing_cos = ((rel[:, 0] * math.cos(self.heading) + rel[:, 1] * math.sin(self.heading))
                            / np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9))
             self.node = int(np.argmin(bearing_cos))
             self.blocked_for = 0.0
@@ -467,7 +483,7 @@ class _Robot:
         clear = 1.0
         if len(people_pos):
             rel = people_pos - self.pos
-            ahead = rel @ forward
+            ahead = rel[:, 0] * forward[0] + rel[:, 1] * forward[1]
             lateral = np.abs(forward[0] * rel[:, 1] - forward[1] * rel[:, 0])
             in_lane = (ahead > 0) & (lateral < cfg.robot_lane_halfwidth)
             if in_lane.any():
@@ -505,7 +521,7 @@ class _Spawner:
         if any(len(r) == 0 for r in self.routes):
             raise ValueError("every entry needs another entry at least min_route_length away")
         self.sizes = np.arange(1, len(cfg.group_size_probs) + 1)
-        self.mean_size = float(np.dot(self.sizes, cfg.group_size_probs))
+        self.mean_size = float(sum((i + 1) * prob for i, prob in enumerate(cfg.group_size_probs)))
         self.next_pid = 0
         self.next_group = 0
         self.rejected = 0
@@ -610,7 +626,9 @@ def generate_crowd(seed: int = 0, config: CrowdConfig | None = None) -> CrowdRec
             wall_clearance = _rows(n, 0.05, cfg.robot_radius)
             _push_out(walkers, velocities, obstacles, discs, clearance, cfg.width, cfg.height,
                       wall_clearance)
+            walkers, velocities = _on_grid(walkers), _on_grid(velocities)
             people.pos, people.vel, robot.pos = walkers[:n], velocities[:n], walkers[n]
+            robot.heading, robot.speed = float(_on_grid(robot.heading)), float(_on_grid(robot.speed))
             now += cfg.sim_dt
             if n:
                 arrived = np.hypot(*(people.pos - people.goal).T) < cfg.exit_radius

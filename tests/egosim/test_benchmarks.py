@@ -194,6 +194,24 @@ def test_an_old_sidecar_without_the_file_sha256_counts_as_stale(tmp_path, monkey
     assert "sha256" in json.loads(sidecar.read_text())
 
 
+def test_a_cache_written_by_other_simulator_code_is_regenerated(tmp_path, monkeypatch, stand_in_crowd):
+    """A cache from before the crowd's state grid (its sidecar names no simulator source) or
+    from an edited simulator holds another crowd: it is regenerated, never read."""
+    import json
+
+    folder, counts, _ = _crowd_cache(tmp_path, monkeypatch)
+    sidecar = folder / "test.json"
+    meta = json.loads(sidecar.read_text())
+    assert meta["source_sha256"] == egobench.crowd_sources() == {
+        "egosim/crowd.py": sha256_of(Path(egobench.__file__).with_name("crowd.py"))}
+    for recorded in ({}, {"egosim/crowd.py": "0" * 64}):
+        sidecar.write_text(json.dumps({**meta, "source_sha256": recorded}))
+        scenes, messages = _load_warning("test")
+        assert len(messages) == 1 and "source files changed" in messages[0], messages
+        assert scenes.num_scenes == counts["test"]
+        assert json.loads(sidecar.read_text())["source_sha256"] == egobench.crowd_sources()
+
+
 def test_a_healthy_cache_is_used_without_warnings(tmp_path, monkeypatch, stand_in_crowd):
     folder, counts, _ = _crowd_cache(tmp_path, monkeypatch)
 

@@ -55,6 +55,36 @@ def test_simulate_the_clean_part_of_an_l2_file(tmp_path, monkeypatch):
     assert read_l2(tmp_path / "o" / "in.npz").num_scenes > 0
 
 
+def test_simulate_an_egosim_benchmark_writes_its_own_construction(tmp_path, monkeypatch):
+    """An EgoSim benchmark id (v0 or v1) writes the splits its factory builds, with the seed,
+    preset and overrides given; its clean part is not simulated again (what `simulate
+    EgoSim-Crowd-v1` did, which wrote about a third fewer rows than the benchmark has)."""
+    from egotraj_bench.benchmarks import Benchmark
+    from egotraj_bench.egosim.presets import get_preset
+    from egotraj_bench.registry import benchmark_registry
+
+    built = {split: simulate(walkers(8, 40, seed=i), "tbd-like", 0) for i, split in enumerate(("train", "val", "test"))}
+    calls = []
+
+    def factory(seed=0, preset=None, overrides=None):
+        calls.append((seed, preset, dict(overrides or {})))
+        chosen = get_preset(preset or "tbd-like", **(overrides or {}))
+        return Benchmark(id="EgoSim-Fake-v1", description="fake", source="egosim", loader=built.__getitem__,
+                         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)})
+
+    benchmark_registry.register("EgoSim-Fake-v1", factory, replace=True)
+    try:
+        code = main(["simulate", "EgoSim-Fake-v1", "--seed", "4", "--preset", "t2fpv-like", "--set",
+                     "detector.pixel_noise=2", "--out", str(tmp_path / "o")])
+    finally:
+        benchmark_registry.unregister("EgoSim-Fake-v1")
+    assert code == 0 and calls[-1] == (4, "t2fpv-like", {"detector.pixel_noise": "2"})
+    for split, scenes in built.items():
+        written = read_l2(tmp_path / "o" / f"{split}.npz")
+        np.testing.assert_array_equal(written.all_obs, scenes.all_obs)
+        np.testing.assert_array_equal(written.all_pred, scenes.all_pred)
+
+
 def test_bad_overrides_exit_with_code_2(tmp_path, capsys):
     source = tmp_path / "hall.txt"
     write_table(source, walkers(5, 30, seed=1))

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import platform
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
 
+from egotraj_bench.egosim import crowd
 from egotraj_bench.egosim.crowd import (
     CrowdConfig,
     CrowdRecording,
@@ -68,6 +73,60 @@ def test_same_seed_same_arrays_different_seed_different() -> None:
     assert a.positions.shape != c.positions.shape or not np.array_equal(
         a.positions, c.positions, equal_nan=True)
     assert not np.array_equal(a.robot, c.robot)
+
+
+# Long enough for a last-bit difference in one force to grow into another crowd when the state
+# is not put back on its grid (checked below), short enough to run in about 3 s.
+CHAOTIC = CrowdConfig(n_steps=600, warmup_s=20.0)
+
+
+def _positions_digest(rec: CrowdRecording) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(rec.positions).tobytes()).hexdigest()
+
+
+def test_last_bit_differences_in_the_forces_do_not_change_the_crowd(monkeypatch) -> None:
+    """What another CPU does to np.exp or a BLAS product: every acceleration one ulp larger.
+    The grid erases it; without the grid the same nudge gives another crowd, so the test
+    would catch a simulator that lost its rounding step."""
+    reference = generate_crowd(3, CHAOTIC)
+    exact = crowd._people_acceleration
+
+    def nudged(*args, **kwargs):
+        return exact(*args, **kwargs) * (1.0 + 2.0 ** -52)
+
+    monkeypatch.setattr(crowd, "_people_acceleration", nudged)
+    on_grid = generate_crowd(3, CHAOTIC)
+    assert _positions_digest(on_grid) == _positions_digest(reference)
+    np.testing.assert_array_equal(on_grid.robot_heading, reference.robot_heading)
+
+    monkeypatch.setattr(crowd, "_on_grid", lambda value: value)
+    off_grid = generate_crowd(3, CHAOTIC)
+    monkeypatch.setattr(crowd, "_people_acceleration", exact)
+    assert _positions_digest(off_grid) != _positions_digest(generate_crowd(3, CHAOTIC))
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="OPENBLAS_CORETYPE names x86 kernels")
+def test_the_crowd_is_the_same_with_another_blas_kernel() -> None:
+    """The regression that made EgoSim-Crowd data differ between two machines: OpenBLAS
+    picks its kernels by CPU, and the old simulator's `@` products took them."""
+    script = ("import hashlib, numpy as np; from egotraj_bench.egosim.crowd import CrowdConfig, generate_crowd; "
+              "rec = generate_crowd(3, CrowdConfig(n_steps=600, warmup_s=20.0)); "
+              "print(hashlib.sha256(np.ascontiguousarray(rec.positions).tobytes()).hexdigest())")
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Prescott"}
+    other = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    assert other.stdout.strip() == _positions_digest(generate_crowd(3, CHAOTIC))
+
+
+def test_the_state_grid_is_exact() -> None:
+    """Rounding to a power-of-two grid is exact arithmetic: grid points stay put, and every
+    value moves by at most half a step."""
+    values = np.array([0.0, 1.0, 12.345678901234, -3.0 * crowd.STATE_GRID, 19.99999999])
+    rounded = crowd._on_grid(values)
+    np.testing.assert_array_equal(crowd._on_grid(rounded), rounded)
+    assert np.all(np.abs(rounded - values) <= crowd.STATE_GRID / 2)
+    np.testing.assert_array_equal(rounded / crowd.STATE_GRID, np.round(rounded / crowd.STATE_GRID))
 
 
 def test_walking_speeds_are_realistic(default: CrowdRecording, stats: dict[str, float]) -> None:
