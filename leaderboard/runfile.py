@@ -12,7 +12,8 @@ changed since) or other data checksums (the benchmark's files changed: a new dow
 a simulator fix that changed what EgoSim generates) is *stale*: the job runs again and, once
 its new record is written, the stale record moves to `<results>/superseded/` (said on the
 console, never deleted), so the leaderboard shows one record per setting and seed, from the
-current code and data.
+current code and data. A record of other data moves aside when the run starts, before any job:
+a column compares one data version, so it could not be shown beside the first new record.
 """
 
 from __future__ import annotations
@@ -172,6 +173,7 @@ class PlannedJob:
     job: Job
     status: str = "run"             # run | done | stale
     stale: list[Path] = field(default_factory=list)
+    other_data: list[Path] = field(default_factory=list)  # the stale ones made on other data files
 
 
 def plan(run: RunFile, shard: tuple[int, int] | str | None = None) -> list[PlannedJob]:
@@ -208,6 +210,8 @@ def _with_status(item: PlannedJob) -> PlannedJob:
             continue  # evaluate names a corrupt file at a job's own path; others are not ours
         if _less_data_checksums(setting_of(record.get("job") or {})) == wanted:
             item.stale.append(path)
+            if (record.get("job") or {}).get("data_sha256") != job.identity.get("data_sha256"):
+                item.other_data.append(path)
     item.status = "done" if own.exists() else "stale" if item.stale else "run"
     return item
 
@@ -263,6 +267,9 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     if dry_run:
         return summary
     stale = {p.job.key: p for p in planned if p.stale}
+    for item in planned:
+        for path in item.other_data:
+            summary["superseded"].append(_move_aside(item.entry.results_dir, path, "made on other data files"))
 
     def replaced(job: Job, record: dict[str, Any]) -> None:  # as each record lands, even if the run is killed
         if job.key in stale:
@@ -303,15 +310,19 @@ def supersede(items: list[PlannedJob]) -> list[Path]:
     for item in items:
         if not item.job.record_path(item.entry.results_dir).exists():
             continue  # the job failed or did not run: its old record stays
-        root = item.entry.results_dir
         for path in (p for p in item.stale if p.exists()):  # moved already by an earlier call
-            for part in [path, *path.parent.glob(path.stem + ".*.npz")]:
-                target = root / SUPERSEDED_DIR / part.relative_to(root)
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.move(str(part), str(target))
-            moved.append(path)
-            _say(f"superseded: {path.relative_to(root)} (older code or data) moved to {SUPERSEDED_DIR}/", True)
+            moved.append(_move_aside(item.entry.results_dir, path, "older code"))
     return moved
+
+
+def _move_aside(root: Path, path: Path, why: str) -> Path:
+    """Move one record and its per-agent files to `<root>/superseded/`, saying so."""
+    for part in [path, *path.parent.glob(path.stem + ".*.npz")]:
+        target = root / SUPERSEDED_DIR / part.relative_to(root)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(part), str(target))
+    _say(f"superseded: {path.relative_to(root)} ({why}) moved to {SUPERSEDED_DIR}/", True)
+    return path
 
 
 def write_leaderboard(run_file: RunFile) -> Path:

@@ -222,12 +222,31 @@ def test_changed_data_files_rerun_and_move_the_records_of_the_old_files_aside(ru
     status = {(p.entry.name, p.job.predictor, p.job.seed): p.status for p in planned}
     assert set(status.values()) == {"stale"}, status
     summary = runfile.run(runfile.load(run_toml), progress=False)
-    assert len(summary["superseded"]) == 7
+    assert len(summary["superseded"]) == len(set(summary["superseded"])) == 7  # each named once
     current = sorted((tmp_path / "out" / TBD / "cv").glob("test-seed0-*.json"))
     assert len(current) == 2 and not set(current) & set(old)  # the main and more-k settings, new data
     assert all(read_record(p)["num_scenes"] == 12 for p in current)
     assert all((tmp_path / "out" / SUPERSEDED_DIR / TBD / "cv" / p.name).exists() for p in old)
     assert "still-far" in (tmp_path / "BOARD.md").read_text()  # rendered: no second data version in a column
+
+
+def test_records_of_other_data_move_aside_before_any_job_runs(run_toml, still, tmp_path, monkeypatch):
+    """A stopped run must not leave old-data records beside new ones (the leaderboard refuses
+    a column of two data versions); records that are stale by code only wait for their rerun."""
+    runfile.run(runfile.load(run_toml), progress=False)
+    old_data = sorted((tmp_path / "out" / TBD).rglob("test-seed*.json"))
+    write_tbd(tmp_path / "egotraj", num_scenes=12)
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runfile, "evaluate", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        runfile.run(runfile.load(run_toml), progress=False)
+    assert old_data and not any(p.exists() for p in old_data)
+    assert all((tmp_path / "out" / SUPERSEDED_DIR / p.relative_to(tmp_path / "out")).exists() for p in old_data)
+    assert all((tmp_path / "out" / SUPERSEDED_DIR / p.relative_to(tmp_path / "out")).with_name(
+        p.stem + ".agents.npz").exists() for p in old_data)
 
 
 def test_a_stale_record_moves_aside_as_soon_as_its_seed_is_rerun(run_toml, still, tmp_path, monkeypatch):
