@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Any
 
 from egotraj_bench.predictors.ac_vrnn import ACVRNN
+from egotraj_bench.predictors.biflow import BiFlow
 from egotraj_bench.predictors.moflow import MoFlow
 from egotraj_bench.predictors.sgnet import SGNet
 from egotraj_bench.predictors.training import converged
@@ -37,6 +38,11 @@ VARIANTS: dict[str, tuple[tuple[type, ...], dict[str, Any], dict[str, Any]]] = {
 # budget caps it), unlike the VRNN family's `p6` above; the names are the committed records'.
 OTHERS_SUFFIX = "p6"
 OTHERS = (MoFlow, TUTR, SGNet)
+# The shipped rule with the epoch cap doubled: the flows reach the cap of 40 in about a third
+# of their leaderboard records; do they stop by patience when allowed to go on, and how much
+# do they gain? (Warm-up is a share of all epochs, so it doubles too, as it would in the budget.)
+CAP_SUFFIX = "p6-cap80"
+CAPPED = (MoFlow, BiFlow)
 
 
 def register(base: type, suffix: str, cpu: dict[str, Any], rule: dict[str, Any]) -> None:
@@ -52,3 +58,5 @@ for _suffix, (_bases, _cpu, _rule) in VARIANTS.items():
         register(_base, _suffix, _cpu, _rule)
 for _base in OTHERS:
     register(_base, OTHERS_SUFFIX, {}, NOW)
+for _base in CAPPED:
+    register(_base, CAP_SUFFIX, {}, {**NOW, "epochs": 80})
