@@ -331,4 +331,8 @@ FLOW_BUDGETS: dict[str, dict[str, Any]] = {
              "model": {"d_model": 32, "encoder_scene_layers": 1, "decoder_blocks": 1, "dropout": 0.0}},
 }
 # Trained until validation stops improving (docs/predictors.md#budgets); `epochs` is the cap.
-FLOW_BUDGETS["cpu-converged"] = converged(FLOW_BUDGETS["cpu"])
+# The flows' cap is 80, not the 40 of the other models: at 40, 12 of their 28 leaderboard records
+# were still improving (0.5-3.3% over their last 6 epochs); let go on, BiFlow stopped by patience
+# at 43 and 52 (experiments/converged-schedule.md). The warm-up keeps its length (2.5% of 80 =
+# 5% of 40 epochs, the same steps), so up to epoch 40 training is exactly what the cap of 40 gave.
+FLOW_BUDGETS["cpu-converged"] = {**converged(FLOW_BUDGETS["cpu"], epochs=80), "warmup_frac": 0.025}

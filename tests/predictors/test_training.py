@@ -382,6 +382,26 @@ def test_every_learned_predictor_has_a_converged_budget(name):
     training.TrainConfig.from_budget(converged)  # every setting is known
 
 
+@pytest.mark.parametrize("name", ["moflow", "biflow"])
+def test_the_flows_cap_of_80_trains_as_the_cap_of_40_did_up_to_epoch_40(name):
+    """Only the cap moved: the LR at every step of the first 40 epochs (warm-up included) is
+    the one a 40-epoch cap gave, so records that stopped by patience before 40 are the same."""
+    from egotraj_bench.predictors.flow_common import FLOW_BUDGETS
+
+    predictor = make_predictor(name)
+    now = training.TrainConfig.from_budget(predictor.budget_settings("cpu-converged"))
+    before = training.TrainConfig.from_budget(training.converged(FLOW_BUDGETS["cpu"]))
+    assert (now.epochs, before.epochs) == (80, 40) and now.patience == before.patience
+    for steps_per_epoch in (1, 7, 40, 333):
+        lr_now = training.WarmupCosine(now.lr, now.epochs * steps_per_epoch, now.warmup_frac,
+                                       now.warmup_start_factor, now.min_lr)
+        lr_before = training.WarmupCosine(before.lr, before.epochs * steps_per_epoch, before.warmup_frac,
+                                          before.warmup_start_factor, before.min_lr)
+        assert lr_now.warmup == lr_before.warmup
+        steps = range(40 * steps_per_epoch)
+        assert [lr_now(s) for s in steps] == [lr_before(s) for s in steps]
+
+
 # AC-VRNN's validation curve on EgoSim-ETH-ETH-v1 (seed 0) under the first converged rule
 # (patience 3): best at epoch 2, stopped at epoch 5 by noise; trained on, the same model
 # reached 1.10 instead of 1.78 test minADE@20 (experiments/converged-schedule.md).
