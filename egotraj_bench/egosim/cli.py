@@ -94,6 +94,7 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
     from egotraj_bench.benchmarks import get
 
     bench = get(source)
+    preset = get_preset(preset_name or "tbd-like", **overrides)
     folder = out or Path(f"egosim-{source}")
     written = []
     for member in bench.folds():
@@ -102,7 +103,6 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
         built = "preset" in member.options
         if built:
             member = get(member.id, seed=seed, preset=preset_name, overrides=overrides)
-        preset = get_preset(preset_name or "tbd-like", **overrides)
         for split in SPLITS:
             scenes = member.load(split) if built else simulate_scenes(member.load(split), f"{member.id}/{split}",
                                                                         preset, seed)
