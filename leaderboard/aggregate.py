@@ -8,8 +8,11 @@ that changes a number) is equal once these fields are left out:
 
 - `seed`: a cell pools its seeds into `mean ± std (n)`;
 - `code_sha256` and `package_version`: a code revision is not a setting. Two records of one
-  setting and seed from two revisions are duplicates, refused with both files named: the
-  leaderboard never averages a stale result with a fresh one (delete the stale record);
+  setting and seed from two revisions are duplicates, refused with both files named (delete
+  the stale record). Seeds of one setting from two revisions (the predictor's code changed
+  after seed 0 and before seeds 1-2 were rerun) are not pooled either: the cell keeps the
+  revision of its newest record and the others are left out, listed in RUNS.md
+  (`older_code`), so the leaderboard never averages a stale result with a fresh one;
 - `stratify`: it only adds per-stratum numbers, no metric changes with it.
 
 Everything else (config, budget, K list, batch size of batch-dependent predictors, split,
@@ -185,7 +188,7 @@ def long_frame(results: Results) -> pd.DataFrame:
             "seed": int(record["seed"]), "split": record.get("split"), "budget": record.get("budget"),
             "num_agents": record.get("num_agents"), "elapsed_s": record.get("elapsed_s"),
             "created": record.get("created"), "job_key": record.get("job_key"),
-            "path": record.get("_path"), "setting": _digest(setting_of(job)),
+            "path": record.get("_path"), "setting": _digest(setting_of(job)), "code": job.get("code_sha256") or "",
             "row_setting": _digest(row_setting_of(job)), "_row_identity": row_setting_of(job),
             "data": test_checksum(record), "revision": provenance.get("git_revision"),
             "strata": record.get("strata") or {}, "per_agent": record.get("per_agent"),
@@ -199,17 +202,36 @@ def long_frame(results: Results) -> pd.DataFrame:
             metric_names[name] = None
         rows.append(row)
     columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "num_agents", "elapsed_s",
-               "created", "job_key", "path", "setting", "row_setting", "_row_identity", "data", "revision",
+               "created", "job_key", "path", "setting", "code", "row_setting", "_row_identity", "data", "revision",
                "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])
     frame["suite"] = _suites(frame["suite"])
     for name in metric_names:
         frame[name] = pd.to_numeric(frame[name], errors="coerce")
     _refuse_duplicates(frame)
+    frame, older = _without_older_code(frame)
     _refuse_mixed_data(frame)
     frame["row"] = _row_labels(frame)
     frame["order"] = [group_of(p) for p in frame["predictor"]]
-    return frame.drop(columns="_row_identity")
+    frame = frame.drop(columns="_row_identity")
+    frame.attrs["older_code"] = older
+    return frame
+
+
+def older_code(long: pd.DataFrame) -> list[dict[str, Any]]:
+    """The records `long_frame` left out: predictor, benchmark, seed and job key of each."""
+    return list(long.attrs.get("older_code") or [])
+
+
+def _without_older_code(frame: pd.DataFrame) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+    """Keep, per setting, the records of the code revision of its newest record (by `created`)."""
+    if frame.empty:
+        return frame, []
+    newest = frame.sort_values("created", kind="stable", na_position="first").groupby("setting")["code"].last()
+    older = frame["code"] != frame["setting"].map(newest)
+    left_out = [{"predictor": row["predictor"], "benchmark": row["benchmark"], "seed": int(row["seed"]),
+                 "job_key": str(row["job_key"] or "")} for _, row in frame[older].iterrows()]
+    return frame[~older].reset_index(drop=True), left_out
 
 
 def _suites(column: pd.Series) -> pd.Series:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 from egotraj_bench.leaderboard import export, figures, findings, paper, significance, tables
-from egotraj_bench.leaderboard.aggregate import Results, long_frame
+from egotraj_bench.leaderboard.aggregate import Results, long_frame, older_code
 
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.records import load_records, records_to_frame
@@ -152,7 +152,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
     `sections` come after the main results, before the paper's reference rows."""
     long = _long(results)
     pictures = pictures or {}
-    parts = [f"# {title}", INTRO]
+    parts = [f"# {title}", INTRO, *[note for note in [older_code_note(long, short=True)] if note]]
     if long.empty:
         return "\n\n".join([*parts, "No results."]) + "\n"
     if long["benchmark"].str.startswith("EgoSim").any():
@@ -209,17 +209,34 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
     return "\n\n".join(parts) + "\n"
 
 
+def older_code_note(long: pd.DataFrame, short: bool = False) -> str:
+    """What `long_frame` left out: seeds made by older code than the newest of their setting."""
+    older = older_code(long)
+    if not older:
+        return ""
+    if short:
+        return (f"{len(older)} record(s) made by older code than the newest record of their setting are left out "
+                "of every table (listed in [RUNS.md](RUNS.md)): seeds of two code revisions are never pooled.")
+    listed = "; ".join(f"{o['predictor']} on {o['benchmark']} seed {o['seed']} (key {o['job_key'][:10]})"
+                       for o in sorted(older, key=lambda o: (o["benchmark"], o["predictor"], o["seed"])))
+    return (f"Left out of every table: {len(older)} record(s) made by older code of their predictor than the "
+            "newest record of the same setting, so that no cell pools seeds of two code revisions (rerunning the "
+            f"run file replaces them and moves them to superseded/): {listed}.")
+
+
 def runs(results: Results, sections: Sequence[Section] = ()) -> str:
     long = _long(results)
     text = (f"# Runs behind the leaderboard\n\nOne row per record ({len(long)}): key = job key prefix "
             "(the record file name ends with it), revision = git commit (+: with uncommitted changes), data = checksum prefix of the "
             "test files, agents = whether per-agent errors are saved (for `compare`); the budget and the key tell "
             "two settings of one predictor apart.\n\n"
-            + "".join(f"{note}\n\n" for note in [tables.training_note(long, capped=True)] if note)
+            + "".join(f"{note}\n\n" for note in [older_code_note(long), tables.training_note(long, capped=True)]
+                      if note)
             + tables.runs_table(long) + "\n")
     for section in sections:
         if not section.long.empty:
-            text += f"\n## {section.title}\n\n" + tables.runs_table(section.long) + "\n"
+            note = older_code_note(section.long)
+            text += f"\n## {section.title}\n\n" + (f"{note}\n\n" if note else "") + tables.runs_table(section.long) + "\n"
     return text
 
 

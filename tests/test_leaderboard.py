@@ -206,6 +206,26 @@ def test_duplicate_records_of_one_job_are_refused_naming_both(tmp_path):
         long_frame([first, second])
 
 
+def test_seeds_of_older_code_are_left_out_of_the_cell_and_listed_in_runs(tmp_path):
+    """Seed 0 rerun after a code change, seeds 1-2 not yet: the cell is the new seed alone."""
+    older = [{**make_record("cv", "EgoTraj-TBD-v0", ade, seed=seed, code="old"), "created": "2026-12-12T10:00:00Z"}
+             for seed, ade in ((1, 0.9), (2, 1.1))]
+    fresh = {**make_record("cv", "EgoTraj-TBD-v0", 0.5, seed=0, code="new"), "created": "2026-12-13T10:00:00Z"}
+    other = make_record("kalman", "EgoTraj-TBD-v0", 0.7, seed=1, code="k")  # one revision: untouched
+    long = long_frame([*older, fresh, other])
+    assert sorted(zip(long["predictor"], long["seed"], strict=True)) == [("cv", 0), ("kalman", 1)]
+    assert body(parse_tables(main_table(long))[0])["cv"] == ["**0.50/1.00**"]  # not the 0.83 of three seeds
+    assert [o["seed"] for o in long.attrs["older_code"]] == [1, 2]
+    write(long, tmp_path / "BOARD.md", pictures=False)
+    runs = (tmp_path / "RUNS.md").read_text()
+    assert "Left out of every table: 2 record(s) made by older code" in runs
+    assert f"cv on EgoTraj-TBD-v0 seed 1 (key {older[0]['job_key'][:10]})" in runs
+    assert "2 record(s) made by older code" in (tmp_path / "BOARD.md").read_text()
+    newest_is_old = [*older, {**fresh, "created": "2026-12-11T10:00:00Z"}]  # the newest record decides
+    assert sorted(long_frame(newest_is_old)["seed"]) == [1, 2]
+    assert "older code" not in render([fresh, other]) and long_frame([fresh]).attrs["older_code"] == []
+
+
 def test_other_data_under_one_row_is_refused():
     records = [make_record("cv", "EgoTraj-TBD-v0", 0.5, data="aa"),
                make_record("cv", "EgoTraj-TBD-v0", 0.6, data="bb", seed=1)]
