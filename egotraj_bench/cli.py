@@ -158,7 +158,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise EgoTrajError(f"{args.file} names no leaderboard (`leaderboard = ...` in [defaults]): nothing to render")
         print(f"leaderboard written to {runfile.write_leaderboard(run_file)}")
         return 0
-    summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
+    summary = runfile.run(run_file, dry_run=args.dry_run or args.list, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet)
     plan = summary["plan"]
@@ -170,7 +170,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"\n{int(plan['jobs'].sum())} job(s) planned, {int(plan['done'].sum())} done, "
           f"{int(plan['to run'].sum())} to run ({int(plan['stale'].sum())} stale); about {total:.1f} h "
           f"of job time{wall} for those with an estimate, {int(plan['unestimated'].sum())} without")
-    if args.dry_run:
+    if args.list:
+        todo = summary["todo"]
+        print("\n" + (tabulate(todo, headers="keys", tablefmt="github", showindex=False, missingval="-")
+                      if len(todo) else "nothing left to run"))
+    if args.dry_run or args.list:
         return 0
     if summary["superseded"]:
         print(f"{len(summary['superseded'])} stale record(s) moved to superseded/")
@@ -512,6 +516,8 @@ def build_parser() -> argparse.ArgumentParser:
                        parents=[user])
     p.add_argument("file", type=Path, metavar="FILE.toml")
     p.add_argument("--dry-run", action="store_true", help="print the plan per entry with a time estimate; run nothing")
+    p.add_argument("--list", action="store_true",
+                   help="with the plan, one row per job left in run order: why it runs, its estimate (implies --dry-run)")
     p.add_argument("--render-only", action="store_true",
                    help="rewrite the leaderboard (and README section) from the records there; run nothing")
     p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"))

@@ -255,6 +255,26 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
                                        "other budget", "other suite", "unestimated"])
 
 
+def todo_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
+    """One row per job left, in the order a run takes them (`run_order`): what it is, why it
+    runs (new; stale: older code of its predictor, or other data files) and its estimate."""
+    batches = {(seed, id(entry)): index for index, (seed, entry) in enumerate(run_order(run_file))} \
+        if run_file is not None else {}
+    rows = []
+    for item in planned:
+        if item.status == "done":
+            continue
+        seconds, source = job_estimate(item, run_file)
+        why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
+        rows.append({"entry": item.entry.name, "seed": item.job.seed, "predictor": item.job.predictor,
+                     "benchmark": item.job.benchmark, "why": why,
+                     "estimate_min": None if seconds is None else round(seconds / 60, 1), "estimate from": source,
+                     "_order": batches.get((item.job.seed, id(item.entry)), len(batches))})
+    frame = pd.DataFrame(rows, columns=["entry", "seed", "predictor", "benchmark", "why", "estimate_min",
+                                        "estimate from", "_order"])
+    return frame.sort_values("_order", kind="stable").drop(columns="_order").reset_index(drop=True)
+
+
 # ----------------------------------------------------------------------------- running
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
@@ -265,6 +285,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": []}
     if dry_run:
+        summary["todo"] = todo_table(planned, run_file)
         return summary
     stale = {p.job.key: p for p in planned if p.stale}
     for item in planned:
