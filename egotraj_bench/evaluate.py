@@ -302,7 +302,7 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
                                        "estimate_s"])
 
 
-def _cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
+def cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
     """Classical jobs first, cheapest first (seconds each: their records land at once), then
     learned ones longest first, so a pool of workers ends on short jobs instead of one
     worker waiting alone on the longest (the LPT rule); a job without an estimate counts as
@@ -409,7 +409,7 @@ def evaluate(
     if beside:
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
-    todo = _cost_order(todo, folder)
+    todo = cost_order(todo, folder)
     failures: dict[str, JobFailure] = {}
     finished = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)

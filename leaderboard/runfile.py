@@ -35,7 +35,7 @@ except ModuleNotFoundError:  # Python 3.10
 from egotraj_bench.leaderboard.aggregate import setting_of
 
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.evaluate import estimate, evaluate
+from egotraj_bench.evaluate import cost_order, estimate, evaluate
 from egotraj_bench.jobs import Job, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
@@ -256,23 +256,27 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
 
 
 def todo_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
-    """One row per job left, in the order a run takes them (`run_order`): what it is, why it
-    runs (new; stale: older code of its predictor, or other data files) and its estimate."""
-    batches = {(seed, id(entry)): index for index, (seed, entry) in enumerate(run_order(run_file))} \
-        if run_file is not None else {}
+    """One row per job left, in the order a run would start them now (`run_order` batches, each
+    in `evaluate.cost_order`, whose estimates move as records land): what it is, why it runs
+    (new; stale: older code of its predictor, or other data files) and its estimate."""
+    left = [p for p in planned if p.status != "done"]
+    batches = [[p for p in left if p.entry is entry and p.job.seed == seed]
+               for seed, entry in (run_order(run_file) if run_file is not None else [])]
+    rest = [p for p in left if not any(p in batch for batch in batches)]
     rows = []
-    for item in planned:
-        if item.status == "done":
-            continue
-        seconds, source = job_estimate(item, run_file)
-        why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
-        rows.append({"entry": item.entry.name, "seed": item.job.seed, "predictor": item.job.predictor,
-                     "benchmark": item.job.benchmark, "why": why,
-                     "estimate_min": None if seconds is None else round(seconds / 60, 1), "estimate from": source,
-                     "_order": batches.get((item.job.seed, id(item.entry)), len(batches))})
-    frame = pd.DataFrame(rows, columns=["entry", "seed", "predictor", "benchmark", "why", "estimate_min",
-                                        "estimate from", "_order"])
-    return frame.sort_values("_order", kind="stable").drop(columns="_order").reset_index(drop=True)
+    for batch in [*batches, rest]:
+        by_key = {p.job.key: p for p in batch}
+        folder = batch[0].entry.results_dir if batch else None
+        for job in cost_order([p.job for p in batch], folder):
+            item = by_key[job.key]
+            seconds, source = job_estimate(item, run_file)
+            why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
+            rows.append({"entry": item.entry.name, "seed": job.seed, "predictor": job.predictor,
+                         "benchmark": job.benchmark, "why": why,
+                         "estimate_min": None if seconds is None else round(seconds / 60, 1),
+                         "estimate from": source})
+    return pd.DataFrame(rows, columns=["entry", "seed", "predictor", "benchmark", "why", "estimate_min",
+                                       "estimate from"])
 
 
 # ----------------------------------------------------------------------------- running

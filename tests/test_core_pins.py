@@ -270,8 +270,8 @@ def test_data_changed_after_planning_is_refused(tbd, registered):
 def test_existing_records_messages_estimates_and_plan(tbd, tmp_path, registered):
     from egotraj_bench.errors import EgoTrajError
     from egotraj_bench.evaluate import (
-        _cost_order,
         check_writable,
+        cost_order,
         estimate_seconds,
         existing_record,
         plan_frame,
@@ -306,14 +306,14 @@ def test_existing_records_messages_estimates_and_plan(tbd, tmp_path, registered)
     assert plan_frame([job], results, force=True)["status"].tolist() == ["run"]
     assert plan_frame([job], results, force=True)["estimate_s"].tolist() == [4.0]
     learned = resolve(Job("pin-learner", TBD, benchmark_options=tbd))
-    order = _cost_order([other, job], results)  # kalman has no estimate: after cv's 4 s
+    order = cost_order([other, job], results)  # kalman has no estimate: after cv's 4 s
     assert [j.predictor for j in order] == ["cv", "kalman"]
-    assert [j.predictor for j in _cost_order([learned, other, job], results)] == ["cv", "kalman", "pin-learner"]
+    assert [j.predictor for j in cost_order([learned, other, job], results)] == ["cv", "kalman", "pin-learner"]
     for name, elapsed in (("vrnn", 100.0), ("tutr", 10.0)):  # learned: longest first, unknown first of all
         (results / TBD / name).mkdir(parents=True)
         (results / TBD / name / "x.json").write_text(json.dumps({"elapsed_s": elapsed}))
     short, long = resolve(Job("tutr", TBD, benchmark_options=tbd)), resolve(Job("vrnn", TBD, benchmark_options=tbd))
-    assert [j.predictor for j in _cost_order([short, other, long, learned, job], results)] == \
+    assert [j.predictor for j in cost_order([short, other, long, learned, job], results)] == \
         ["cv", "kalman", "pin-learner", "vrnn", "tutr"]
     (tmp_path / "file").write_text("")
     with pytest.raises(EgoTrajError, match="results folder .*file is a file; choose a folder with --results-dir$"):

@@ -345,21 +345,35 @@ def test_the_cli_dry_run_prints_the_plan(run_toml, capsys):
     assert "error: run file" in capsys.readouterr().err
 
 
-def test_the_cli_list_names_every_job_left_in_run_order_and_why(run_toml, still, tmp_path, capsys):
+def test_the_cli_list_names_every_job_left_in_the_order_a_run_starts_them(run_toml, still, tmp_path, capsys,
+                                                                         monkeypatch):
+    evaluate_module = sys.modules["egotraj_bench.evaluate"]  # the package's `evaluate` is the function
     assert main(["run", str(run_toml), "--list"]) == 0  # implies --dry-run: nothing runs
     out = capsys.readouterr().out
     assert not (tmp_path / "out").exists() and out.count("| new ") == 7
     runfile.run(runfile.load(run_toml), progress=False)
-    still.write_text(SOURCE + "\n# edited: a new code fingerprint\n")
     next((tmp_path / "out" / TBD / "cv").glob("test-seed1-*.json")).unlink()
+    assert main(["run", str(run_toml), "--dry-run", "--list"]) == 0
+    assert capsys.readouterr().out.count("| main ") == 2  # the plan's row and cv seed 1
+    still.write_text(SOURCE + "\n# edited: a new code fingerprint\n")
     todo = runfile.run(runfile.load(run_toml), dry_run=True, progress=False)["todo"]
-    assert todo[["seed", "predictor", "why"]].values.tolist() == [  # main's seed 0, then its seed 1
+    assert sorted(todo[["seed", "predictor", "why"]].values.tolist()) == [
         [0, "still", "stale: older code"], [0, "still-far", "stale: older code"], [1, "cv", "new"],
         [1, "still", "stale: older code"], [1, "still-far", "stale: older code"]]
     assert todo["entry"].unique().tolist() == ["main"] and todo["estimate_min"].notna().all()
-    still.write_text(SOURCE)  # back to the code of the records: only the deleted one is left
-    assert main(["run", str(run_toml), "--dry-run", "--list"]) == 0
-    assert capsys.readouterr().out.count("| main ") == 2  # the plan's row and cv seed 1
+    started = []
+    real = evaluate_module.run_job
+
+    def spy(job):
+        started.append([job.seed, job.predictor])
+        return real(job)
+
+    monkeypatch.setattr(evaluate_module, "run_job", spy)
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    listed = todo[["seed", "predictor"]].values.tolist()
+    # the run's batches in its order; within one, the order of the estimates of the moment (a batch
+    # starts after the records of the one before landed, so its estimates may have moved)
+    assert [seed for seed, _ in started] == [seed for seed, _ in listed] and sorted(started) == sorted(listed)
 
 
 def test_the_committed_run_file_reads_and_names_real_predictors():
