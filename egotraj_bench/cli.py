@@ -158,7 +158,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise EgoTrajError(f"{args.file} names no leaderboard (`leaderboard = ...` in [defaults]): nothing to render")
         print(f"leaderboard written to {runfile.write_leaderboard(run_file)}")
         return 0
-    summary = runfile.run(run_file, dry_run=args.dry_run or args.list, executor=args.executor, shard=args.shard,
+    args.dry_run = args.dry_run or args.list
+    summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet)
     plan = summary["plan"]
@@ -171,10 +172,10 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{int(plan['to run'].sum())} to run ({int(plan['stale'].sum())} stale); about {total:.1f} h "
           f"of job time{wall} for those with an estimate, {int(plan['unestimated'].sum())} without")
     if args.list:
-        todo = summary["todo"]
+        todo = runfile.todo_table(summary["planned"], run_file)
         print("\n" + (tabulate(todo, headers="keys", tablefmt="github", showindex=False, missingval="-")
                       if len(todo) else "nothing left to run"))
-    if args.dry_run or args.list:
+    if args.dry_run:
         return 0
     if summary["superseded"]:
         print(f"{len(summary['superseded'])} stale record(s) moved to superseded/")

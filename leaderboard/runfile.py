@@ -255,20 +255,15 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
                                        "other budget", "other suite", "unestimated"])
 
 
-def todo_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
+def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
     """One row per job left, in the order a run would start them now (`run_order` batches, each
     in `evaluate.cost_order`, whose estimates move as records land): what it is, why it runs
     (new; stale: older code of its predictor, or other data files) and its estimate."""
-    left = [p for p in planned if p.status != "done"]
-    batches = [[p for p in left if p.entry is entry and p.job.seed == seed]
-               for seed, entry in (run_order(run_file) if run_file is not None else [])]
-    rest = [p for p in left if not any(p in batch for batch in batches)]
     rows = []
-    for batch in [*batches, rest]:
-        by_key = {p.job.key: p for p in batch}
-        folder = batch[0].entry.results_dir if batch else None
-        for job in cost_order([p.job for p in batch], folder):
-            item = by_key[job.key]
+    for seed, entry in run_order(run_file):
+        batch = {p.job.key: p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"}
+        for job in cost_order([p.job for p in batch.values()], entry.results_dir):
+            item = batch[job.key]
             seconds, source = job_estimate(item, run_file)
             why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
             rows.append({"entry": item.entry.name, "seed": job.seed, "predictor": job.predictor,
@@ -289,7 +284,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": []}
     if dry_run:
-        summary["todo"] = todo_table(planned, run_file)
+        summary["planned"] = planned  # for `todo_table`
         return summary
     stale = {p.job.key: p for p in planned if p.stale}
     for item in planned:

@@ -356,7 +356,8 @@ def test_the_cli_list_names_every_job_left_in_the_order_a_run_starts_them(run_to
     assert main(["run", str(run_toml), "--dry-run", "--list"]) == 0
     assert capsys.readouterr().out.count("| main ") == 2  # the plan's row and cv seed 1
     still.write_text(SOURCE + "\n# edited: a new code fingerprint\n")
-    todo = runfile.run(runfile.load(run_toml), dry_run=True, progress=False)["todo"]
+    run = runfile.load(run_toml)
+    todo = runfile.todo_table(runfile.run(run, dry_run=True, progress=False)["planned"], run)
     assert sorted(todo[["seed", "predictor", "why"]].values.tolist()) == [
         [0, "still", "stale: older code"], [0, "still-far", "stale: older code"], [1, "cv", "new"],
         [1, "still", "stale: older code"], [1, "still-far", "stale: older code"]]
