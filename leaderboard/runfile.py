@@ -32,7 +32,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from egotraj_bench.leaderboard.aggregate import setting_of
+from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.evaluate import cost_order, estimate, evaluate
@@ -372,9 +372,12 @@ def own_sections(run_file: RunFile) -> list[Section]:
     for entry in run_file.entries:
         if entry.results_dir == main:
             continue
-        frame = leaderboard.long_frame(entry.results_dir) if entry.results_dir.is_dir() else pd.DataFrame()
-        if not frame.empty:
-            frame = frame[frame["benchmark"].isin(entry.benchmarks) & frame["predictor"].isin(entry.predictors)]
+        # filter the records, not the frame: row labels then tell apart only this entry's settings
+        # (an older study in the same folder would otherwise add "(K 1,5,10,20)" to a row)
+        records = [record for record in read_folder(entry.results_dir)
+                   if record.get("benchmark") in entry.benchmarks and record.get("predictor") in entry.predictors
+                   ] if entry.results_dir.is_dir() else []
+        frame = leaderboard.long_frame(records) if records else pd.DataFrame()
         rows = [f"`{name}`" + (f": {run_file.variants[name]['summary']}" if name in run_file.variants and
                                run_file.variants[name].get("summary") else "") for name in entry.predictors]
         relative = os.path.relpath(entry.results_dir, run_file.leaderboard.parent if run_file.leaderboard else ".")

@@ -14,7 +14,7 @@ from egotraj_bench.leaderboard import runfile
 from egotraj_bench.cli import main
 from egotraj_bench.records import SUPERSEDED_DIR, read_record
 from egotraj_bench.registry import predictor_registry
-from tests.fixtures import write_tbd
+from tests.fixtures import write_t2fpv, write_tbd
 from tests.test_leaderboard import parse_tables
 
 REPO = Path(__file__).resolve().parents[1]
@@ -175,6 +175,35 @@ k_list = [1, 10]
     (tmp_path / "BOARD.md").unlink()
     assert main(["run", str(run_toml), "--render-only"]) == 0  # the same document, nothing run
     assert (tmp_path / "BOARD.md").read_text() == board
+
+
+def test_a_section_labels_its_rows_by_its_own_records_only(run_toml, tmp_path):
+    """An older study in the same folder (another benchmark, another K list) must not make the
+    section tell its rows apart by K: the ablation's BiFlow read "biflow (K 1,5,10,20)"."""
+    t2fpv = write_t2fpv(tmp_path / "t2fpv", num_scenes=6)
+    run_toml.write_text(run_toml.read_text() + f"""
+[[entry]]
+name = "study"
+results_dir = "own"
+benchmarks = ["{TBD}"]
+predictors = ["still"]
+seeds = [0]
+k_list = [1, 10]
+
+[[entry]]
+name = "older"
+results_dir = "own"
+benchmarks = ["T2FPV-ETH-Hotel-v0"]
+predictors = ["still"]
+seeds = [0]
+k_list = [1, 20]
+benchmark_options = {{ data_dir = "{t2fpv}" }}
+""")
+    runfile.run(runfile.load(run_toml), progress=False)
+    board = (tmp_path / "BOARD.md").read_text()
+    for title, ks in ((f"Study ({TBD})", ["K=1", "K=10"]), ("Older (T2FPV-ETH-Hotel-v0)", ["K=1", "K=20"])):
+        header, rows = parse_tables(board.split(f"## {title}")[1].split("\n## ")[0])[0]
+        assert header == ["Predictor", *ks] and [row[0] for row in rows] == ["still"]
 
 
 def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_folder(run_toml):
