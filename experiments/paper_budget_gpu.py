@@ -1,6 +1,6 @@
 """BiFlow at the `paper` budget (150 epochs, batch 32, LR 1e-4, EMA) on one fold, on a GPU.
 
-    python experiments/paper_budget_gpu.py                       # EgoSim-ETH-Hotel-v0, cuda, seed 0
+    python experiments/paper_budget_gpu.py                       # EgoSim-ETH-Hotel-v1, cuda, seed 0
     python experiments/paper_budget_gpu.py --dry-run             # what would run; nothing trains
     python experiments/paper_budget_gpu.py --device cpu --epochs 1   # smoke run on a CPU (< 1 min)
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PREDICTOR = "biflow"
-BENCHMARK = "EgoSim-ETH-Hotel-v0"
+BENCHMARK = "EgoSim-ETH-Hotel-v1"  # a fold of the leaderboard suite: the row sits beside the `cpu-converged` ones
 SMOKE_BUDGET = "paper-smoke"
 
 
