@@ -1,7 +1,7 @@
 """BiFlow at the `paper` budget (150 epochs, batch 32, LR 1e-4, EMA) on one fold, on a GPU.
 
     python experiments/paper_budget_gpu.py                       # EgoSim-ETH-Hotel-v1, cuda, seed 0
-    python experiments/paper_budget_gpu.py --dry-run             # what would run; nothing trains
+    python experiments/paper_budget_gpu.py --dry-run             # what would run (also without CUDA)
     python experiments/paper_budget_gpu.py --device cpu --epochs 1   # smoke run on a CPU (< 1 min)
 
 It trains through the shared trainer (resumable, cached checkpoints: a rerun after a kill
@@ -40,6 +40,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--results-dir", type=Path, default=None,
                    help="where the record goes (default: leaderboard/results; a temporary folder for smoke runs)")
     p.add_argument("--dry-run", action="store_true", help="print the job, its key and its record path; run nothing")
+    p.add_argument("--force", action="store_true", help="evaluate again and replace an existing record")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -67,10 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         device = resolve_device(args.device)
     except DeviceError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        if not args.dry_run:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        device = None  # a dry run only names the job (the device is in no key): it can be planned anywhere
     budget, overrides = "paper", {}
-    smoke = device.type == "cpu"
+    smoke = device is not None and device.type == "cpu"
     if smoke:  # a CPU cannot run the paper budget in reasonable time: prove the path only
         budget = SMOKE_BUDGET
         BiFlow.budgets = {**BiFlow.budgets, SMOKE_BUDGET: smoke_budget(args.epochs or 1)}
@@ -79,13 +82,17 @@ def main(argv: list[str] | None = None) -> int:
     results = args.results_dir or (Path(tempfile.mkdtemp(prefix="paper-smoke-")) if smoke
                                    else REPO / "leaderboard" / "results")
     job = resolve(Job(PREDICTOR, args.benchmark, seed=args.seed, budget=budget,
-                      predictor_config={"device": args.device}))
+                      predictor_config={"device": args.device} if device is not None else {}))
     path = job.record_path(results)
-    name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+    name = ("CUDA not available here" if device is None else
+            torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
     print(f"{PREDICTOR} on {args.benchmark}, budget {budget}{' ' + str(overrides) if overrides else ''}, "
-          f"seed {args.seed}, device {device} ({name}), torch {torch.__version__}")
+          f"seed {args.seed}, device {device or args.device} ({name}), torch {torch.__version__}")
     print(f"job {job.key}\nrecord {path}")
     if args.dry_run:
+        return 0
+    if path.exists() and not args.force:  # like `evaluate`: a record is never silently redone or replaced
+        print(f"skipped: the record exists (same job key; --force evaluates again and replaces it): {path}")
         return 0
 
     bench = benchmarks.get(args.benchmark)
@@ -110,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     record = run_job(job)  # loads the cached checkpoint just trained, predicts the test split
     eval_s = time.perf_counter() - started
-    save_record(record, path, overwrite=True)
+    save_record(record, path, overwrite=args.force)
     metrics = record["metrics"]
     print(f"evaluate: {eval_s:.1f} s ({record['num_scenes']} scenes, {record['num_agents']} agents) on "
           f"{record['provenance']['device']}; minADE@20 {metrics['minADE@20']:.3f}, minFDE@20 {metrics['minFDE@20']:.3f}")

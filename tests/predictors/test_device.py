@@ -153,3 +153,44 @@ def test_device_cuda_without_cuda_is_one_error_line(command, capsys):
     assert main([*command, "--device", "cuda"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "CUDA is not available" in err[0]
+
+
+def _paper_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "experiments" / "paper_budget_gpu.py"
+    spec = importlib.util.spec_from_file_location("paper_budget_gpu", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@no_cuda
+def test_the_paper_script_plans_without_cuda_and_runs_only_with_it(capsys):
+    script = _paper_script()
+    assert script.main(["--dry-run"]) == 0  # a dry run names the job on any machine
+    out = capsys.readouterr().out
+    assert "budget paper," in out and "cuda" in out and script.BENCHMARK in out and "job " in out
+    assert script.main(["--quiet"]) == 2  # the real run needs CUDA: one error line
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+
+
+def test_the_paper_script_smoke_run_files_a_record_and_never_replaces_it_unasked(folder_benchmark, tmp_path,
+                                                                                capsys):
+    script = _paper_script()
+    argv = ["--device", "cpu", "--epochs", "1", "-b", folder_benchmark, "--results-dir", str(tmp_path / "r"),
+            "--quiet"]
+    assert script.main(argv) == 0
+    records = list((tmp_path / "r").rglob("*.json"))
+    assert len(records) == 1
+    record = json.loads(records[0].read_text())
+    assert record["budget"] == script.SMOKE_BUDGET and record["predictor"] == "biflow"
+    written = records[0].read_bytes()
+    capsys.readouterr()
+    assert script.main(argv) == 0  # the record exists: skipped, said, untouched
+    assert "skipped: the record exists" in capsys.readouterr().out
+    assert records[0].read_bytes() == written
+    assert script.main([*argv, "--force"]) == 0  # asked for: evaluated again and replaced
+    assert "record written to" in capsys.readouterr().out
