@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,6 +27,8 @@ COMMITTED_RESULTS = Path("leaderboard") / "results"
 DEFAULT_LEADERBOARD = Path("leaderboard") / "LEADERBOARD.md"
 DEVICES = ("cpu", "cuda", "auto")  # --device; torch_base.DEVICES (not imported: the CLI loads without torch)
 PRECISIONS = ("fp32", "bf16", "auto")  # --precision; torch_base.PRECISIONS
+TIME_LIMIT_HELP = ("start only jobs whose estimate (from earlier records) ends within this time, e.g. 2h30m "
+                   "or the rest of a batch allocation, so none is cut off half-trained; a rerun runs the others")
 
 EPILOG = """\
 examples:
@@ -106,7 +110,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                force=args.force, on_error="skip" if args.keep_going else "raise",
                                timeout=args.timeout, save_predictions=args.save_predictions,
                                progress=not args.quiet, workers=args.workers,
-                               threads_per_worker=args.threads_per_worker, ray_address=args.ray_address)
+                               threads_per_worker=args.threads_per_worker, ray_address=args.ray_address,
+                               stop_by=_stop_by(args.time_limit))
         except EvaluationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
@@ -161,7 +166,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.dry_run = args.dry_run or args.list
     summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
-                          keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet)
+                          keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet,
+                          stop_by=_stop_by(args.time_limit))
     plan = summary["plan"]
     print(tabulate(plan, headers="keys", tablefmt="github", showindex=False, missingval="-"))
     total = plan["estimate_h"].dropna().sum()
@@ -181,10 +187,37 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{len(summary['superseded'])} stale record(s) moved to superseded/")
     if "leaderboard" in summary:
         print(f"leaderboard written to {summary['leaderboard']}")
+    if summary["not_started"]:
+        print(f"{len(summary['not_started'])} job(s) not started: they would not have ended within "
+              "--time-limit; run the same command again to run them")
     failed = summary["failures"]
     for job, message in failed.items():
         print(f"failed: {job}: {message}", file=sys.stderr)
     return 1 if failed else 0
+
+
+DURATION = re.compile(r"(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?(?:(\d+(?:\.\d+)?)s)?")
+
+
+def duration(text: str) -> float:
+    """Seconds in `90m`, `2h`, `1h30m`, `45s` or `3600` (a bare number: seconds): an argparse type."""
+    text = text.strip().lower()
+    match = DURATION.fullmatch(text)
+    if re.fullmatch(r"\d+(?:\.\d+)?", text):
+        total = float(text)
+    elif text and match is not None and any(match.groups()):
+        hours, minutes, seconds = (float(g) if g else 0.0 for g in match.groups())
+        total = 3600 * hours + 60 * minutes + seconds
+    else:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a duration; write e.g. 90m, 2h, 1h30m or 3600 (seconds)")
+    if total <= 0:
+        raise argparse.ArgumentTypeError(f"the time limit must be more than 0, got {text!r}")
+    return total
+
+
+def _stop_by(limit: float | None) -> float | None:
+    """The deadline of a `--time-limit`, counted from now."""
+    return None if limit is None else time.time() + limit
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -480,6 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run every other job when one fails, report the failures at the end")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                    help="stop any job that runs longer than this (it runs in a child process)")
+    p.add_argument("--time-limit", type=duration, default=None, metavar="DURATION", help=TIME_LIMIT_HELP)
     p.add_argument("--dry-run", action="store_true",
                    help="list the planned jobs (run or skip, estimated time) and exit")
     p.add_argument("--save-predictions", action="store_true",
@@ -527,6 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", default=None, metavar="I/N", help="run only slice I of N of every entry")
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")
+    p.add_argument("--time-limit", type=duration, default=None, metavar="DURATION", help=TIME_LIMIT_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 

@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import replace
 from datetime import datetime, timezone
 from functools import lru_cache
@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, get_executor
+from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.jobs import Job, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
@@ -352,6 +352,7 @@ def evaluate(
     threads_per_worker: int | None = None,
     ray_address: str | None = None,
     on_record: Callable[[Job, dict[str, Any]], None] | None = None,
+    stop_by: float | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -371,6 +372,12 @@ def evaluate(
     the plan, chosen by job key, so n machines sharing `results_dir` split one run.
     `on_record(job, record)` is called in this process right after each new record is saved
     (the run file moves the stale record it replaces aside there and then).
+
+    `stop_by` (a `time.time()` value, e.g. the end of a batch allocation): a job starts only if
+    its estimate (`estimate`, from earlier records) says it ends by then, so no job is cut off
+    half-trained; a job without an estimate starts while time is left. The jobs not started are
+    said and listed in `frame.attrs["not_started"]`; a rerun runs them. Sequential and process
+    executors only (Ray is handed every job at once).
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -378,6 +385,9 @@ def evaluate(
         raise EgoTrajError(f"timeout must be a positive number of seconds, got {timeout!r}")
     runner = get_executor(executor, timeout=timeout, workers=workers, threads_per_worker=threads_per_worker,
                           ray_address=ray_address)  # a missing ray fails here, before planning
+    if stop_by is not None and isinstance(runner, RayExecutor):
+        raise EgoTrajError("a time limit needs the sequential or process executor: Ray is handed every job "
+                           "at once; drop --time-limit or use --executor process")
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
                      stratify=stratify, batch_size=batch_size, shard=shard)
@@ -414,7 +424,8 @@ def evaluate(
     finished = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
     git_revision()  # cached before the workers fork: every record names the tree this run started from
-    outcomes = runner.map(run_job, todo)
+    not_started: list[Job] = []
+    outcomes = runner.map(run_job, todo if stop_by is None else _ending_by(todo, stop_by, folder, not_started))
     try:
         for job, outcome in outcomes:
             bar.update(1)
@@ -440,6 +451,9 @@ def evaluate(
     finally:
         outcomes.close()
         bar.close()
+    if not_started:
+        _say(f"{len(not_started)} job(s) not started: their estimates end after the time limit "
+             f"({_clock(stop_by)}); a rerun runs them", progress)
     if failures:
         messages = {name: failure.message for name, failure in failures.items()}
         if on_error == "raise":
@@ -451,4 +465,22 @@ def evaluate(
     frame = records_to_frame(records)
     frame.attrs["records"] = list(records)
     frame.attrs["failures"] = {name: failure.message for name, failure in failures.items()}
+    frame.attrs["not_started"] = [str(job) for job in not_started]
     return frame
+
+
+def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_started: list[Job]) -> Iterator[Job]:
+    """The jobs, each decided only when a worker asks for it: started if its estimate ends by
+    `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
+    short jobs fill the last minutes that a long one no longer fits."""
+    for job in jobs:
+        now = time.time()
+        seconds = estimate_seconds(job, folder)
+        if now >= stop_by or (seconds is not None and now + seconds > stop_by):
+            not_started.append(job)
+            continue
+        yield job
+
+
+def _clock(when: float | None) -> str:
+    return "" if when is None else datetime.fromtimestamp(when, timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

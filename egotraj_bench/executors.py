@@ -19,7 +19,7 @@ import sys
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
@@ -88,7 +88,9 @@ def _positive(value: int | None, what: str) -> int | None:
 class Executor:
     """Runs jobs; yields (job, record or JobFailure) as each finishes, in any order."""
 
-    def map(self, fn: Callable[[Job], Outcome], jobs: Sequence[Job]) -> Iterator[tuple[Job, Outcome | JobFailure]]:
+    def map(self, fn: Callable[[Job], Outcome], jobs: Iterable[Job]) -> Iterator[tuple[Job, Outcome | JobFailure]]:
+        """`jobs` is a list, or (with `evaluate(stop_by=...)`) an iterator to take a job from
+        only when it can start: a job taken is started."""
         raise NotImplementedError
 
 
@@ -153,18 +155,26 @@ class ProcessExecutor(Executor):
     def map(self, fn, jobs):
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         context = multiprocessing.get_context(method)
-        pending = deque((job, 0) for job in jobs)
+        fresh = iter(jobs)  # taken one at a time as a worker frees: `evaluate --time-limit` decides then
+        retries: deque[tuple[Job, int]] = deque()
         running: list[_Running] = []
         try:
-            while pending or running:
-                while pending and len(running) < self.workers:
-                    job, attempt = pending.popleft()
+            while True:
+                while len(running) < self.workers:
+                    if retries:
+                        job, attempt = retries.popleft()
+                    else:
+                        job, attempt = next(fresh, None), 0
+                        if job is None:
+                            break
                     receive, send = context.Pipe(duplex=False)
                     process = context.Process(target=_child, daemon=True,
                                               args=(fn, job, send, self.threads, self.workers == 1))
                     process.start()
                     send.close()
                     running.append(_Running(process, receive, job, attempt, time.monotonic()))
+                if not running:
+                    return
                 wait([r.conn for r in running] + [r.process.sentinel for r in running],
                      timeout=self._wait_time(running))
                 for item in list(running):
@@ -174,7 +184,7 @@ class ProcessExecutor(Executor):
                     running.remove(item)
                     item.conn.close()
                     if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries:
-                        pending.appendleft((item.job, item.attempt + 1))
+                        retries.append((item.job, item.attempt + 1))
                         continue
                     yield item.job, outcome
         finally:

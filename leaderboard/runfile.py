@@ -277,12 +277,14 @@ def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- running
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
-        timeout: float | None = None, progress: bool = True, render: bool = True) -> dict[str, Any]:
+        timeout: float | None = None, progress: bool = True, render: bool = True,
+        stop_by: float | None = None) -> dict[str, Any]:
     """Plan the run file; unless `dry_run`, run what is not done seed by seed (`run_order`), move the
-    records it supersedes aside and regenerate the leaderboard. Returns a summary."""
+    records it supersedes aside and regenerate the leaderboard. `stop_by` (a `time.time()`
+    value) starts only jobs whose estimate ends by then (`evaluate`). Returns a summary."""
     planned = plan(run_file, shard)
     table = plan_table(planned, run_file)
-    summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": []}
+    summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": []}
     if dry_run:
         summary["planned"] = planned  # for `todo_table`
         return summary
@@ -307,8 +309,9 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
                              benchmark_options=entry.benchmark_options or None, executor=executor,
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
                              shard=shard, workers=workers, threads_per_worker=threads_per_worker,
-                             on_record=replaced)
+                             on_record=replaced, stop_by=stop_by)
             summary["failures"].update(frame.attrs.get("failures") or {})
+            summary["not_started"] += frame.attrs.get("not_started") or []
     finally:  # a record saved while a signal hit, or written by another shard: move its stale twin too
         summary["superseded"] += supersede([p for p in planned if p.stale])
     if render and run_file.leaderboard is not None:

@@ -4,6 +4,7 @@ gives the same records as the sequential one, with the same fault isolation and 
 
 from __future__ import annotations
 
+import importlib
 import os
 import signal
 import sys
@@ -21,6 +22,7 @@ from tests.fixtures import write_tbd
 
 TBD = "EgoTraj-TBD-v0"
 CLASSICAL = ["cv", "kalman", "interp-cv"]
+evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # the module, not the function
 
 
 @pytest.fixture
@@ -300,3 +302,54 @@ def test_a_process_worker_dies_on_sigterm_rather_than_raising_the_clis_ctrl_c():
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert results == [("job", str(signal.SIG_DFL))]
+
+
+# ------------------------------------------------------------------ time limit (--time-limit)
+def test_process_workers_take_each_job_only_when_one_frees():
+    """A job is taken from the iterator only when a worker can start it, so `evaluate(stop_by=)`
+    decides with the clock of that moment (a queue filled up front would take all five at once)."""
+    taken: list[int] = []
+
+    def jobs():
+        for i in range(5):
+            taken.append(i)
+            yield i
+
+    taken_at_each_outcome = []
+    for job, outcome in eb.executors.ProcessExecutor(workers=2).map(lambda j: {"job": j}, jobs()):
+        assert outcome == {"job": job}
+        taken_at_each_outcome.append(len(taken))
+    assert taken_at_each_outcome[0] == 2  # two started; the third is taken only after the first ends
+    assert len(taken_at_each_outcome) == 5 and taken == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.parametrize("executor", ["sequential", "process"])
+def test_a_time_limit_starts_only_jobs_whose_estimate_ends_in_time(executor, tbd_options, tmp_path, monkeypatch):
+    estimates = {"cv": 10.0, "kalman": 1e6, "interp-cv": None}  # kalman cannot end within the hour; interp-cv unknown
+    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder: estimates[job.predictor])
+    workers = {"workers": 2} if executor == "process" else {}
+    frame = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        executor=executor, progress=False, stop_by=time.time() + 3600, **workers)
+    assert sorted(set(frame["predictor"])) == ["cv", "interp-cv"] and len(frame) == 4
+    kalman = plan_jobs(TBD, ["kalman"], [0, 1], benchmark_options=tbd_options)
+    assert sorted(frame.attrs["not_started"]) == sorted(str(job) for job in kalman)
+    assert not list((tmp_path / "r").rglob("kalman/*.json"))
+    again = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        executor=executor, progress=False, **workers)  # no limit: the rest runs
+    assert len(again) == 6 and again.attrs["not_started"] == []
+    assert len(list((tmp_path / "r").rglob("kalman/*.json"))) == 2
+
+
+def test_a_time_limit_already_past_starts_nothing(tbd_options, tmp_path):
+    frame = eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
+                        progress=False, stop_by=time.time() - 1)
+    assert frame.empty and len(frame.attrs["not_started"]) == 1
+    assert not list((tmp_path / "r").rglob("*.json"))
+
+
+def test_a_time_limit_with_ray_is_refused_before_any_work(monkeypatch, tbd_options, tmp_path):
+    monkeypatch.setattr(eb.executors, "import_ray", lambda: object())  # a Ray executor without ray installed
+    with pytest.raises(eb.EgoTrajError, match="time limit needs the sequential or process executor"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, executor="ray", results_dir=tmp_path / "r",
+                    progress=False, stop_by=time.time() + 60)
+    assert not (tmp_path / "r").exists()

@@ -228,6 +228,26 @@ predictors = ["still-near"]
     assert runfile.job_estimate(item) == (None, None)  # without the run file: no base, no main folder
 
 
+def test_a_time_limit_leaves_the_jobs_that_would_not_end_in_time_for_a_rerun(run_toml, tmp_path, capsys):
+    # a limit over by the time the first job could start: nothing starts, the run says so
+    assert main(["run", str(run_toml), "--time-limit", "0.01", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "7 job(s) not started" in out and "run the same command again" in out
+    assert not list((tmp_path / "out").rglob("*.json"))
+    assert main(["run", str(run_toml), "--time-limit", "2h", "--quiet"]) == 0  # time enough: all seven run
+    assert "not started" not in capsys.readouterr().out
+    assert len(list((tmp_path / "out").rglob("*.json"))) == 7
+
+
+@pytest.mark.parametrize("bad", ["1h30", "soon", "0", "-5m"])
+def test_a_bad_time_limit_is_one_error_naming_the_format(run_toml, bad, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["run", str(run_toml), f"--time-limit={bad}"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "--time-limit" in err and ("90m" in err or "more than 0" in err)
+
+
 def test_render_only_needs_a_leaderboard_to_write(run_toml, capsys):
     run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"\n', ""))
     assert main(["run", str(run_toml), "--render-only"]) == 2
