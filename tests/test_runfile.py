@@ -181,23 +181,18 @@ def test_a_section_labels_its_rows_by_its_own_records_only(run_toml, tmp_path):
     """An older study in the same folder (another benchmark, another K list) must not make the
     section tell its rows apart by K: the ablation's BiFlow read "biflow (K 1,5,10,20)"."""
     t2fpv = write_t2fpv(tmp_path / "t2fpv", num_scenes=6)
-    run_toml.write_text(run_toml.read_text() + f"""
+    for name, benchmark, k_list, more in (("study", TBD, [1, 10], ""),
+                                          ("older", "T2FPV-ETH-Hotel-v0", [1, 20],
+                                           f'benchmark_options = {{ data_dir = "{t2fpv}" }}')):
+        run_toml.write_text(run_toml.read_text() + f"""
 [[entry]]
-name = "study"
+name = "{name}"
 results_dir = "own"
-benchmarks = ["{TBD}"]
+benchmarks = ["{benchmark}"]
 predictors = ["still"]
 seeds = [0]
-k_list = [1, 10]
-
-[[entry]]
-name = "older"
-results_dir = "own"
-benchmarks = ["T2FPV-ETH-Hotel-v0"]
-predictors = ["still"]
-seeds = [0]
-k_list = [1, 20]
-benchmark_options = {{ data_dir = "{t2fpv}" }}
+k_list = {k_list}
+{more}
 """)
     runfile.run(runfile.load(run_toml), progress=False)
     board = (tmp_path / "BOARD.md").read_text()
