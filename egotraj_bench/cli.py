@@ -120,7 +120,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         finally:
             for warning in dict.fromkeys(str(w.message) for w in caught):
                 print(f"warning: {warning}", file=sys.stderr)
+    not_started = results.attrs.get("not_started") or []
+    if not_started:
+        print(f"{len(not_started)} job(s) not started: they would not have ended within --time-limit; "
+              "run the same command again to run them")
     if results.empty:
+        if not_started:
+            return 0
         print("no results: no benchmark had data here (see `egotraj-bench list` and `download`)")
         return 1
     print(leaderboard.main_table(results, k=max(args.k)))

@@ -93,6 +93,16 @@ def test_dry_run_lists_the_plan_and_runs_nothing(tmp_path, capsys):
     assert len(list(results.rglob("*.json"))) == 1
 
 
+def test_evaluate_with_a_time_limit_past_says_what_it_left_and_fails_nothing(tmp_path, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=8)
+    args = ["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "kalman", "--data-dir", str(data),
+            "--results-dir", str(tmp_path / "r"), "--quiet"]
+    assert main([*args, "--time-limit", "0.001"]) == 0  # over before the first job could start
+    out = capsys.readouterr().out
+    assert "2 job(s) not started" in out and "no results" not in out
+    assert not list((tmp_path / "r").rglob("*.json"))
+
+
 @pytest.mark.parametrize(("extra", "message"), [
     (["--seeds", "-1"], "error: seeds must be whole numbers >= 0, got -1"),
     (["--k", "-3"], "error: K values must be whole numbers >= 1, got -3"),
