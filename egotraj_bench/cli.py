@@ -121,9 +121,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             for warning in dict.fromkeys(str(w.message) for w in caught):
                 print(f"warning: {warning}", file=sys.stderr)
     not_started = results.attrs.get("not_started") or []
-    if not_started:
-        print(f"{len(not_started)} job(s) not started: they would not have ended within --time-limit; "
-              "run the same command again to run them")
+    _say_not_started(not_started)
     if results.empty:
         if not_started:
             return 0
@@ -193,9 +191,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{len(summary['superseded'])} stale record(s) moved to superseded/")
     if "leaderboard" in summary:
         print(f"leaderboard written to {summary['leaderboard']}")
-    if summary["not_started"]:
-        print(f"{len(summary['not_started'])} job(s) not started: they would not have ended within "
-              "--time-limit; run the same command again to run them")
+    _say_not_started(summary["not_started"])
     failed = summary["failures"]
     for job, message in failed.items():
         print(f"failed: {job}: {message}", file=sys.stderr)
@@ -219,6 +215,12 @@ def duration(text: str) -> float:
     if total <= 0:
         raise argparse.ArgumentTypeError(f"the time limit must be more than 0, got {text!r}")
     return total
+
+
+def _say_not_started(jobs: Sequence[str]) -> None:
+    if jobs:
+        print(f"{len(jobs)} job(s) not started: they would not have ended within --time-limit; "
+              "run the same command again to run them")
 
 
 def _stop_by(limit: float | None) -> float | None:
