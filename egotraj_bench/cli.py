@@ -177,10 +177,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     total = plan["estimate_h"].dropna().sum()
     # estimates are the job times of earlier records, each measured beside its parallel peers
     workers = (args.workers or os.cpu_count() or 1) if args.executor in ("process", "ray") else 1
-    wall = f" (about {total / workers:.1f} h on {workers} workers)" if workers > 1 else ""
+    replay = runfile.simulate(summary["planned"], run_file, workers) if args.dry_run else None
+    wall = f"{total / workers:.1f}" if replay is None else f"{replay['wall_s'] / 3600:.1f}"
+    wall = f" (about {wall} h on {workers} workers{', batch after batch' if replay else ''})" if workers > 1 else ""
     print(f"\n{int(plan['jobs'].sum())} job(s) planned, {int(plan['done'].sum())} done, "
           f"{int(plan['to run'].sum())} to run ({int(plan['stale'].sum())} stale); about {total:.1f} h "
           f"of job time{wall} for those with an estimate, {int(plan['unestimated'].sum())} without")
+    if replay is not None and args.time_limit is not None:
+        within = runfile.simulate(summary["planned"], run_file, workers, args.time_limit)
+        print(f"within --time-limit ({args.time_limit / 3600:.2f} h): {within['started']} job(s) would start, "
+              f"{within['not_started']} would be left for a rerun (by the estimates)")
     if args.list:
         todo = runfile.todo_table(summary["planned"], run_file)
         print("\n" + (tabulate(todo, headers="keys", tablefmt="github", showindex=False, missingval="-")

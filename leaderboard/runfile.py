@@ -274,6 +274,31 @@ def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
                                        "estimate from"])
 
 
+def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
+             time_limit: float | None = None) -> dict[str, Any]:
+    """The run replayed on the estimates: batch after batch (`run_order`; a batch starts when
+    the last one has ended), each job in `cost_order` going to the first worker free, and, with
+    `time_limit` (seconds), started only if it would end within it, as `evaluate(stop_by=)`
+    decides. Returns the wall time in seconds, the jobs started and not started, and how many
+    had no estimate (they count as 0 s here, so the wall time is then a lower bound)."""
+    clock, started, not_started, unestimated = 0.0, 0, 0, 0
+    for seed, entry in run_order(run_file):
+        batch = {p.job.key: p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"}
+        free = [clock] * max(1, workers)  # when each worker is next free
+        for job in cost_order([p.job for p in batch.values()], entry.results_dir):
+            seconds, _ = job_estimate(batch[job.key], run_file)
+            unestimated += seconds is None
+            seconds = seconds or 0.0
+            worker = min(range(len(free)), key=free.__getitem__)
+            if time_limit is not None and (free[worker] >= time_limit or free[worker] + seconds > time_limit):
+                not_started += 1
+                continue
+            free[worker] += seconds
+            started += 1
+        clock = max(free)
+    return {"wall_s": clock, "started": started, "not_started": not_started, "unestimated": unestimated}
+
+
 # ----------------------------------------------------------------------------- running
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,

@@ -3,6 +3,7 @@ planning with resume, variants, stale records superseded, and the committed runs
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -243,6 +244,29 @@ def test_a_bad_time_limit_is_one_error_naming_the_format(run_toml, bad, capsys):
     assert "--time-limit" in err and ("90m" in err or "more than 0" in err)
 
 
+def test_the_dry_run_replays_the_batches_on_the_estimates(run_toml, monkeypatch, capsys):
+    """Seconds each, by hand: seed 0 of main on 2 workers in cost order cv 1, still-far 4, still 10:
+    cv and still-far start at 0, still at 1 when cv ends: the batch ends at 11. More-k (cv) takes
+    1 more, seed 1 of main 11 more: 23 s, not the 31 s / 2 workers of job time."""
+    seconds = {"cv": 1.0, "still-far": 4.0, "still": 10.0}
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # cost_order's estimates
+    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder: seconds[job.predictor])
+    monkeypatch.setattr(runfile, "job_estimate", lambda item, run_file=None: (seconds[item.job.predictor], "same budget"))
+    run = runfile.load(run_toml)
+    planned = runfile.run(run, dry_run=True, progress=False)["planned"]
+    assert runfile.simulate(planned, run, workers=2) == {"wall_s": 23.0, "started": 7, "not_started": 0,
+                                                         "unestimated": 0}
+    assert runfile.simulate(planned, run, workers=1)["wall_s"] == 31.0
+    # 12 s: main seed 0 ends at 11, more-k's cv at 12; seed 1 starts at 12 and nothing fits
+    assert runfile.simulate(planned, run, workers=2, time_limit=12) == {"wall_s": 12.0, "started": 4,
+                                                                        "not_started": 3, "unestimated": 0}
+    assert main(["run", str(run_toml), "--dry-run", "--executor", "process", "--workers", "2",
+                 "--time-limit", "12s"]) == 0
+    out = capsys.readouterr().out
+    assert "(about 0.0 h on 2 workers, batch after batch)" in out  # 23 s: the whole run, not the 12 s
+    assert "4 job(s) would start, 3 would be left for a rerun" in out
+
+
 def test_render_only_needs_a_leaderboard_to_write(run_toml, capsys):
     run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"\n', ""))
     assert main(["run", str(run_toml), "--render-only"]) == 2
@@ -384,7 +408,7 @@ def test_the_cli_dry_run_prints_the_plan(run_toml, capsys):
     runfile.run(runfile.load(run_toml), progress=False)  # records with job times: estimates for a rerun
     next(run_toml.parent.joinpath("out", TBD, "still").glob("*seed0*.json")).unlink()
     assert main(["run", str(run_toml), "--dry-run", "--executor", "process", "--workers", "2"]) == 0
-    assert "on 2 workers) for those with an estimate, 0 without" in capsys.readouterr().out
+    assert "on 2 workers, batch after batch) for those with an estimate, 0 without" in capsys.readouterr().out
     assert main(["run", str(run_toml.with_name("missing.toml"))]) == 2
     assert "error: run file" in capsys.readouterr().err
 
