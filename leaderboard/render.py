@@ -157,6 +157,10 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
         return "\n\n".join([*parts, "No results."]) + "\n"
     if long["benchmark"].str.startswith("EgoSim").any():
         parts.append(EGOSIM_NOTE)
+        versions = sorted({b.rsplit("-", 1)[-1] for b in long["benchmark"] if b.startswith("EgoSim")}, reverse=True)
+        if len(versions) > 1:
+            parts.append(f"EgoSim versions here: {', '.join(versions)}, newest first. Each version is other "
+                         "simulated data (its own records, budgets and seeds): compare rows within one version only.")
 
     def picture(key: str, alt: str) -> None:
         for name, path in pictures.items():

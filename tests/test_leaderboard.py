@@ -362,8 +362,10 @@ def test_the_typed_paper_table_matches_its_own_avg_row():
 def test_versions_of_a_benchmark_are_never_shown_under_one_name():
     records = [make_record("cv", "EgoSim-Crowd-v0", 0.30, 0.90), make_record("cv", "EgoSim-Crowd-v1", 0.50, 1.10)]
     header, rows = parse_tables(main_table(records))[0]
-    assert header == ["Predictor", "EgoSim-Crowd-v0 (n=40)", "EgoSim-Crowd-v1 (n=40)"]
-    assert rows[0][1:] == ["0.30/0.90", "0.50/1.10"]  # one predictor: nothing to mark
+    assert header == ["Predictor", "EgoSim-Crowd-v1 (n=40)", "EgoSim-Crowd-v0 (n=40)"]  # the current one first
+    assert rows[0][1:] == ["0.50/1.10", "0.30/0.90"]  # one predictor: nothing to mark
+    assert "EgoSim versions here: v1, v0, newest first" in render(records)
+    assert "EgoSim versions here" not in render(records[1:])  # one version: nothing to warn of
 
 
 def test_the_k_spread_table_gives_mean_std_and_seeds_per_k():
