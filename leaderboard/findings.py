@@ -333,7 +333,8 @@ def ranking(long: pd.DataFrame, suite: str) -> Finding:
     theirs = sorted(agreement["paper"], key=agreement["paper"].get)
     moves = {name: ours.index(name) - theirs.index(name) for name in ours}
     worst = max(moves, key=lambda name: abs(moves[name]))
-    text = (f"tau {agreement['tau']:.2f} (p {agreement['p']:.3f}) over {agreement['n']} methods; largest "
+    p = "p < 0.001" if agreement["p"] < 0.001 else f"p {agreement['p']:.3f}"  # never "p 0.000"
+    text = (f"tau {agreement['tau']:.2f} ({p}) over {agreement['n']} methods; largest "
             f"disagreement: {worst}, rank {ours.index(worst) + 1} here vs {theirs.index(worst) + 1} in the paper")
     verdict = "confirmed" if agreement["tau"] > 0 and agreement["p"] < 0.05 else \
         "refuted" if agreement["tau"] < 0 and agreement["p"] < 0.05 else "not significant"

@@ -274,3 +274,36 @@ def test_a_finding_on_three_seeds_says_so_and_widens_with_their_spread(tmp_path)
     low, high = (float(x) for x in claim.ours.split("[")[1].split("]")[0].split(", "))
     # five folds, each drawing its own three seeds: the AVG's seed part has std 0.245/sqrt(3)/sqrt(5)
     assert low < -0.1 < high and low < -0.15 and high > 0 and claim.verdict == "not significant"
+
+
+PAPER_AVG = {"vrnn": 1.51, "vrnn+cofe": 1.31, "ac-vrnn": 1.49, "ac-vrnn+cofe": 1.30, "sgnet": 1.00,
+             "sgnet+cofe": 0.82, "tutr": 0.98, "tutr+cofe": 0.85, "moflow": 0.67, "moflow+cofe": 0.69,
+             "biflow": 0.60}  # Table II, T2FPV-ETH AVG minADE@20
+
+
+def ranking_finding(folder, ours: dict[str, float]):
+    for predictor, value in ours.items():
+        for bench in FOLDS:
+            put(folder, predictor, bench, np.full(AGENTS, value))
+    return next(f for f in findings.findings(long_frame(folder)) if f.claim.startswith("Methods rank"))
+
+
+def test_the_ranking_agrees_when_our_order_is_the_papers(tmp_path):
+    found = ranking_finding(tmp_path, {name: value + 0.5 for name, value in PAPER_AVG.items()})
+    assert found.verdict == "confirmed"
+    assert found.ours.startswith("tau 1.00 (p < 0.001) over 11 methods")  # exact p: 2 / 11! = 5e-8, not "p 0.000"
+
+
+def test_the_ranking_names_the_method_that_moved_most(tmp_path):
+    """vrnn, last in the paper, first here: 10 of the 55 pairs turn, tau = (45 - 10) / 55 = 0.64."""
+    found = ranking_finding(tmp_path, {**PAPER_AVG, "vrnn": 0.10})
+    assert found.verdict == "confirmed"
+    assert found.ours.startswith("tau 0.64 (p ") and "largest disagreement: vrnn, rank 1 here vs 11 in the paper" \
+        in found.ours
+
+
+def test_a_reversed_ranking_is_refuted_and_three_methods_decide_nothing(tmp_path):
+    assert ranking_finding(tmp_path / "reversed", {name: 3 - value for name, value in PAPER_AVG.items()}).verdict \
+        == "refuted"
+    three = ranking_finding(tmp_path / "three", {name: PAPER_AVG[name] for name in ("biflow", "moflow", "vrnn")})
+    assert three.verdict == "not significant" and three.ours.startswith("tau 1.00 (p 0.333) over 3 methods")
