@@ -474,12 +474,16 @@ def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_sta
     `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
     short jobs fill the last minutes that a long one no longer fits."""
     for job in jobs:
-        now = time.time()
-        seconds = estimate_seconds(job, folder)
-        if now >= stop_by or (seconds is not None and now + seconds > stop_by):
+        if not ends_in_time(time.time(), estimate_seconds(job, folder), stop_by):
             not_started.append(job)
             continue
         yield job
+
+
+def ends_in_time(now: float, seconds: float | None, stop_by: float) -> bool:
+    """The time-limit rule, shared with the run file's replay: a job starting `now` with an
+    estimate of `seconds` ends by `stop_by`; without an estimate, it may start while time is left."""
+    return now < stop_by and (seconds is None or now + seconds <= stop_by)
 
 
 def _clock(when: float | None) -> str:

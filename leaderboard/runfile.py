@@ -35,7 +35,7 @@ except ModuleNotFoundError:  # Python 3.10
 from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.evaluate import cost_order, estimate, evaluate
+from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate
 from egotraj_bench.jobs import Job, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
@@ -260,8 +260,7 @@ def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
     in `evaluate.cost_order`, whose estimates move as records land): what it is, why it runs
     (new; stale: older code of its predictor, or other data files) and its estimate."""
     rows = []
-    for seed, entry in run_order(run_file):
-        batch = {p.job.key: p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"}
+    for _, entry, batch in batches(planned, run_file):
         for job in cost_order([p.job for p in batch.values()], entry.results_dir):
             item = batch[job.key]
             seconds, source = job_estimate(item, run_file)
@@ -282,18 +281,16 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
     decides. Returns the wall time in seconds, the jobs started and not started, and how many
     had no estimate (they count as 0 s here, so the wall time is then a lower bound)."""
     clock, started, not_started, unestimated = 0.0, 0, 0, 0
-    for seed, entry in run_order(run_file):
-        batch = {p.job.key: p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"}
+    for _, entry, batch in batches(planned, run_file):
         free = [clock] * max(1, workers)  # when each worker is next free
         for job in cost_order([p.job for p in batch.values()], entry.results_dir):
             seconds, _ = job_estimate(batch[job.key], run_file)
             unestimated += seconds is None
-            seconds = seconds or 0.0
             worker = min(range(len(free)), key=free.__getitem__)
-            if time_limit is not None and (free[worker] >= time_limit or free[worker] + seconds > time_limit):
+            if time_limit is not None and not ends_in_time(free[worker], seconds, time_limit):
                 not_started += 1
                 continue
-            free[worker] += seconds
+            free[worker] += seconds or 0.0
             started += 1
         clock = max(free)
     return {"wall_s": clock, "started": started, "not_started": not_started, "unestimated": unestimated}
@@ -323,10 +320,8 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
             summary["superseded"].extend(supersede([stale[job.key]]))
 
     try:
-        for seed, entry in run_order(run_file):
-            todo = [p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"]
-            if not todo:
-                continue
+        for seed, entry, batch in batches(planned, run_file):
+            todo = list(batch.values())
             _say(f"entry {entry.name!r}, seed {seed}: {len(todo)} job(s) to run", progress)
             frame = evaluate(entry.benchmarks, entry.predictors, [seed], k_list=entry.k_list,
                              results_dir=entry.results_dir, split=entry.split, budget=entry.budget,
@@ -350,6 +345,17 @@ def run_order(run_file: RunFile) -> list[tuple[int, Entry]]:
     (every suite, every finding) rather than three seeds of the first entry and nothing else."""
     seeds = sorted({s for e in run_file.entries for s in e.seeds})
     return [(seed, entry) for seed in seeds for entry in run_file.entries if seed in entry.seeds]
+
+
+def batches(planned: list[PlannedJob], run_file: RunFile) -> list[tuple[int, Entry, dict[str, PlannedJob]]]:
+    """The jobs left, by (seed, entry) batch in `run_order`, each batch keyed by job key; empty
+    batches are left out. The run, its job list and its replay all walk these."""
+    out = []
+    for seed, entry in run_order(run_file):
+        batch = {p.job.key: p for p in planned if p.entry is entry and p.job.seed == seed and p.status != "done"}
+        if batch:
+            out.append((seed, entry, batch))
+    return out
 
 
 def supersede(items: list[PlannedJob]) -> list[Path]:
