@@ -188,6 +188,7 @@ def long_frame(results: Results) -> pd.DataFrame:
             "predictor": record["predictor"], "benchmark": record["benchmark"],
             "suite": record.get("suite") if isinstance(record.get("suite"), str) and record.get("suite") else None,
             "seed": int(record["seed"]), "split": record.get("split"), "budget": record.get("budget"),
+            "k_list": tuple(record.get("k_list") or ()),
             "num_agents": record.get("num_agents"), "elapsed_s": record.get("elapsed_s"),
             "created": record.get("created"), "job_key": record.get("job_key"),
             "path": record.get("_path"), "setting": _digest(setting_of(job)), "code": job.get("code_sha256") or "",
@@ -203,7 +204,7 @@ def long_frame(results: Results) -> pd.DataFrame:
             row[name] = math.nan if value is None else value
             metric_names[name] = None
         rows.append(row)
-    columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "num_agents", "elapsed_s",
+    columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "k_list", "num_agents", "elapsed_s",
                "created", "job_key", "path", "setting", "code", "row_setting", "_row_identity", "data", "revision",
                "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])

@@ -57,9 +57,10 @@ def suite_rows(long: pd.DataFrame) -> list[list[str]]:
     return rows
 
 
-def results_block(long: pd.DataFrame) -> str:
-    """The text between the markers (markers included)."""
-    lines = [START, "",
+def results_block(long: pd.DataFrame, status: str = "") -> str:
+    """The text between the markers (markers included); `status` (how far the run file is)
+    first."""
+    lines = [START, "", *([status, ""] if status else []),
              f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {SUITE} AVG: the mean of "
              "its five fold means per seed, over the seeds that have every fold; *folds* says how far the run "
              "is. Full tables, spread per fold, significance and figures: "
@@ -84,7 +85,7 @@ def results_block(long: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def update(readme: str | os.PathLike, long: pd.DataFrame) -> Path:
+def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "") -> Path:
     """Replace the marked section of `readme` with the current results block."""
     path = Path(readme)
     try:
@@ -95,4 +96,4 @@ def update(readme: str | os.PathLike, long: pd.DataFrame) -> Path:
     if start < 0 or end < start:
         raise EgoTrajError(f"{path} has no results section: add the two lines\n{START}\n{END}\n"
                            "where the results should go, then rerun")
-    return atomic_write_text(path, text[:start] + results_block(long) + text[end + len(END):])
+    return atomic_write_text(path, text[:start] + results_block(long, status) + text[end + len(END):])

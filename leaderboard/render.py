@@ -147,12 +147,13 @@ class Section:
 
 
 def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None,
-           sections: Sequence[Section] = ()) -> str:
+           sections: Sequence[Section] = (), status: str = "") -> str:
     """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link;
-    `sections` come after the main results, before the paper's reference rows."""
+    `sections` come after the main results, before the paper's reference rows; `status` (how far
+    a run file is, `runfile.progress_note`) comes first, so a partial table says it is one."""
     long = _long(results)
     pictures = pictures or {}
-    parts = [f"# {title}", INTRO, *[note for note in [older_code_note(long, short=True)] if note]]
+    parts = [f"# {title}", INTRO, *[note for note in [status, older_code_note(long, short=True)] if note]]
     if long.empty:
         return "\n\n".join([*parts, "No results."]) + "\n"
     if long["benchmark"].str.startswith("EgoSim").any():
@@ -244,8 +245,10 @@ def runs(results: Results, sections: Sequence[Section] = ()) -> str:
     return text
 
 
-def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = ()) -> Path:
-    """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically)."""
+def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = (),
+          status: str = "") -> Path:
+    """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically); `status`
+    as `render` takes it."""
     target = Path(path)
     long = _long(results)
     drawn: dict[str, Path] = {}
@@ -261,4 +264,4 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True, sect
             if made:
                 drawn[key] = made
     atomic_write_text(target.parent / RUNS_FILE, runs(long, sections))
-    return atomic_write_text(target, render(long, pictures=drawn, sections=sections))
+    return atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status))

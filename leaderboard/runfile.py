@@ -379,6 +379,51 @@ def _move_aside(root: Path, path: Path, why: str) -> Path:
     return path
 
 
+# ---------------------------------------------------------------------------- progress
+def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> pd.DataFrame:
+    """Per entry, how much of its matrix the leaderboard shows: records of its benchmarks x
+    predictors x seeds at its split, K list and budget, of those planned, and its cells
+    (benchmark x predictor) with every seed. Counted from the records each table reads (older-code
+    seeds left out), so it needs no data files; `--dry-run` gives the jobs left and their hours.
+    `frames` maps a results folder to its `long_frame`, where the caller has one."""
+    from egotraj_bench.leaderboard.aggregate import long_frame, registry_members
+
+    frames = dict(frames or {})
+    rows = []
+    for entry in run_file.entries:
+        folder = entry.results_dir
+        if folder not in frames:
+            frames[folder] = long_frame(folder) if folder.is_dir() else pd.DataFrame()
+        long = frames[folder]
+        benchmarks = [fold for b in entry.benchmarks for fold in (registry_members(b) or (b,))]
+        seen: set[tuple[str, str, int]] = set()
+        if not long.empty:
+            mine = long[long["benchmark"].isin(benchmarks) & long["predictor"].isin(entry.predictors)
+                        & long["seed"].isin(entry.seeds) & (long["split"] == entry.split)
+                        & long["k_list"].isin([tuple(entry.k_list)])
+                        & (long["budget"].isna() | (long["budget"] == entry.budget))]
+            seen = set(zip(mine["benchmark"], mine["predictor"], mine["seed"].astype(int), strict=True))
+        cells = [(b, p) for b in benchmarks for p in entry.predictors]
+        rows.append({"entry": entry.name, "seeds": len(entry.seeds), "records": len(seen),
+                     "planned": len(cells) * len(entry.seeds), "cells": len(cells),
+                     "complete cells": sum(all((b, p, s) in seen for s in entry.seeds) for b, p in cells)})
+    return pd.DataFrame(rows, columns=["entry", "seeds", "records", "planned", "cells", "complete cells"])
+
+
+def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> str:
+    """One paragraph for the leaderboard and the README: how far the run file is (`progress`)."""
+    table = progress(run_file, frames)
+    parts = [f"{row['entry']} {row['records']} of {row['planned']} records, {row['complete cells']} of "
+             f"{row['cells']} cells with " + ("its seed" if row["seeds"] == 1 else f"all {row['seeds']} seeds")
+             for _, row in table.iterrows()]
+    done = bool((table["records"] == table["planned"]).all())
+    return (f"**How far `{run_file.path.name}` is** (the records shown here, of the matrix it plans): "
+            + "; ".join(parts) + "."
+            + ("" if done else " Until every cell has its seeds, a cell shows the mean of the seeds it has "
+               "(how many: the spread tables) and a verdict may still move; `egotraj-bench run` with "
+               "`--dry-run` on the run file gives the hours left."))
+
+
 def write_leaderboard(run_file: RunFile) -> Path:
     """The leaderboard from the run file's first results folder (RUNS.md and figures beside),
     and the README's results section where the run file names a README."""
@@ -388,9 +433,10 @@ def write_leaderboard(run_file: RunFile) -> Path:
 
     folder = run_file.results_dirs()[0]
     long = leaderboard.long_frame(folder)
-    written = leaderboard.write(long, run_file.leaderboard, sections=own_sections(run_file))
+    status = progress_note(run_file, {folder: long})
+    written = leaderboard.write(long, run_file.leaderboard, sections=own_sections(run_file), status=status)
     if run_file.readme is not None:
-        readme.update(run_file.readme, long)
+        readme.update(run_file.readme, long, status=status)
     return written
 
 

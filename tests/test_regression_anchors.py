@@ -81,14 +81,17 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
     pictures = {key: path for key, path in pictures.items() if path.exists()}
     from egotraj_bench.leaderboard import runfile
 
-    sections = runfile.own_sections(runfile.load(BOARD / "runs.toml"))  # the ablation's own folder
+    run_file = runfile.load(BOARD / "runs.toml")
+    sections = runfile.own_sections(run_file)  # the ablation's own folder
+    status = runfile.progress_note(run_file, {BOARD / "results": long})
     stale = ("stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only` and commit LEADERBOARD.md, "
              "RUNS.md, the PNGs and the README")
-    assert render.render(long, pictures=pictures, sections=sections) == (BOARD / "LEADERBOARD.md").read_text(), stale
+    assert render.render(long, pictures=pictures, sections=sections, status=status) \
+        == (BOARD / "LEADERBOARD.md").read_text(), stale
     assert render.runs(long, sections) == (BOARD / "RUNS.md").read_text(), stale
     from egotraj_bench.leaderboard import readme
 
-    assert readme.results_block(long) in (REPO / "README.md").read_text(), \
+    assert readme.results_block(long, status) in (REPO / "README.md").read_text(), \
         "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
 
 

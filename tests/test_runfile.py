@@ -202,6 +202,34 @@ k_list = {k_list}
         assert header == ["Predictor", *ks] and [row[0] for row in rows] == ["still"]
 
 
+def test_the_leaderboard_and_readme_say_how_far_the_run_file_is(run_toml, tmp_path):
+    """Counted per entry from the records the tables show, at the entry's own K list: more-k's
+    cv record (K 1,10) in the same folder must not fill the gap of main's cv (K 1,3,5,20)."""
+    from egotraj_bench.leaderboard import readme
+
+    run = runfile.load(run_toml)
+    assert runfile.progress(run)[["records", "planned", "complete cells"]].values.tolist() == [[0, 6, 0], [0, 1, 0]]
+    (tmp_path / "README.md").write_text(f"{readme.START}\n{readme.END}\n")
+    run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"',
+                                                     'leaderboard = "BOARD.md"\nreadme = "README.md"'))
+    runfile.run(runfile.load(run_toml), progress=False)
+    board = (tmp_path / "BOARD.md").read_text()
+    done = ("**How far `runs.toml` is** (the records shown here, of the matrix it plans): main 6 of 6 records, "
+            "3 of 3 cells with all 2 seeds; more-k 1 of 1 records, 1 of 1 cells with its seed.")
+    assert board.split("\n\n")[2] == done  # first, under the intro
+    assert done in (tmp_path / "README.md").read_text()
+    main_cv = [p for p in (tmp_path / "out" / TBD / "cv").glob("test-seed0-*.json")
+               if read_record(p)["k_list"] == [1, 3, 5, 20]]
+    assert len(main_cv) == 1
+    main_cv[0].unlink()
+    assert main(["run", str(run_toml), "--render-only"]) == 0
+    note = (tmp_path / "BOARD.md").read_text().split("\n\n")[2]
+    assert note.startswith("**How far `runs.toml` is** (the records shown here, of the matrix it plans): main 5 of "
+                           "6 records, 2 of 3 cells with all 2 seeds; more-k 1 of 1 records, 1 of 1 cells with its seed. "
+                           "Until every cell has its seeds")
+    assert note.endswith("`--dry-run` on the run file gives the hours left.")
+
+
 def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_folder(run_toml):
     runfile.run(runfile.load(run_toml), progress=False, render=False)
     run_toml.write_text(run_toml.read_text() + f"""
