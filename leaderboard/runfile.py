@@ -386,7 +386,9 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
     (benchmark x predictor) with every seed. Counted from the records each table reads (older-code
     seeds left out), so it needs no data files; `--dry-run` gives the jobs left and their hours.
     `frames` maps a results folder to its `long_frame`, where the caller has one."""
-    from egotraj_bench.leaderboard.aggregate import long_frame, registry_members
+    from egotraj_bench.leaderboard.aggregate import long_frame
+
+    from egotraj_bench.benchmarks import expand
 
     frames = dict(frames or {})
     rows = []
@@ -395,7 +397,7 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
         if folder not in frames:
             frames[folder] = long_frame(folder) if folder.is_dir() else pd.DataFrame()
         long = frames[folder]
-        benchmarks = [fold for b in entry.benchmarks for fold in (registry_members(b) or (b,))]
+        benchmarks = [bench.id for bench in expand(entry.benchmarks)]
         seen: set[tuple[str, str, int]] = set()
         if not long.empty:
             mine = long[long["benchmark"].isin(benchmarks) & long["predictor"].isin(entry.predictors)
