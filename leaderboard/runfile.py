@@ -34,6 +34,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
+from egotraj_bench.benchmarks import expand
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate
 from egotraj_bench.jobs import Job, plan_jobs
@@ -387,8 +388,6 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
     seeds left out), so it needs no data files; `--dry-run` gives the jobs left and their hours.
     `frames` maps a results folder to its `long_frame`, where the caller has one."""
     from egotraj_bench.leaderboard.aggregate import long_frame
-
-    from egotraj_bench.benchmarks import expand
 
     frames = dict(frames or {})
     rows = []
