@@ -77,8 +77,8 @@ def results_block(long: pd.DataFrame, status: str = "") -> str:
     verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
     if verdicts:
         lines += ["The paper's claims on these suites (evidence and intervals in LEADERBOARD.md, *Findings*; the "
-                  "intervals resample test agents and, where a cell has several, seeds; a verdict on cells with "
-                  "one seed leaves training-run spread out and may still move as the run adds seeds):", ""]
+                  "intervals resample test agents and, where a cell has several, its seeds, so they hold the "
+                  "spread between training runs too):", ""]
         lines += [f"- {f.claim}: **{f.verdict}**" for f in verdicts]
         lines.append("")
     lines.append(END)
