@@ -76,10 +76,10 @@ def results_block(long: pd.DataFrame, status: str = "") -> str:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
     verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
     if verdicts:
-        lines += ["The paper's claims on these suites (evidence and intervals in LEADERBOARD.md, *Findings*; the "
-                  "intervals resample test agents and, where a cell has several, its seeds, so they hold the "
-                  "spread between training runs too):", ""]
-        lines += [f"- {f.claim}: **{f.verdict}**" for f in verdicts]
+        lines += ["The paper's claims on these suites, each with our evidence and the paper's number (the same "
+                  "as LEADERBOARD.md, *Findings*; the intervals resample test agents and, where a cell has "
+                  "several, its seeds, so they hold the spread between training runs too):", ""]
+        lines += [f"- {f.claim}: **{f.verdict}**. Ours: {f.ours}. Paper: {f.paper}." for f in verdicts]
         lines.append("")
     lines.append(END)
     return "\n".join(lines)

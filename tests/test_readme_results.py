@@ -53,3 +53,14 @@ def test_a_readme_without_markers_is_one_error_saying_what_to_add(tmp_path):
     with pytest.raises(EgoTrajError, match="has no results section: add the two lines"):
         readme.update(path, long_frame([ego("cv", FOLDS[0], 1.0, 0)]))
     assert path.read_text() == "# no section\n"  # nothing lost
+
+
+def test_each_claim_shows_our_numbers_and_the_papers_beside_its_verdict():
+    records = [ego(name, fold, ade, 0, "cpu") for name, ade in (("biflow", 0.6), ("moflow", 0.7)) for fold in FOLDS]
+    text = readme.results_block(long_frame(records))
+    line = next(line for line in text.splitlines() if line.startswith("- BiFlow beats MoFlow on average"))
+    # hand-computed: 0.6 vs 0.7 on every fold -> AVG 0.600 vs 0.700, (0.6 - 0.7) / 0.7 = -14.3%; no per-agent
+    # files, so no paired interval and no verdict either way
+    assert line == ("- BiFlow beats MoFlow on average (EgoSim-ETH-v1 AVG minADE@20): **not significant**. "
+                    "Ours: AVG 0.600 (1) vs 0.700 (1) (-14.3%); no per-agent files for a paired test. "
+                    "Paper: T2FPV-ETH AVG 0.60 vs 0.67 (-10%).")
