@@ -173,6 +173,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet,
                           stop_by=_stop_by(args.time_limit))
     plan = summary["plan"]
+    if not args.dry_run:  # printed after the run: the left-to-run counts are those it started from
+        print("\nthe plan this run started from:")
     print(tabulate(plan, headers="keys", tablefmt="github", showindex=False, missingval="-"))
     total = plan["estimate_h"].dropna().sum()
     # estimates are the job times of earlier records, each measured beside its parallel peers
@@ -201,6 +203,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     failed = summary["failures"]
     for job, message in failed.items():
         print(f"failed: {job}: {message}", file=sys.stderr)
+    table = runfile.progress(run_file)
+    complete = bool((table["records"] == table["planned"]).all())
+    print(f"this run: {summary['saved']} record(s) saved, {len(failed)} failed, "
+          f"{len(summary['not_started'])} not started; now {runfile.progress_parts(table)}"
+          + (" (the matrix is complete)" if complete else ""))
     return 1 if failed else 0
 
 

@@ -134,15 +134,17 @@ def _paper(long: pd.DataFrame) -> str:
 @dataclass
 class Section:
     """A section of its own (a run file entry with its own results folder, e.g. the ablation):
-    a title, a paragraph, and its records as rows x K with the spread over seeds."""
+    a title, a paragraph, and its records as rows x K with the spread over seeds, in the
+    order of its predictors."""
 
     title: str
     intro: str
     long: pd.DataFrame
     k_list: tuple[int, ...]
+    predictors: tuple[str, ...] = ()
 
     def markdown(self) -> str:
-        table = tables.k_spread_table(self.long, self.k_list) if not self.long.empty else ""
+        table = tables.k_spread_table(self.long, self.k_list, self.predictors) if not self.long.empty else ""
         return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet."])
 
 

@@ -316,7 +316,10 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
         for path in item.other_data:
             summary["superseded"].append(_move_aside(item.entry.results_dir, path, "made on other data files"))
 
+    summary["saved"] = 0
+
     def replaced(job: Job, record: dict[str, Any]) -> None:  # as each record lands, even if the run is killed
+        summary["saved"] += 1
         if job.key in stale:
             summary["superseded"].extend(supersede([stale[job.key]]))
 
@@ -414,15 +417,19 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
 def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> str:
     """One paragraph for the leaderboard and the README: how far the run file is (`progress`)."""
     table = progress(run_file, frames)
-    parts = [f"{row['entry']} {row['records']} of {row['planned']} records, {row['complete cells']} of "
-             f"{row['cells']} cells with " + ("its seed" if row["seeds"] == 1 else f"all {row['seeds']} seeds")
-             for _, row in table.iterrows()]
     done = bool((table["records"] == table["planned"]).all())
     return (f"**How far `{run_file.path.name}` is** (the records shown here, of the matrix it plans): "
-            + "; ".join(parts) + "."
+            + progress_parts(table) + "."
             + ("" if done else " Until every cell has its seeds, a cell shows the mean of the seeds it has "
                "(how many: the spread tables) and a verdict may still move; `egotraj-bench run` with "
                "`--dry-run` on the run file gives the hours left."))
+
+
+def progress_parts(table: pd.DataFrame) -> str:
+    """`progress` in words, entry by entry: the leaderboard's note and the console's last line."""
+    return "; ".join(f"{row['entry']} {row['records']} of {row['planned']} records, {row['complete cells']} of "
+                     f"{row['cells']} cells with " + ("its seed" if row["seeds"] == 1 else f"all {row['seeds']} seeds")
+                     for _, row in table.iterrows())
 
 
 def write_leaderboard(run_file: RunFile) -> Path:
@@ -467,7 +474,7 @@ def own_sections(run_file: RunFile) -> list[Section]:
                  "minADE / minFDE in metres, mean ± std over seeds (number of seeds).\n\n"
                  + "\n".join(f"- {row}" for row in rows))
         title = f"{entry.name[:1].upper()}{entry.name[1:]} ({', '.join(entry.benchmarks)})"
-        sections.append(Section(title, intro, frame, tuple(entry.k_list)))
+        sections.append(Section(title, intro, frame, tuple(entry.k_list), tuple(entry.predictors)))
     return sections
 
 

@@ -229,9 +229,10 @@ def k_tables(long: pd.DataFrame, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
     return "\n\n".join(parts)
 
 
-def k_spread_table(long: pd.DataFrame, k_list: Sequence[int]) -> str:
+def k_spread_table(long: pd.DataFrame, k_list: Sequence[int], predictors: Sequence[str] = ()) -> str:
     """Per benchmark: rows x K, `ADE ± std / FDE ± std (seeds)` (a run file's own entries,
-    e.g. the ablation, whose point is the spread between small differences)."""
+    e.g. the ablation, whose point is the spread between small differences). Rows follow
+    `predictors` where given (the ablation's steps in the paper's order), else the registry's."""
     parts = []
     values = [f"min{m}@{k}" for k in k_list for m in ("ADE", "FDE")]
     for bench in sorted(long["benchmark"].unique()):
@@ -241,6 +242,8 @@ def k_spread_table(long: pd.DataFrame, k_list: Sequence[int]) -> str:
         if cells.empty or not ks:
             continue
         rows = []
+        if predictors:
+            cells = cells.assign(order=cells["predictor"].map({name: i for i, name in enumerate(predictors)}))
         for record in cells.sort_values(["order", "row"]).to_dict("records"):
             pairs = []
             for k in ks:

@@ -178,6 +178,34 @@ k_list = [1, 10]
     assert (tmp_path / "BOARD.md").read_text() == board
 
 
+def test_a_section_lists_its_rows_in_the_entrys_order(run_toml, tmp_path):
+    """The ablation's rows are steps (MoFlow, + SI, + EA, the full BiFlow): the entry's order,
+    not the registry's, which put the full BiFlow second."""
+    run_toml.write_text(run_toml.read_text() + f"""
+[variants.still-near]
+base = "still"
+config = {{ offset = 0.5 }}
+
+[[entry]]
+name = "study"
+results_dir = "own"
+benchmarks = ["{TBD}"]
+predictors = ["still-near", "still"]
+seeds = [0]
+""")
+    runfile.run(runfile.load(run_toml), progress=False)
+
+    def rows() -> list[str]:
+        section = (tmp_path / "BOARD.md").read_text().split(f"## Study ({TBD})")[1].split("\n## ")[0]
+        return [row[0] for row in parse_tables(section)[0][1]]
+
+    assert rows() == ["still-near", "still"]
+    run_toml.write_text(run_toml.read_text().replace('predictors = ["still-near", "still"]',
+                                                     'predictors = ["still", "still-near"]'))
+    assert main(["run", str(run_toml), "--render-only"]) == 0
+    assert rows() == ["still", "still-near"]
+
+
 def test_a_section_labels_its_rows_by_its_own_records_only(run_toml, tmp_path):
     """An older study in the same folder (another benchmark, another K list) must not make the
     section tell its rows apart by K: the ablation's BiFlow read "biflow (K 1,5,10,20)"."""
@@ -257,9 +285,16 @@ def test_a_time_limit_leaves_the_jobs_that_would_not_end_in_time_for_a_rerun(run
     assert main(["run", str(run_toml), "--time-limit", "0.01", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "7 job(s) not started" in out and "run the same command again" in out
+    assert "this run: 0 record(s) saved, 0 failed, 7 not started; now main 0 of 6 records" in out
     assert not list((tmp_path / "out").rglob("*.json"))
     assert main(["run", str(run_toml), "--time-limit", "2h", "--quiet"]) == 0  # time enough: all seven run
-    assert "not started" not in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "job(s) not started" not in out
+    # the plan table is the one it started from (7 to run); the last line says where it ended
+    assert out.index("the plan this run started from:") < out.index("7 to run")
+    assert out.rstrip().endswith("this run: 7 record(s) saved, 0 failed, 0 not started; now main 6 of 6 records, "
+                                 "3 of 3 cells with all 2 seeds; more-k 1 of 1 records, 1 of 1 cells with its seed "
+                                 "(the matrix is complete)")
     assert len(list((tmp_path / "out").rglob("*.json"))) == 7
 
 
