@@ -145,7 +145,23 @@ class Section:
 
     def markdown(self) -> str:
         table = tables.k_spread_table(self.long, self.k_list, self.predictors) if not self.long.empty else ""
-        return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet."])
+        return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet.", *self.steps()])
+
+    def steps(self) -> list[str]:
+        """Each row against the one above it on the same test agents: does that step help?"""
+        if self.long.empty or len(self.predictors) < 2:
+            return []
+        found, lacking = significance.step_pairs(self.long, self.predictors, self.k_list)
+        parts = []
+        if found:
+            ks = sorted({int(c.metric.split("@")[1]) for c in found})
+            parts += ["Each row against the one above it (A − B: paired per-agent minADE on the same test agents, "
+                      "95% bootstrap interval over agents and seeds, as in *Significance*; below 0: the step helps; "
+                      f"at K = {', '.join(map(str, ks))}, the K the per-agent files keep):",
+                      tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found))]
+        if lacking:
+            parts.append("Not paired: " + "; ".join(lacking) + ".")
+        return parts
 
 
 def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None,

@@ -10,6 +10,7 @@ test data checksum). An interval that contains 0 is a tie.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -194,6 +195,26 @@ def comparison_rows(found: list[Comparison]) -> list[list[str]]:
 
 
 COMPARISON_HEADER = ["A", "B", "Benchmark", "Metric", "Agents", "Seeds", "A − B [95% CI] (m)", "Verdict"]
+
+
+def step_pairs(long: pd.DataFrame, predictors: Sequence[str], k_list: Sequence[int]
+               ) -> tuple[list[Comparison], list[str]]:
+    """Each predictor against the one before it (an ablation's steps, in its order), per
+    benchmark and K, on minADE at the K every record's per-agent file holds; and the steps
+    that could not be paired, with why."""
+    found: list[Comparison] = []
+    lacking: list[str] = []
+    present = [name for name in predictors if (long["predictor"] == name).any()]
+    held = [set(entry["keys"]) if isinstance(entry, dict) and entry else set() for entry in long["per_agent"]]
+    paired_k = [k for k in k_list if all(f"minADE@{k}" in keys for keys in held)]
+    for before, after in zip(present[:-1], present[1:], strict=True):
+        for bench in sorted(long["benchmark"].unique()):
+            try:
+                for k in paired_k:
+                    found.extend(compare(long, after, before, bench, k, ("minADE",)))
+            except CompareError as error:
+                lacking.append(f"{after} vs {before} on {bench}: {error}")
+    return found, lacking
 
 
 def main_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[str]]:

@@ -178,9 +178,9 @@ k_list = [1, 10]
     assert (tmp_path / "BOARD.md").read_text() == board
 
 
-def test_a_section_lists_its_rows_in_the_entrys_order(run_toml, tmp_path):
+def test_a_section_lists_its_rows_in_the_entrys_order_and_pairs_each_step(run_toml, tmp_path):
     """The ablation's rows are steps (MoFlow, + SI, + EA, the full BiFlow): the entry's order,
-    not the registry's, which put the full BiFlow second."""
+    not the registry's, which put the full BiFlow second; each step is paired with the one before."""
     run_toml.write_text(run_toml.read_text() + f"""
 [variants.still-near]
 base = "still"
@@ -195,11 +195,21 @@ seeds = [0]
 """)
     runfile.run(runfile.load(run_toml), progress=False)
 
+    def section() -> str:
+        return (tmp_path / "BOARD.md").read_text().split(f"## Study ({TBD})")[1].split("\n## ")[0]
+
     def rows() -> list[str]:
-        section = (tmp_path / "BOARD.md").read_text().split(f"## Study ({TBD})")[1].split("\n## ")[0]
-        return [row[0] for row in parse_tables(section)[0][1]]
+        return [row[0] for row in parse_tables(section())[0][1]]
 
     assert rows() == ["still-near", "still"]
+    # under it, each row against the one above, at the K the per-agent files keep (1 and 20)
+    header, steps = parse_tables(section())[1]
+    own = {r["predictor"]: r["metrics"] for r in map(read_record, (tmp_path / "own").rglob("*.json"))}
+    assert [row[:4] for row in steps] == [["still", "still-near", TBD, f"minADE@{k}"] for k in (1, 20)]
+    for row, k in zip(steps, (1, 20), strict=True):  # one seed each: A - B is the two records' difference
+        diff = own["still"][f"minADE@{k}"] - own["still-near"][f"minADE@{k}"]
+        shown = float(row[header.index("A − B [95% CI] (m)")].split(" [")[0])
+        assert shown == pytest.approx(diff, abs=0.005)  # per-agent files keep centimetres
     run_toml.write_text(run_toml.read_text().replace('predictors = ["still-near", "still"]',
                                                      'predictors = ["still", "still-near"]'))
     assert main(["run", str(run_toml), "--render-only"]) == 0
