@@ -78,6 +78,24 @@ k_list = [1, 10]
 """)
 
 
+def add_study(run_toml: Path, predictors: list[str], more: str = "", summary: str = "") -> None:
+    """Append a `study` entry with its own results folder (`own/`, like the ablation) and the
+    `still-near` variant (`still` half a metre off)."""
+    line = f'summary = "{summary}"\n' if summary else ""
+    run_toml.write_text(run_toml.read_text() + f"""
+[variants.still-near]
+base = "still"
+config = {{ offset = 0.5 }}
+{line}
+[[entry]]
+name = "study"
+results_dir = "own"
+benchmarks = ["{TBD}"]
+predictors = {json.dumps(predictors)}
+{more}
+""")
+
+
 def test_a_run_plans_runs_resumes_and_renders(run_toml, tmp_path):
     run = runfile.load(run_toml)
     assert [e.name for e in run.entries] == ["main", "more-k"]
@@ -146,19 +164,7 @@ def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, 
 def test_an_entry_with_its_own_results_folder_gets_its_own_leaderboard_section(run_toml, tmp_path):
     """Like the ablation: its records stay in their folder, its section shows them by K with
     the spread over seeds, its variants say what they are, RUNS.md lists its records."""
-    run_toml.write_text(run_toml.read_text() + f"""
-[variants.still-near]
-base = "still"
-config = {{ offset = 0.5 }}
-summary = "Still, half a metre off"
-
-[[entry]]
-name = "study"
-results_dir = "own"
-benchmarks = ["{TBD}"]
-predictors = ["still", "still-near"]
-k_list = [1, 10]
-""")
+    add_study(run_toml, ["still", "still-near"], "k_list = [1, 10]", summary="Still, half a metre off")
     runfile.run(runfile.load(run_toml), progress=False)
     own = [read_record(p) for p in sorted((tmp_path / "own").rglob("*.json"))]
     assert sorted((r["predictor"], r["seed"]) for r in own) == [("still", 0), ("still", 1),
@@ -181,18 +187,7 @@ k_list = [1, 10]
 def test_a_section_lists_its_rows_in_the_entrys_order_and_pairs_each_step(run_toml, tmp_path):
     """The ablation's rows are steps (MoFlow, + SI, + EA, the full BiFlow): the entry's order,
     not the registry's, which put the full BiFlow second; each step is paired with the one before."""
-    run_toml.write_text(run_toml.read_text() + f"""
-[variants.still-near]
-base = "still"
-config = {{ offset = 0.5 }}
-
-[[entry]]
-name = "study"
-results_dir = "own"
-benchmarks = ["{TBD}"]
-predictors = ["still-near", "still"]
-seeds = [0]
-""")
+    add_study(run_toml, ["still-near", "still"], "seeds = [0]")
     runfile.run(runfile.load(run_toml), progress=False)
 
     def section() -> str:
@@ -270,17 +265,7 @@ def test_the_leaderboard_and_readme_say_how_far_the_run_file_is(run_toml, tmp_pa
 
 def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_folder(run_toml):
     runfile.run(runfile.load(run_toml), progress=False, render=False)
-    run_toml.write_text(run_toml.read_text() + f"""
-[variants.still-near]
-base = "still"
-config = {{ offset = 0.5 }}
-
-[[entry]]
-name = "study"
-results_dir = "own"
-benchmarks = ["{TBD}"]
-predictors = ["still-near"]
-""")
+    add_study(run_toml, ["still-near"])
     run = runfile.load(run_toml)
     table = runfile.run(run, dry_run=True, progress=False)["plan"].set_index("entry")
     assert table.loc["study", ["to run", "same budget", "unestimated"]].tolist() == [2, 2, 0]
