@@ -18,6 +18,7 @@ Nothing is tuned to move a verdict: the claims and thresholds are fixed here, in
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -321,6 +322,37 @@ def crowd(long: pd.DataFrame) -> Finding:
     return Finding(claim, paper_text, "no BiFlow and MoFlow records on EgoSim-Crowd", "not measured")
 
 
+# Table III's steps, each adding one component to the model above it: (component, our row
+# before, our row after, the paper's rows). Our rows are the `ablation` entry of runs.toml.
+ABLATION_STEPS = (
+    ("social interaction", "moflow", "biflow-si", "MoFlow", "BiFlow (SI)"),
+    ("EgoAnchor", "biflow-si", "biflow-si-ea", "BiFlow (SI)", "BiFlow (SI + EA)"),
+    ("the shared encoder", "biflow-si-ea", "biflow", "BiFlow (SI + EA)", "BiFlow (SI + EA + SE)"),
+)
+
+
+def ablation(long: pd.DataFrame) -> list[Finding]:
+    """Table III: each component BiFlow adds lowers minADE@1 on the EgoTraj-TBD stand-in. K = 1
+    is the one K that the paper's table and our per-agent files both have (they keep 1 and 20)."""
+    rows = {name for step in ABLATION_STEPS for name in step[1:3]}
+    for bench in CROWD:
+        part = long[long["benchmark"] == bench]
+        if not rows <= set(part["predictor"]):
+            continue
+        out = []
+        for component, before, after, paper_before, paper_after in ABLATION_STEPS:
+            claim = f"Adding {component} helps (Table III: {after} < {before}, {bench} minADE@1)"
+            theirs_after, theirs_before = paper.ABLATION[paper_after][0][0], paper.ABLATION[paper_before][0][0]
+            paper_text = (f"EgoTraj-TBD minADE@1 {theirs_after:.2f} vs {theirs_before:.2f} "
+                          f"({(theirs_after / theirs_before - 1) * 100:+.0f}%)")
+            ours_after = float(_one_row(part, after)["minADE@1"].mean())
+            ours_before = float(_one_row(part, before)["minADE@1"].mean())
+            text = f"{bench}: {ours_after:.3f} vs {ours_before:.3f} ({(ours_after / ours_before - 1) * 100:+.1f}%)"
+            out.append(_tested(claim, paper_text, text, fold_average_pair(long, after, before, [bench], "minADE@1")))
+        return out
+    return []
+
+
 def ranking(long: pd.DataFrame, suite: str) -> Finding:
     """Not a claim of the paper but the test of our stand-in: do methods rank as on T2FPV-ETH?"""
     from egotraj_bench.leaderboard.tables import rank_agreement
@@ -341,9 +373,11 @@ def ranking(long: pd.DataFrame, suite: str) -> Finding:
     return Finding(claim, "Table II order", text, verdict)
 
 
-def findings(long: pd.DataFrame) -> list[Finding]:
+def findings(long: pd.DataFrame, sections: Sequence[pd.DataFrame] = ()) -> list[Finding]:
     """Every claim on each ego-view suite with learned records, the newest (the leaderboard
-    run's) first, so the earlier suite's evidence stays visible while the run fills the new one."""
+    run's) first, so the earlier suite's evidence stays visible while the run fills the new one;
+    then the ablation's, from whichever frame holds its rows (`sections`: the records of a run
+    file's entries with a folder of their own)."""
     from egotraj_bench.leaderboard.tables import EGO_SUITES
 
     out: list[Finding] = []
@@ -352,13 +386,14 @@ def findings(long: pd.DataFrame) -> list[Finding]:
             continue
         out += [degradation(long, suite), *cofe_helps(long, suite), *biflow_vs_moflow(long, suite),
                 small_k_gain(long, suite), ranking(long, suite)]
-    return [*out, crowd(long)] if out else []
+    out = [*out, crowd(long)] if out else []
+    return out + [found for frame in (long, *sections) if not frame.empty for found in ablation(frame)]
 
 
-def findings_table(long: pd.DataFrame) -> str:
+def findings_table(long: pd.DataFrame, sections: Sequence[pd.DataFrame] = ()) -> str:
     from egotraj_bench.leaderboard.tables import escape, markdown
 
-    found = findings(long)
+    found = findings(long, sections)
     if not found:
         return ""
     rows = [[escape(f.claim), escape(f.paper), escape(f.ours), f"**{f.verdict}**"] for f in found]

@@ -10,6 +10,7 @@ and seeds are done, the EgoSim-Crowd-v1 cell, and the verdicts of the findings.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -57,9 +58,9 @@ def suite_rows(long: pd.DataFrame) -> list[list[str]]:
     return rows
 
 
-def results_block(long: pd.DataFrame, status: str = "") -> str:
+def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.DataFrame] = ()) -> str:
     """The text between the markers (markers included); `status` (how far the run file is)
-    first."""
+    first; `sections`: the records of the run file's own entries (the ablation's claims)."""
     lines = [START, "", *([status, ""] if status else []),
              f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {SUITE} AVG: the mean of "
              "its five fold means per seed, over the seeds that have every fold; *folds* says how far the run "
@@ -74,7 +75,7 @@ def results_block(long: pd.DataFrame, status: str = "") -> str:
             lines += [note, ""]
     else:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
-    verdicts = [f for f in findings(long) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
+    verdicts = [f for f in findings(long, sections) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
     if verdicts:
         lines += ["The paper's claims on these suites, each with our evidence and the paper's number (the same "
                   "as LEADERBOARD.md, *Findings*; the intervals resample test agents and, where a cell has "
@@ -85,7 +86,8 @@ def results_block(long: pd.DataFrame, status: str = "") -> str:
     return "\n".join(lines)
 
 
-def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "") -> Path:
+def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "",
+           sections: Sequence[pd.DataFrame] = ()) -> Path:
     """Replace the marked section of `readme` with the current results block."""
     path = Path(readme)
     try:
@@ -96,4 +98,4 @@ def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "") -> P
     if start < 0 or end < start:
         raise EgoTrajError(f"{path} has no results section: add the two lines\n{START}\n{END}\n"
                            "where the results should go, then rerun")
-    return atomic_write_text(path, text[:start] + results_block(long, status) + text[end + len(END):])
+    return atomic_write_text(path, text[:start] + results_block(long, status, sections) + text[end + len(END):])

@@ -193,7 +193,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
               f"Every cell rests on one seed (seeds present: {', '.join(str(s) for s in sorted(long['seed'].unique()))}); "
               "no spread to show yet."]
     parts += ["## Significance", _significance(long)]
-    claims = findings.findings_table(long)
+    claims = findings.findings_table(long, [section.long for section in sections])
     if claims:
         parts += ["## Findings: the paper's claims, measured here",
                   "Each claim of the paper against our records, with its verdict (`leaderboard/findings.py`): "

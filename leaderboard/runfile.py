@@ -442,9 +442,10 @@ def write_leaderboard(run_file: RunFile) -> Path:
     folder = run_file.results_dirs()[0]
     long = leaderboard.long_frame(folder)
     status = progress_note(run_file, {folder: long})
-    written = leaderboard.write(long, run_file.leaderboard, sections=own_sections(run_file), status=status)
+    sections = own_sections(run_file)
+    written = leaderboard.write(long, run_file.leaderboard, sections=sections, status=status)
     if run_file.readme is not None:
-        readme.update(run_file.readme, long, status=status)
+        readme.update(run_file.readme, long, status=status, sections=[section.long for section in sections])
     return written
 
 

@@ -307,3 +307,32 @@ def test_a_reversed_ranking_is_refuted_and_three_methods_decide_nothing(tmp_path
         == "refuted"
     three = ranking_finding(tmp_path / "three", {name: PAPER_AVG[name] for name in ("biflow", "moflow", "vrnn")})
     assert three.verdict == "not significant" and three.ours.startswith("tau 1.00 (p 0.333) over 3 methods")
+
+
+def test_each_ablation_step_is_paired_with_the_one_before_it_at_k_1(tmp_path):
+    """Table III on EgoSim-Crowd-v1: social interaction 0.2 m better on every agent (confirmed),
+    EgoAnchor 0.1 m worse (refuted), the shared encoder noise with mean 0 (not significant)."""
+    crowd, base = "EgoSim-Crowd-v1", np.linspace(1.0, 3.0, AGENTS)
+    noise = np.random.default_rng(0).normal(0, 0.2, AGENTS)
+    for name, ade1 in (("moflow", base + 0.3), ("biflow-si", base + 0.1), ("biflow-si-ea", base + 0.2),
+                       ("biflow", base + 0.2 + noise - noise.mean())):
+        put(tmp_path / "ablation", name, crowd, ade1 / 2, ade1=ade1, suite=None)
+    main = tmp_path / "main"
+    put(main, "cv", crowd, base, suite=None)  # the main folder: no ablation rows, so no ablation claims
+    assert findings.findings(long_frame(main)) == []
+    found = findings.findings(long_frame(main), [long_frame(tmp_path / "ablation")])
+    assert [(f.claim, f.verdict) for f in found] == [
+        ("Adding social interaction helps (Table III: biflow-si < moflow, EgoSim-Crowd-v1 minADE@1)", "confirmed"),
+        ("Adding EgoAnchor helps (Table III: biflow-si-ea < biflow-si, EgoSim-Crowd-v1 minADE@1)", "refuted"),
+        ("Adding the shared encoder helps (Table III: biflow < biflow-si-ea, EgoSim-Crowd-v1 minADE@1)",
+         "not significant")]
+    mean = base.mean()
+    assert found[0].ours == (f"EgoSim-Crowd-v1: {mean + 0.1:.3f} vs {mean + 0.3:.3f} "
+                             f"({((mean + 0.1) / (mean + 0.3) - 1) * 100:+.1f}%); paired, fold average over "
+                             f"{AGENTS} agents and 1/1 seed (agents resampled, one training run per side) "
+                             "-0.200 [-0.200, -0.200] m")
+    assert found[0].paper == "EgoTraj-TBD minADE@1 0.76 vs 0.84 (-10%)"  # Table III, K = 1
+    assert found[2].paper == "EgoTraj-TBD minADE@1 0.70 vs 0.73 (-4%)"
+    # one of the four rows missing: no ablation claim rather than a step over a gap
+    (tmp_path / "ablation" / crowd / "biflow-si" / "test-seed0.json").unlink()
+    assert findings.findings(long_frame(main), [long_frame(tmp_path / "ablation")]) == []

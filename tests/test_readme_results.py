@@ -64,3 +64,20 @@ def test_each_claim_shows_our_numbers_and_the_papers_beside_its_verdict():
     assert line == ("- BiFlow beats MoFlow on average (EgoSim-ETH-v1 AVG minADE@20): **not significant**. "
                     "Ours: AVG 0.600 (1) vs 0.700 (1) (-14.3%); no per-agent files for a paired test. "
                     "Paper: T2FPV-ETH AVG 0.60 vs 0.67 (-10%).")
+
+
+def test_the_ablation_claims_come_from_the_run_files_own_sections():
+    """The ablation's records live in their own folder: its claims reach the README only
+    through `sections`, never from the main records."""
+    main = long_frame([ego(name, fold, 0.7, 0, "cpu") for name in ("biflow", "moflow") for fold in FOLDS])
+    ablation = long_frame([make_record(name, readme.CROWD, ade, seed=0, **{"minADE@1": 2 * ade})
+                           for name, ade in (("moflow", 0.8), ("biflow-si", 0.7), ("biflow-si-ea", 0.65),
+                                             ("biflow", 0.6))])
+    assert "- Adding" not in readme.results_block(main)
+    lines = [line for line in readme.results_block(main, sections=[ablation]).splitlines()
+             if line.startswith("- Adding")]
+    # hand-computed minADE@1: 1.4 vs 1.6 = -12.5%; no per-agent files, so not significant
+    assert lines[0] == ("- Adding social interaction helps (Table III: biflow-si < moflow, EgoSim-Crowd-v1 minADE@1): "
+                        "**not significant**. Ours: EgoSim-Crowd-v1: 1.400 vs 1.600 (-12.5%); no per-agent files for "
+                        "a paired test. Paper: EgoTraj-TBD minADE@1 0.76 vs 0.84 (-10%).")
+    assert len(lines) == 3

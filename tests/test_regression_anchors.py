@@ -91,7 +91,8 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
     assert render.runs(long, sections) == (BOARD / "RUNS.md").read_text(), stale
     from egotraj_bench.leaderboard import readme
 
-    assert readme.results_block(long, status) in (REPO / "README.md").read_text(), \
+    assert readme.results_block(long, status, [section.long for section in sections]) \
+        in (REPO / "README.md").read_text(), \
         "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
 
 
