@@ -204,10 +204,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for job, message in failed.items():
         print(f"failed: {job}: {message}", file=sys.stderr)
     table = runfile.progress(run_file)
-    complete = bool((table["records"] == table["planned"]).all())
     print(f"this run: {summary['saved']} record(s) saved, {len(failed)} failed, "
           f"{len(summary['not_started'])} not started; now {runfile.progress_parts(table)}"
-          + (" (the matrix is complete)" if complete else ""))
+          + (" (the matrix is complete)" if runfile.complete(table) else ""))
     return 1 if failed else 0
 
 

@@ -376,8 +376,8 @@ def ranking(long: pd.DataFrame, suite: str) -> Finding:
 def findings(long: pd.DataFrame, sections: Sequence[pd.DataFrame] = ()) -> list[Finding]:
     """Every claim on each ego-view suite with learned records, the newest (the leaderboard
     run's) first, so the earlier suite's evidence stays visible while the run fills the new one;
-    then the ablation's, from whichever frame holds its rows (`sections`: the records of a run
-    file's entries with a folder of their own)."""
+    then the ablation's, from the first frame that holds its rows (`long`, then `sections`: the
+    records of a run file's entries with a folder of their own)."""
     from egotraj_bench.leaderboard.tables import EGO_SUITES
 
     out: list[Finding] = []
@@ -387,7 +387,7 @@ def findings(long: pd.DataFrame, sections: Sequence[pd.DataFrame] = ()) -> list[
         out += [degradation(long, suite), *cofe_helps(long, suite), *biflow_vs_moflow(long, suite),
                 small_k_gain(long, suite), ranking(long, suite)]
     out = [*out, crowd(long)] if out else []
-    return out + [found for frame in (long, *sections) if not frame.empty for found in ablation(frame)]
+    return out + next((found for found in map(ablation, (long, *sections)) if found), [])
 
 
 def findings_table(long: pd.DataFrame, sections: Sequence[pd.DataFrame] = ()) -> str:

@@ -417,10 +417,9 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
 def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> str:
     """One paragraph for the leaderboard and the README: how far the run file is (`progress`)."""
     table = progress(run_file, frames)
-    done = bool((table["records"] == table["planned"]).all())
     return (f"**How far `{run_file.path.name}` is** (the records shown here, of the matrix it plans): "
             + progress_parts(table) + "."
-            + ("" if done else " Until every cell has its seeds, a cell shows the mean of the seeds it has "
+            + ("" if complete(table) else " Until every cell has its seeds, a cell shows the mean of the seeds it has "
                "(how many: the spread tables) and a verdict may still move; `egotraj-bench run` with "
                "`--dry-run` on the run file gives the hours left."))
 
@@ -430,6 +429,11 @@ def progress_parts(table: pd.DataFrame) -> str:
     return "; ".join(f"{row['entry']} {row['records']} of {row['planned']} records, {row['complete cells']} of "
                      f"{row['cells']} cells with " + ("its seed" if row["seeds"] == 1 else f"all {row['seeds']} seeds")
                      for _, row in table.iterrows())
+
+
+def complete(table: pd.DataFrame) -> bool:
+    """Whether every entry of a `progress` table has all the records it plans."""
+    return bool((table["records"] == table["planned"]).all())
 
 
 def write_leaderboard(run_file: RunFile) -> Path:

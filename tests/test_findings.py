@@ -333,6 +333,8 @@ def test_each_ablation_step_is_paired_with_the_one_before_it_at_k_1(tmp_path):
                              "-0.200 [-0.200, -0.200] m")
     assert found[0].paper == "EgoTraj-TBD minADE@1 0.76 vs 0.84 (-10%)"  # Table III, K = 1
     assert found[2].paper == "EgoTraj-TBD minADE@1 0.70 vs 0.73 (-4%)"
+    both = long_frame(tmp_path / "ablation")  # rows in the main records and a section: each claim once
+    assert [f.claim for f in findings.findings(both, [both])] == [f.claim for f in found]
     # one of the four rows missing: no ablation claim rather than a step over a gap
     (tmp_path / "ablation" / crowd / "biflow-si" / "test-seed0.json").unlink()
     assert findings.findings(long_frame(main), [long_frame(tmp_path / "ablation")]) == []
