@@ -24,7 +24,6 @@ DEFAULT_BENCHMARKS = ["EgoSim-Crowd-v0"]
 DEFAULT_PREDICTORS = ["cv", "interp-cv", "kalman"]
 DEFAULT_RESULTS = Path("results")
 COMMITTED_RESULTS = Path("leaderboard") / "results"
-DEFAULT_LEADERBOARD = Path("leaderboard") / "LEADERBOARD.md"
 DEVICES = ("cpu", "cuda", "auto")  # --device; torch_base.DEVICES (not imported: the CLI loads without torch)
 PRECISIONS = ("fp32", "bf16", "auto")  # --precision; torch_base.PRECISIONS
 TIME_LIMIT_HELP = ("start only jobs whose estimate (from earlier records) ends within this time, e.g. 2h30m "
@@ -87,8 +86,12 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from egotraj_bench import leaderboard
-    from egotraj_bench.evaluate import EvaluationError, JobFailedWarning, evaluate, plan_frame
-    from egotraj_bench.jobs import plan_jobs
+    from egotraj_bench.evaluate import (
+        MAX_TRAINING_JOBS,
+        EvaluationError,
+        JobFailedWarning,
+        evaluate,
+    )
 
     options = benchmark_options(args)
     selection = dict(
@@ -99,19 +102,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         predictor_config=with_runtime(predictor_settings(args.set), args.predictors, args.device, args.precision),
         shard=args.shard,
     )
-    if args.dry_run:
-        print(_plan_text(plan_frame(plan_jobs(**selection), args.results_dir, args.force)))
-        return 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         warnings.simplefilter("ignore", JobFailedWarning)  # listed below, once
         try:
+            if args.dry_run:
+                print(_plan_text(evaluate(**selection, results_dir=args.results_dir, force=args.force,
+                                          progress=not args.quiet, dry_run=True)))
+                return 0
             results = evaluate(**selection, results_dir=args.results_dir, executor=args.executor,
                                force=args.force, on_error="skip" if args.keep_going else "raise",
                                timeout=args.timeout, save_predictions=args.save_predictions,
                                progress=not args.quiet, workers=args.workers,
                                threads_per_worker=args.threads_per_worker, ray_address=args.ray_address,
-                               stop_by=_stop_by(args.time_limit))
+                               stop_by=_stop_by(args.time_limit),
+                               max_training_jobs=None if args.yes else MAX_TRAINING_JOBS)
         except EvaluationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
@@ -144,14 +149,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def _plan_text(plan) -> str:
     from tabulate import tabulate
 
-    run = plan[plan["status"] == "run"]
+    run = plan[plan["status"] != "skip (record exists)"]
     known = run["estimate_s"].dropna()
     shown = plan.assign(estimate_s=[("-" if v is None or v != v else f"{v:.0f} s") for v in plan["estimate_s"]])
     unknown = len(run) - len(known)
-    total = f"about {known.sum():.0f} s for {len(known)} job(s) with earlier records" if len(known) else "no estimate"
-    return (tabulate(shown, headers="keys", tablefmt="github", showindex=False)
-            + f"\n\n{len(plan)} job(s) planned: {len(run)} to run, {len(plan) - len(run)} skipped; "
-            + f"{total}" + (f"; {unknown} job(s) without an earlier record to estimate from" if unknown else ""))
+    total = (f"about {known.sum() / 3600:.1f} h ({known.sum():.0f} s) of job time for {len(known)} job(s) with "
+             "earlier records" if len(known) else "no estimate")
+    sources = run["estimate from"].dropna()
+    committed = int(sources.str.contains("committed").sum())
+    pending = int(run["status"].str.contains("first use").sum())
+    return (tabulate(shown, headers="keys", tablefmt="github", showindex=False, missingval="-")
+            + f"\n\n{len(plan)} job(s) planned: {len(run)} to run, {len(plan) - len(run)} skipped; {total}"
+            + (f" ({committed} of them from the committed leaderboard records)" if committed else "")
+            + (f"; {unknown} job(s) without an earlier record to estimate from" if unknown else "")
+            + (f"\n{pending} job(s) on data generated on first use (EgoSim, seconds to minutes per benchmark): "
+               "keyed once generated, so whether a record exists is known then" if pending else ""))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -261,20 +273,50 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """`leaderboard`: the document from a results folder (default ./results, beside its records).
+    The leaderboard a run file declares (leaderboard/LEADERBOARD.md) is rendered through that
+    run file, so it keeps its own sections and progress note, and only from its own records."""
     from egotraj_bench import leaderboard
+    from egotraj_bench.leaderboard import runfile
 
+    folder = _results_folder(args.results_dir)
     if getattr(args, "format", None):
         return cmd_leaderboard_export(args)
-    results = leaderboard.load_results(args.results_dir)
-    if results.empty:
-        raise EgoTrajError(f"no result records under {args.results_dir}; run `egotraj-bench evaluate` first")
-    long = leaderboard.long_frame(args.results_dir)
-    path = leaderboard.write(long, args.out or DEFAULT_LEADERBOARD)
+    owner = runfile.owning(folder)
+    out = args.out or (owner.leaderboard if owner is not None and owner.leaderboard else folder / "LEADERBOARD.md")
+    declared = runfile.declaring(out)
+    if declared is not None:
+        if declared.results_dirs()[0] != folder.resolve():
+            raise EgoTrajError(f"{out} is the leaderboard of {declared.path}, made from "
+                               f"{declared.results_dirs()[0]}, not from {folder}: it is not rewritten; "
+                               f"choose another --out, or `egotraj-bench run {declared.path} --render-only`")
+        if args.readme is not None:
+            raise EgoTrajError(f"{out} is rendered through {declared.path}, which names its README itself; drop --readme")
+        print(f"rendering {out} through {declared.path} (as `egotraj-bench run {declared.path} --render-only`)",
+              file=sys.stderr)
+        print(f"leaderboard written to {runfile.write_leaderboard(declared)} with RUNS.md and the figures beside it"
+              + (f"; results section of {declared.readme} rewritten" if declared.readme else ""))
+        return 0
+    long = leaderboard.long_frame(folder)
+    path = leaderboard.write(long, out)
     if args.readme is not None:
         print(f"results section of {leaderboard.update_readme(args.readme, long)} rewritten")
     print(leaderboard.main_table(long))
-    print(f"\nwritten to {path} with RUNS.md and the figures beside it ({len(results)} records)")
+    print(f"\nwritten to {path} with RUNS.md and the figures beside it ({len(long)} records from {folder})")
     return 0
+
+
+def _results_folder(folder: Path) -> Path:
+    """A results folder that holds records, or one `error:` line saying where records come from."""
+    from egotraj_bench.records import record_files
+
+    if folder.exists() and not folder.is_dir():
+        raise EgoTrajError(f"--results-dir {folder} is a file, not a folder of result records")
+    if not folder.is_dir() or not record_files(folder):
+        raise EgoTrajError(f"no result records under {folder}: `egotraj-bench evaluate` writes them there"
+                           + (f" (the committed leaderboard's are in {COMMITTED_RESULTS}: --results-dir "
+                              f"{COMMITTED_RESULTS})" if folder == DEFAULT_RESULTS else ""))
+    return folder
 
 
 def cmd_leaderboard_export(args: argparse.Namespace) -> int:
@@ -295,7 +337,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from egotraj_bench import leaderboard
     from egotraj_bench.leaderboard import significance, tables
 
-    long = leaderboard.long_frame(args.results_dir)
+    long = leaderboard.long_frame(_results_folder(args.results_dir))
     found = significance.compare(long, args.a, args.b, args.benchmark, k=args.k)
     print(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
     print(f"\nA − B per agent, seed means per agent; {significance.CONFIDENCE:.0%} paired percentile bootstrap "
@@ -316,7 +358,8 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
     p.add_argument("a", metavar="A", help="predictor name or leaderboard row label, e.g. 'biflow (paper)'")
     p.add_argument("b", metavar="B")
     p.add_argument("-b", "--benchmark", default=None, help="one benchmark id (default: every one both have)")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
+                   help=f"records to compare (default: ./{DEFAULT_RESULTS}; the committed ones: {COMMITTED_RESULTS})")
     p.add_argument("--k", type=int, default=20)
     p.set_defaults(func=cmd_compare)
 
@@ -535,7 +578,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop any job that runs longer than this (it runs in a child process)")
     p.add_argument("--time-limit", type=duration, default=None, metavar="DURATION", help=TIME_LIMIT_HELP)
     p.add_argument("--dry-run", action="store_true",
-                   help="list the planned jobs (run or skip, estimated time) and exit")
+                   help="list the planned jobs (run or skip, estimated time) and exit; generates no data")
+    p.add_argument("--yes", action="store_true",
+                   help="run a plan that trains more than 20 models (refused without it: hours to days of CPU)")
     p.add_argument("--save-predictions", action="store_true",
                    help="also write each job's predictions beside its record (<record>.predictions.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -558,10 +603,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
-    p.add_argument("--out", type=Path, default=None, help=f"where to write (default: {DEFAULT_LEADERBOARD}; "
-                                                          "with --format: stdout)")
+    p = sub.add_parser("leaderboard", help="write the markdown leaderboard of a results folder")
+    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
+                   help=f"records to read (default: ./{DEFAULT_RESULTS}, where evaluate writes; the committed "
+                        f"ones: {COMMITTED_RESULTS}, rendered through leaderboard/runs.toml)")
+    p.add_argument("--out", type=Path, default=None, help="where to write (default: LEADERBOARD.md in the results "
+                                                          "folder, or the leaderboard its run file declares; with "
+                                                          "--format: stdout)")
     p.add_argument("--readme", type=Path, default=None,
                    help="also rewrite the results section of this README (between its results markers)")
     p.set_defaults(func=cmd_leaderboard)
@@ -663,6 +711,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # an optional dependency (torch, ray) that is not installed
+        from egotraj_bench.errors import missing_extra
+
+        clear = missing_extra(exc, f"`egotraj-bench {args.command}`")
+        if clear is None:
+            raise
+        print(f"error: {clear}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         how = "terminated" if isinstance(exc, Terminated) else "interrupted"

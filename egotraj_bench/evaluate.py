@@ -33,7 +33,7 @@ from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
-from egotraj_bench.jobs import Job, plan_jobs, resolve
+from egotraj_bench.jobs import Job, PlanError, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.records import (
     RECORD_SCHEMA,
@@ -44,6 +44,8 @@ from egotraj_bench.records import (
     write_record,
 )
 from egotraj_bench.registry import make_predictor
+
+MAX_TRAINING_JOBS = 20  # more trainings than this in one call: hours to days of CPU, so asked for explicitly
 
 
 class JobFailedWarning(UserWarning):
@@ -288,18 +290,41 @@ def estimate_seconds(job: Job, folder: Path | None) -> float | None:
     return estimate(job, folder)[0]
 
 
-def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None, force: bool = False) -> pd.DataFrame:
-    """What a run would do: one row per job with its key, status (run/skip) and estimate."""
+def committed_results() -> Path | None:
+    """The leaderboard's committed records (`leaderboard/results` of a source checkout), where
+    they are installed: earlier job times to estimate from when a results folder has none."""
+    try:
+        from egotraj_bench import leaderboard
+    except ImportError:
+        return None
+    folder = Path(leaderboard.__file__).resolve().parent / "results"
+    return folder if folder.is_dir() else None
+
+
+def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None, force: bool = False,
+               estimate_from: Sequence[str | os.PathLike] = ()) -> pd.DataFrame:
+    """What a run would do: one row per job with its key, status (run/skip) and estimate.
+
+    The estimate comes from earlier records in `results_dir`, else in the `estimate_from`
+    folders (the committed leaderboard records); `estimate from` names where. A job whose data
+    is generated on first use (`Job.pending`, a dry run) has no key yet and runs."""
     folder = Path(results_dir) if results_dir is not None else None
+    sources = [f for f in dict.fromkeys([folder, *(Path(f) for f in estimate_from)]) if f is not None]
     rows = []
     for job in jobs:
-        done = folder is not None and not force and job.record_path(folder).exists()
+        done = not job.pending and folder is not None and not force and job.record_path(folder).exists()
+        seconds, source = None, None
+        for candidate in [] if done else sources:
+            seconds, source = estimate(job, candidate)
+            if seconds is not None:
+                source = source if candidate == folder else f"{source}, committed records"
+                break
         rows.append({"predictor": job.predictor, "benchmark": job.benchmark, "split": job.split,
-                     "seed": job.seed, "budget": job.budget, "key": job.key,
-                     "status": "skip (record exists)" if done else "run",
-                     "estimate_s": None if done else estimate_seconds(job, folder)})
+                     "seed": job.seed, "budget": job.budget, "key": "-" if job.pending else job.key,
+                     "status": "skip (record exists)" if done else f"run ({job.pending})" if job.pending else "run",
+                     "estimate_s": seconds, "estimate from": source})
     return pd.DataFrame(rows, columns=["predictor", "benchmark", "split", "seed", "budget", "key", "status",
-                                       "estimate_s"])
+                                       "estimate_s", "estimate from"])
 
 
 def cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
@@ -353,6 +378,8 @@ def evaluate(
     ray_address: str | None = None,
     on_record: Callable[[Job, dict[str, Any]], None] | None = None,
     stop_by: float | None = None,
+    dry_run: bool = False,
+    max_training_jobs: int | None = MAX_TRAINING_JOBS,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -378,6 +405,13 @@ def evaluate(
     half-trained; a job without an estimate starts while time is left. The jobs not started are
     said and listed in `frame.attrs["not_started"]`; a rerun runs them. Sequential and process
     executors only (Ray is handed every job at once).
+
+    `dry_run=True` runs nothing and returns the plan (`plan_frame`: one row per job, run or skip,
+    its estimate), generating no simulated data. A plan that trains models (learned predictors,
+    minutes to hours each) needs a `results_dir` (else every hour of training would be lost),
+    and one that trains more than `max_training_jobs` (default 20) is refused with its size and
+    estimate until you pass a larger number or None (CLI: `--yes`): `evaluate(all)` is hundreds
+    of jobs, days of CPU.
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -390,7 +424,11 @@ def evaluate(
                            "at once; drop --time-limit or use --executor process")
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
-                     stratify=stratify, batch_size=batch_size, shard=shard)
+                     stratify=stratify, batch_size=batch_size, shard=shard, generate=not dry_run,
+                     progress=progress)
+    if dry_run:
+        committed = committed_results()
+        return plan_frame(jobs, results_dir, force, estimate_from=[committed] if committed else [])
     if save_predictions:
         if results_dir is None:
             raise EgoTrajError("save_predictions needs a results_dir to write the files to")
@@ -407,7 +445,7 @@ def evaluate(
     for job in jobs:
         existing = existing_record(job, folder) if folder is not None and not force else None
         if existing is not None:
-            records.append(existing)
+            records.append({**existing, "_path": str(job.record_path(folder))})  # its per-agent file beside it
             continue
         todo.append(job)
         beside += bool(folder is not None and other_records(job, folder))
@@ -419,6 +457,7 @@ def evaluate(
     if beside:
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
+    check_training(todo, folder, max_training_jobs)
     todo = cost_order(todo, folder)
     failures: dict[str, JobFailure] = {}
     finished = 0
@@ -443,6 +482,8 @@ def evaluate(
             if on_record is not None:
                 on_record(job, outcome)
             outcome = {key: value for key, value in outcome.items() if key not in PRIVATE_KEYS}
+            if folder is not None:  # as `leaderboard.read_folder` gives it: the leaderboard finds the per-agent file
+                outcome["_path"] = str(job.record_path(folder))
             records.append(outcome)
             k = max(job.k_list)
             value = outcome["metrics"].get(f"minADE@{k}")
@@ -467,6 +508,28 @@ def evaluate(
     frame.attrs["failures"] = {name: failure.message for name, failure in failures.items()}
     frame.attrs["not_started"] = [str(job) for job in not_started]
     return frame
+
+
+def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: int | None) -> None:
+    """Refuse, before any work, to train models whose records would not be saved, or more
+    models than `max_training_jobs` without being asked (the message gives the plan's size)."""
+    learned = [job for job in todo if job.learned]
+    if not learned:
+        return
+    committed = committed_results()
+    frame = plan_frame(learned, folder, estimate_from=[committed] if committed else [])
+    known = frame["estimate_s"].dropna()
+    size = f"{len(learned)} training job(s) of {len(todo)} to run: " + (
+        f"about {known.sum() / 3600:.1f} h of job time by earlier records"
+        + (f", {len(learned) - len(known)} without an estimate" if len(known) < len(learned) else "")
+        if len(known) else "none with an earlier record to estimate from")
+    if folder is None:
+        raise PlanError(f"this plan trains models ({size}) but results_dir is not set, so nothing would be saved; "
+                        "pass results_dir='results' (reruns then skip finished jobs), or dry_run=True to see the plan")
+    if max_training_jobs is not None and len(learned) > max_training_jobs:
+        raise PlanError(f"this plan is large ({size}), more than max_training_jobs={max_training_jobs}; pass "
+                        "max_training_jobs=None to run it (CLI: --yes), or see it first with dry_run=True "
+                        "(CLI: --dry-run); a rerun skips finished jobs")
 
 
 def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_started: list[Job]) -> Iterator[Job]:

@@ -76,9 +76,12 @@ class Job:
     identity: dict[str, Any] = field(default_factory=dict)
     learned: bool = False
     save_predictions: bool = False
+    pending: str = ""  # why the identity is not known yet (a dry run: "data generated on first use")
 
     @property
     def key(self) -> str:
+        if self.pending:
+            raise PlanError(f"{self} has no key yet: its {self.pending}")
         if not self.identity:
             raise PlanError(f"{self} has no identity yet; build jobs with plan_jobs() or jobs.resolve()")
         return identity_key(self.identity)
@@ -297,11 +300,22 @@ def plan_jobs(
     batch_size: int = 256,
     skip_unavailable: bool | None = None,
     shard: tuple[int, int] | str | None = None,
+    generate: bool = True,
+    progress: bool = False,
 ) -> list[Job]:
     """The resolved job list, checked before any work. With benchmarks="all", benchmarks
-    whose data is absent are skipped with a warning; otherwise missing data is an error.
-    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key."""
+    whose data is absent are skipped with one warning; otherwise missing data is an error.
+    With predictors="all", the learned ones are skipped with one warning where torch is not
+    installed. `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key.
+
+    `generate=False` (a dry run) generates no simulated data: jobs of a benchmark not generated
+    yet come back unresolved, `pending="data generated on first use"` (their key needs the
+    data's checksums), and are not sharded. `progress` shows a bar over the benchmarks on stderr."""
     import warnings
+
+    from tqdm.auto import tqdm
+
+    from egotraj_bench.egosim.benchmarks import NotGeneratedError, generation
 
     shard = parse_shard(shard)
 
@@ -320,6 +334,8 @@ def plan_jobs(
     names = list_predictors() if pred_names == "all" else pred_names
     for name in names:
         predictor_registry.spec(name)  # unknown names fail here, before any work
+    if pred_names == "all":
+        names = _loadable(names)
     config = dict(predictor_config or {})
     for name in config:
         if name not in names:
@@ -327,31 +343,71 @@ def plan_jobs(
         _canonical(config[name], f"config of predictor {name!r}")
     options = dict(benchmark_options or {})
     _canonical(options, "benchmark options")
-    runnable = []
+    jobs: list[Job] = []
+    pending: list[Job] = []
+    skipped: list[str] = []
     memo: dict = {}
-    for bench in bench_mod.expand(bench_names):
-        check_options(bench.id, options)
-        missing = data_problem(bench.id, split, options, memo)
-        if missing is not None and not skip_unavailable:
-            raise missing  # one clear message before any work, not one per job
-        if missing is not None:
-            warnings.warn(f"skipping {bench.id}: its data is not here (run `egotraj-bench download {bench.id}`)",
-                          stacklevel=2)
-            continue
-        runnable.append(bench.id)
-    jobs = [
-        resolve(Job(name, bench_id, seed, split, k_values, budget, dict(config.get(name, {})), dict(options),
-                    stratify, batch_size), memo)
-        for bench_id in runnable for name in names for seed in seeds
-    ]
+    benches = bench_mod.expand(bench_names)
+    bar = tqdm(benches, desc="planning", unit="benchmark", disable=not progress or len(benches) < 2, leave=False)
+    with generation(generate):
+        for bench in bar:
+            bar.set_postfix_str(bench.id)
+            check_options(bench.id, options)
+            try:
+                missing = data_problem(bench.id, split, options, memo)
+                if missing is not None and not skip_unavailable:
+                    raise missing  # one clear message before any work, not one per job
+                if missing is not None:
+                    skipped.append(bench.id)
+                    continue
+                jobs += [resolve(Job(name, bench.id, seed, split, k_values, budget, dict(config.get(name, {})),
+                                     dict(options), stratify, batch_size), memo)
+                         for name in names for seed in seeds]
+            except NotGeneratedError:
+                learned = {name: bool(getattr(predictor_registry.spec(name).load(), "learned", False))
+                           for name in names}
+                pending += [Job(name, bench.id, seed, split, k_values, budget if learned[name] else None,
+                                dict(config.get(name, {})), dict(options), stratify, batch_size,
+                                learned=learned[name], pending="data is generated on first use")
+                            for name in names for seed in seeds]
+    bar.close()
+    if skipped:
+        warnings.warn(f"skipping {len(skipped)} benchmark(s) whose data is not here ({_id_summary(skipped)}); "
+                      "`egotraj-bench download ID` fetches it", stacklevel=2)
     if shard is not None:
         jobs = [job for job in jobs if shard_of(job, shard[1]) == shard[0]]
-    return jobs
+    return jobs + pending
+
+
+def _id_summary(ids: Sequence[str], shown: int = 6) -> str:
+    """`a, b, c and 18 more`: a long list of ids in one line."""
+    return ", ".join(ids[:shown]) + (f" and {len(ids) - shown} more" if len(ids) > shown else "")
+
+
+def _loadable(names: Sequence[str]) -> list[str]:
+    """The predictors whose code imports here; the others (the learned ones, without torch)
+    are left out of "all" with one warning naming the extra to install."""
+    import warnings
+
+    from egotraj_bench.errors import MissingDependencyError
+
+    kept, missing = [], []
+    for name in names:
+        try:
+            predictor_registry.spec(name).load()
+            kept.append(name)
+        except MissingDependencyError as exc:
+            missing.append((name, exc))
+    if missing:
+        warnings.warn(f"leaving out {len(missing)} predictor(s) ({_id_summary([n for n, _ in missing])}): "
+                      f"{missing[0][1]}", stacklevel=3)
+    return kept
 
 
 def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None,
                  memo: dict | None = None) -> DataNotFoundError | None:
-    """None when a benchmark's split loads here (data present, or generated on demand)."""
+    """None when a benchmark's split loads here (data present, or generated on demand; in
+    `generation(False)` a split not generated yet raises `NotGeneratedError`)."""
     try:
         split_checksums(benchmark_id, options or {}, split, memo)
     except DataNotFoundError as exc:

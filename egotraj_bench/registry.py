@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
-from egotraj_bench.errors import DuplicateIdError, InvalidIdError, UnknownIdError
+from egotraj_bench.errors import DuplicateIdError, InvalidIdError, UnknownIdError, missing_extra
 from egotraj_bench.predictor import Predictor
 
 ENTRY_POINT_GROUP = "egotraj_bench.predictors"
@@ -96,8 +96,16 @@ class Spec:
         return parse_id(self.id)[1]
 
     def load(self) -> Callable:
-        """The target, imported on first use and checked against `base_cls`."""
-        target = load_target(self.target)
+        """The target, imported on first use and checked against `base_cls`. A target that
+        needs an optional dependency not installed here (torch) raises `MissingDependencyError`
+        naming the extra to install."""
+        try:
+            target = load_target(self.target)
+        except ImportError as exc:
+            clear = missing_extra(exc, repr(self.id))
+            if clear is None:
+                raise
+            raise clear from exc
         check_base(self.id, target, self.base_cls)
         self.target = target
         return target

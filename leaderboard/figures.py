@@ -21,6 +21,16 @@ from egotraj_bench.leaderboard.tables import degradation_frame
 DPI = 90
 
 
+def available() -> bool:
+    """Whether matplotlib is installed (the figures need it; the tables do not)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):
+        return False
+
+
 def _pyplot():
     import matplotlib
 

@@ -8,7 +8,9 @@ is (seeds pooled, settings never blended, duplicates refused, suite AVG only whe
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import sys
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,6 +100,7 @@ def export_main(results: Results, fmt: str, k: int = 20) -> str:
 # ---------------------------------------------------------------------------- sections
 def _significance(long: pd.DataFrame) -> str:
     found, lacking = significance.main_pairs(long)
+    own, own_lacking = significance.own_pairs(long)
     lines = [
         "Paired difference of per-agent minADE@20 on the same test agents (A − B; seed means per agent "
         f"where there are several), with a {significance.CONFIDENCE:.0%} percentile bootstrap interval that "
@@ -110,6 +113,12 @@ def _significance(long: pd.DataFrame) -> str:
         lines.append("Pairs without per-agent files, so no test yet: their records were written before "
                      "per-agent errors were saved, and the learned predictors need hours of training to rerun.\n\n"
                      + "\n".join(f"- {item}" for item in lacking))
+    if own:
+        lines.append("Predictors that are not built in, each against the best other row on each benchmark "
+                     "(lowest minADE@20 on the same test data):")
+        lines.append(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(own)))
+    if own_lacking:
+        lines.append("Not compared: " + "; ".join(own_lacking) + ".")
     return "\n\n".join(lines)
 
 
@@ -165,10 +174,12 @@ class Section:
 
 
 def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None,
-           sections: Sequence[Section] = (), status: str = "") -> str:
+           sections: Sequence[Section] = (), status: str = "", say: Callable[[str], None] | None = None) -> str:
     """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link;
     `sections` come after the main results, before the paper's reference rows; `status` (how far
-    a run file is, `runfile.progress_note`) comes first, so a partial table says it is one."""
+    a run file is, `runfile.progress_note`) comes first, so a partial table says it is one.
+    `say` is told each long step (the bootstraps take most of the time)."""
+    say = say or (lambda message: None)
     long = _long(results)
     pictures = pictures or {}
     parts = [f"# {title}", INTRO, *[note for note in [status, older_code_note(long, short=True)] if note]]
@@ -192,7 +203,9 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
     parts += ["## Seeds and spread", spread or
               f"Every cell rests on one seed (seeds present: {', '.join(str(s) for s in sorted(long['seed'].unique()))}); "
               "no spread to show yet."]
+    say("significance: paired bootstraps of the main pairs")
     parts += ["## Significance", _significance(long)]
+    say("findings: the paper's claims against the records")
     claims = findings.findings_table(long, [section.long for section in sections])
     if claims:
         parts += ["## Findings: the paper's claims, measured here",
@@ -227,6 +240,8 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
                   "Agents binned by the noise of their observed history (bins in numeric order; Agents = "
                   "agents in the bin).", strata]
         picture("strata", "error by noise stratum")
+    if sections:
+        say(f"{len(sections)} section(s) of their own: " + ", ".join(section.title for section in sections))
     parts += [section.markdown() for section in sections]
     parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
@@ -264,13 +279,24 @@ def runs(results: Results, sections: Sequence[Section] = ()) -> str:
 
 
 def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = (),
-          status: str = "") -> Path:
+          status: str = "", progress: bool = True) -> Path:
     """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically); `status`
-    as `render` takes it."""
+    as `render` takes it. The figures need matplotlib; without it they are left out with one
+    line on stderr. `progress`: each step on stderr (minutes for a full leaderboard)."""
+    started = time.perf_counter()
+
+    def say(message: str) -> None:
+        if progress:
+            print(f"leaderboard: {message} ({time.perf_counter() - started:.0f} s)", file=sys.stderr, flush=True)
+
     target = Path(path)
     long = _long(results)
     drawn: dict[str, Path] = {}
+    if pictures and not long.empty and not figures.available():
+        print("leaderboard: figures left out: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
+        pictures = False
     if pictures and not long.empty:
+        say(f"drawing figures beside {target.name}")
         folder = target.parent
         for suite in [s for s in dict.fromkeys(long["suite"].dropna())]:
             made = figures.fold_bars(long, suite, folder / f"bars_{suite}.png")
@@ -281,5 +307,9 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True, sect
             made = draw(long, folder / f"{key}.png")
             if made:
                 drawn[key] = made
+    say(f"{RUNS_FILE}: {len(long)} record(s)")
     atomic_write_text(target.parent / RUNS_FILE, runs(long, sections))
-    return atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status))
+    say(f"tables of {target.name}")
+    written = atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status, say=say))
+    say(f"{target} written")
+    return written

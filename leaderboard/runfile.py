@@ -436,6 +436,32 @@ def complete(table: pd.DataFrame) -> bool:
     return bool((table["records"] == table["planned"]).all())
 
 
+def _run_files_in(folder: Path) -> list[RunFile]:
+    """The run files (`*.toml` that load as one) in a folder."""
+    found = []
+    for path in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
+        try:
+            found.append(load(path))
+        except EgoTrajError:
+            continue
+    return found
+
+
+def owning(results_dir: str | os.PathLike) -> RunFile | None:
+    """The run file beside a results folder whose leaderboard is made from it
+    (`leaderboard/runs.toml` for `leaderboard/results`), or None."""
+    folder = Path(results_dir).resolve()
+    return next((run for run in _run_files_in(folder.parent)
+                 if run.leaderboard is not None and run.results_dirs()[0] == folder), None)
+
+
+def declaring(document: str | os.PathLike) -> RunFile | None:
+    """The run file beside a leaderboard document that declares it as its `leaderboard`, or None:
+    that document is rendered through its run file (own sections, progress), never bare."""
+    target = Path(document).resolve()
+    return next((run for run in _run_files_in(target.parent) if run.leaderboard == target), None)
+
+
 def write_leaderboard(run_file: RunFile) -> Path:
     """The leaderboard from the run file's first results folder (RUNS.md and figures beside),
     and the README's results section where the run file names a README."""
@@ -449,6 +475,7 @@ def write_leaderboard(run_file: RunFile) -> Path:
     sections = own_sections(run_file)
     written = leaderboard.write(long, run_file.leaderboard, sections=sections, status=status)
     if run_file.readme is not None:
+        _say(f"leaderboard: the results section of {run_file.readme}", True)
         readme.update(run_file.readme, long, status=status, sections=[section.long for section in sections])
     return written
 

@@ -240,3 +240,43 @@ def main_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[
             lacking.append(f"{a} vs {b} ({len(missing)} benchmark{'s' if len(missing) > 1 else ''}: "
                            f"{', '.join(missing)})")
     return found, lacking
+
+
+def is_builtin(predictor: str) -> bool:
+    """Whether a predictor is one of the package's own models (or a variant of one); a name
+    registered by the user, by a plugin, or not registered here (a scored predictions file) is not."""
+    from egotraj_bench.registry import predictor_registry
+
+    if predictor not in predictor_registry.ids():
+        return False
+    target = predictor_registry.spec(predictor).target
+    module = target.partition(":")[0] if isinstance(target, str) else getattr(target, "__module__", "")
+    return module == "egotraj_bench.predictors" or module.startswith("egotraj_bench.predictors.")
+
+
+def own_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[str]]:
+    """Each row of a predictor that is not built in (yours) against the best other row on
+    each benchmark it was scored on (lowest minADE@k among rows on the same test data); and
+    the pairs that could not be tested, with why."""
+    found: list[Comparison] = []
+    lacking: list[str] = []
+    metric = f"minADE@{k}"
+    if long.empty or metric not in long.columns:
+        return found, lacking
+    own_rows = [row for row in dict.fromkeys(long["row"])
+                if not is_builtin(str(long.loc[long["row"] == row, "predictor"].iloc[0]))]
+    for row in own_rows:
+        mine = long[long["row"] == row]
+        for bench in sorted(mine["benchmark"].unique()):
+            others = long[(long["benchmark"] == bench) & (long["row"] != row)
+                          & long["data"].isin(set(mine.loc[mine["benchmark"] == bench, "data"]))]
+            means = others.groupby("row")[metric].mean().dropna()
+            if means.empty:
+                lacking.append(f"{row} on {bench}: no other predictor scored the same test data")
+                continue
+            best = str(means.idxmin())
+            try:
+                found.extend(compare(long, row, best, bench, k, ("minADE",)))
+            except CompareError as error:
+                lacking.append(f"{row} vs {best} on {bench}: {error}")
+    return found, lacking

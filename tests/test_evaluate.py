@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
@@ -570,3 +571,65 @@ def test_a_nested_results_folder_is_made_and_a_path_under_a_file_is_refused(tbd_
     with pytest.raises(eb.EgoTrajError, match=r"^results folder .*file/sub is not writable \(Not a directory\); "
                                               r"choose another with --results-dir$"):
         eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=tmp_path / "file" / "sub", progress=False)
+
+
+# ------------------------------------------------------------- a plan before hours of work
+def _counting_learner(fits):
+    class Learner(eb.Predictor):
+        learned = True
+        budgets = {"cpu": {}}  # noqa: RUF012
+
+        def fit(self, train, val=None, *, seed=0, budget="cpu", **options):
+            fits.append(seed)
+
+        def predict(self, obs, k):
+            return eb.make_predictor("cv").predict(obs, k)
+
+    return Learner
+
+
+def test_a_dry_run_returns_the_plan_and_runs_nothing(tbd_options, tmp_path):
+    results = tmp_path / "r"
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    plan = eb.evaluate(TBD, ["cv", "kalman"], seeds=[0, 1], benchmark_options=tbd_options, results_dir=results,
+                       progress=False, dry_run=True)
+    assert list(plan["predictor"]) == ["cv", "cv", "kalman", "kalman"]
+    assert list(plan["status"]) == ["skip (record exists)", "run", "run", "run"]
+    assert len(list(results.rglob("*.json"))) == 1  # nothing ran
+    cv_seed1 = plan.iloc[1]
+    assert cv_seed1["estimate from"] == "same budget" and cv_seed1["estimate_s"] > 0  # the cv record's time
+
+
+def test_training_without_a_results_dir_or_too_much_of_it_is_refused_before_any_work(
+        tbd_options, tmp_path, temporary_predictor):
+    fits = []
+    temporary_predictor("learner", _counting_learner(fits))
+    with pytest.raises(PlanError, match="nothing would be saved"):
+        eb.evaluate(TBD, ["learner", "cv"], benchmark_options=tbd_options, progress=False)
+    with pytest.raises(PlanError, match=r"3 training job\(s\) of 3 to run.*max_training_jobs=2"):
+        eb.evaluate(TBD, ["learner"], seeds=[0, 1, 2], benchmark_options=tbd_options, progress=False,
+                    results_dir=tmp_path / "r", max_training_jobs=2)
+    assert fits == [] and not list(tmp_path.rglob("*.json"))
+    frame = eb.evaluate(TBD, ["learner"], seeds=[0, 1, 2], benchmark_options=tbd_options, progress=False,
+                        results_dir=tmp_path / "r", max_training_jobs=None)  # asked for: runs
+    assert len(frame) == 3 and sorted(fits) == [0, 1, 2]
+    # the classical plans of the README stay as they were: no results_dir needed
+    assert len(eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False)) == 1
+
+
+def test_a_dry_run_generates_no_simulated_data(tmp_path, monkeypatch):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "fresh-cache"))
+    started = time.perf_counter()
+    plan = eb.evaluate("EgoSim-Crowd-v0", ["cv", "kalman"], results_dir=tmp_path / "r", progress=False,
+                       dry_run=True)
+    assert time.perf_counter() - started < 15  # generating EgoSim-Crowd-v0 takes ~20 s; planning alone, ~1
+    assert list(plan["status"]) == ["run (data is generated on first use)"] * 2 and set(plan["key"]) == {"-"}
+    assert not (tmp_path / "fresh-cache" / "egosim").exists()
+
+
+def test_benchmarks_without_data_are_summed_up_in_one_warning(tmp_path, monkeypatch):
+    monkeypatch.setenv("EGOTRAJ_BENCH_DATA", str(tmp_path / "no-data"))
+    with pytest.warns(UserWarning) as caught:
+        eb.evaluate("all", ["cv"], results_dir=tmp_path / "r", progress=False, dry_run=True)
+    skipped = [str(w.message) for w in caught if "data is not here" in str(w.message)]
+    assert len(skipped) == 1 and re.search(r"skipping \d+ benchmark\(s\)", skipped[0])

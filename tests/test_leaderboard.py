@@ -383,3 +383,30 @@ def test_the_k_spread_table_gives_mean_std_and_seeds_per_k():
     cells = {row[0]: row[1:] for row in rows}
     assert cells["biflow"] == ["1.10 ± 0.14 / 2.00 ± 0.00 (2)", "0.55 ± 0.07 / 1.10 ± 0.14 (2)"]
     assert cells["moflow"] == ["1.50 / 3.00 (1)", "0.60 / 1.20 (1)"]
+
+
+def test_a_leaderboard_written_from_evaluate_tests_the_pairs_and_your_own_predictor(tmp_path):
+    """`leaderboard.write(evaluate(...))`: the records' per-agent files are found (the main pairs
+    are tested), and a predictor that is not built in is paired with the best other row."""
+    from egotraj_bench.predictors.classical import ConstantVelocity
+
+    import egotraj_bench as eb
+    from egotraj_bench.registry import predictor_registry
+    from tests.fixtures import write_tbd
+
+    # a user's class: the same numbers as cv, but defined outside the package
+    mine = type("Mine", (ConstantVelocity,), {"__module__": "my_package.model"})
+    predictor_registry.register("mine", mine, replace=True)
+    try:
+        options = {"data_dir": str(write_tbd(tmp_path / "egotraj", num_scenes=25))}
+        frame = eb.evaluate("EgoTraj-TBD-v0", ["cv", "kalman", "mine"], benchmark_options=options,
+                            results_dir=tmp_path / "r", progress=False)
+        text = (write(frame, tmp_path / "board" / "LEADERBOARD.md", pictures=False, progress=False)).read_text()
+    finally:
+        predictor_registry.unregister("mine")
+    assert "no test yet" not in text
+    significance = text.split("## Significance")[1].split("\n## ")[0]
+    assert "| kalman | cv | EgoTraj-TBD-v0 | minADE@20 |" in significance.replace("  ", " ")
+    best = frame.set_index("predictor").loc[["cv", "kalman"], "minADE@20"].idxmin()
+    own = significance.split("not built in")[1]
+    assert f"| mine | {best} | EgoTraj-TBD-v0 | minADE@20 |" in re.sub(r" +", " ", own)

@@ -21,10 +21,14 @@ They are registered in `egotraj_bench/builtin.py`. Options of every EgoSim bench
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import json
 import os
+import sys
+import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,7 +39,7 @@ from egotraj_bench import settings
 from egotraj_bench.data.eth_ucy import FOLD_NAMES, data_root
 from egotraj_bench.data.l2 import read_l2, sha256_of, write_l2
 from egotraj_bench.data.scenes import SEQ_LEN, SPLITS, SceneSet, concatenate
-from egotraj_bench.errors import DataFormatError, DataNotFoundError
+from egotraj_bench.errors import DataFormatError, DataNotFoundError, EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
 
 if TYPE_CHECKING:
@@ -72,6 +76,36 @@ def cache_folder(benchmark_id: str, preset: Preset, seed: int, extra: str = "") 
     return settings.cache_root() / "egosim" / benchmark_id / name
 
 
+class NotGeneratedError(EgoTrajError):
+    """A simulated split that is generated on first use, asked for where generating is off
+    (`generation(False)`: a dry run plans without spending minutes simulating)."""
+
+
+_GENERATE = contextvars.ContextVar("egosim_generate", default=True)
+
+
+@contextlib.contextmanager
+def generation(allowed: bool) -> Iterator[None]:
+    """Within the block, a split not generated yet raises `NotGeneratedError` instead of
+    being generated (allowed=False), or is generated as usual (allowed=True)."""
+    token = _GENERATE.set(allowed)
+    try:
+        yield
+    finally:
+        _GENERATE.reset(token)
+
+
+def _generate_saying(folder: Path, generate: Callable[[], None]) -> None:
+    """Generate with a status line on stderr: first use takes seconds to minutes."""
+    if not _GENERATE.get():
+        raise NotGeneratedError(f"{folder.parent.name} is generated on first use and not generated yet ({folder})")
+    print(f"EgoSim: generating {folder.parent.name} (first use; cached in {folder}) ...", file=sys.stderr, flush=True)
+    started = time.perf_counter()
+    generate()
+    print(f"EgoSim: {folder.parent.name} generated in {time.perf_counter() - started:.1f} s", file=sys.stderr,
+          flush=True)
+
+
 def load_cached(folder: Path, split: str, generate: Callable[[], None], provenance: Mapping[str, Any],
                 sources: Mapping[str, str] | None = None) -> SceneSet:
     """Read `<folder>/<split>.npz`, generating it first when missing, stale or damaged.
@@ -88,7 +122,7 @@ def load_cached(folder: Path, split: str, generate: Callable[[], None], provenan
     if problem is not None:
         if path.exists() or sidecar.exists():
             warnings.warn(f"regenerating the cached {path}: {problem}", stacklevel=2)
-        generate()
+        _generate_saying(folder, generate)
         recorded = _read_sidecar(sidecar)
     sha = sha256_of(path)
     try:
@@ -97,7 +131,7 @@ def load_cached(folder: Path, split: str, generate: Callable[[], None], provenan
         if problem is not None:  # just generated, yet unreadable: a real bug, not a stale cache
             raise
         warnings.warn(f"regenerating the cached {path}: it cannot be read ({exc.problem})", stacklevel=2)
-        generate()
+        _generate_saying(folder, generate)
         recorded = _read_sidecar(sidecar)
         sha = sha256_of(path)
         scenes = read_l2(path, checksum=False, allow_empty=True)

@@ -167,7 +167,8 @@ def _paper_script():
 
 
 @no_cuda
-def test_the_paper_script_plans_without_cuda_and_runs_only_with_it(capsys):
+def test_the_paper_script_plans_without_cuda_and_runs_only_with_it(data_root, capsys):
+    # EgoSim-ETH-Hotel-v1 is simulated from the real ETH-UCY files: `data_root` skips without them
     script = _paper_script()
     assert script.main(["--dry-run"]) == 0  # a dry run names the job on any machine
     out = capsys.readouterr().out
