@@ -77,14 +77,50 @@ def register_l2_benchmark(benchmark_id: str, l2_files: Mapping[str, str | os.Pat
         path = Path(l2_files)
         l2_files = find_split_files(path) if path.is_dir() else {"test": path}
     files = {split: str(Path(p).resolve()) for split, p in l2_files.items()}
+    check_l2_files(benchmark_id, files)
     benchmark_registry.register(benchmark_id, l2_files_benchmark, replace=replace, kwargs={
         "benchmark_id": benchmark_id, "l2_files": files, "description": description, "suite": suite})
     return benchmark_id
 
 
+def check_l2_files(benchmark_id: str, files: Mapping[str, str | os.PathLike]) -> None:
+    """Fail at registration, not hours later in a job: each split file must exist, be an npz,
+    and hold the L2 keys (read from the zip's directory: the arrays are checked when loaded)."""
+    import zipfile
+
+    from egotraj_bench.data.l2 import OFFICIAL_KEYS
+
+    unknown = sorted(set(files) - set(SPLITS))
+    if unknown:
+        raise EgoTrajError(f"{benchmark_id}: unknown split(s) {unknown} in l2_files; splits are {', '.join(SPLITS)}")
+    for split, name in files.items():
+        path = Path(name)
+        if not path.is_file():
+            raise DataNotFoundError(f"{benchmark_id}: the {split} file {path} does not exist")
+        try:
+            with zipfile.ZipFile(path) as archive:
+                keys = {Path(member).stem for member in archive.namelist()}
+        except (OSError, zipfile.BadZipFile) as exc:
+            raise EgoTrajError(f"{benchmark_id}: the {split} file {path} is not an .npz file ({exc})") from exc
+        missing = [key for key in OFFICIAL_KEYS if key not in keys]
+        if missing:
+            raise EgoTrajError(f"{benchmark_id}: the {split} file {path} is not an L2 file: it lacks "
+                               f"{', '.join(missing)} (docs/protocol.md#l2-file-format)")
+
+
 def register_l2_suite(suite_id: str, members: Sequence[str], description: str = "") -> str:
-    """A suite of registered benchmarks, reported as the mean of its members."""
+    """A suite of registered benchmarks, reported as the mean of its members. The id is
+    versioned like every benchmark id (`Mine-suite-v0`); every member must be registered."""
     from egotraj_bench.benchmarks import register_benchmark, suite
+    from egotraj_bench.registry import benchmark_registry, parse_id
+
+    if parse_id(suite_id)[1] is None:
+        raise EgoTrajError(f"suite id {suite_id!r} needs a version suffix like every benchmark id, "
+                           f"e.g. '{suite_id}-v0'")
+    if not members:
+        raise EgoTrajError(f"suite {suite_id}: give its member benchmarks")
+    for member in members:
+        benchmark_registry.spec(member)  # an unknown member fails here, with did-you-mean
 
     register_benchmark(suite_id, suite, benchmark_id=suite_id, members=list(members), source="custom",
                        description=description or f"custom suite of {len(members)} benchmarks")

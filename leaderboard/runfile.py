@@ -470,6 +470,7 @@ def write_leaderboard(run_file: RunFile) -> Path:
     from egotraj_bench import leaderboard
 
     folder = run_file.results_dirs()[0]
+    _say(f"leaderboard: reading the records in {folder}", True)
     long = leaderboard.long_frame(folder)
     status = progress_note(run_file, {folder: long})
     sections = own_sections(run_file)

@@ -218,3 +218,39 @@ def test_executor_ray_starts_a_local_cluster_and_shuts_it_down(tmp_path, capsys,
     assert main(_tbd_args(tmp_path, "--executor", "ray", "--workers", "2")) == 0
     assert len(list((tmp_path / "r").rglob("*.json"))) == 6
     assert not ray.is_initialized()  # the cluster it started is gone
+
+
+def test_leaderboard_and_compare_read_where_evaluate_writes(tmp_path, monkeypatch, capsys):
+    """./results is the one default: `leaderboard` and `compare` never fall back on other records."""
+    import re
+
+    monkeypatch.chdir(tmp_path)
+    data = write_tbd(tmp_path / "egotraj", num_scenes=12)
+    for command in (["leaderboard"], ["compare", "kalman", "cv"]):
+        assert main(command) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: no result records under results")
+        assert "--results-dir leaderboard/results" in err[0]
+    assert main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "kalman", "--data-dir", str(data), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["compare", "kalman", "cv", "-b", "EgoTraj-TBD-v0"]) == 0
+    assert "| kalman | cv | EgoTraj-TBD-v0 |" in re.sub(r" +", " ", capsys.readouterr().out)
+    assert main(["leaderboard"]) == 0
+    assert (tmp_path / "results" / "LEADERBOARD.md").is_file() and (tmp_path / "results" / "RUNS.md").is_file()
+    steps = [line.split(" (")[0] for line in capsys.readouterr().err.splitlines()]  # each long step, said
+    assert steps[:3] == ["leaderboard: drawing figures beside LEADERBOARD.md", "leaderboard: RUNS.md: 2 record(s)",
+                         "leaderboard: tables of LEADERBOARD.md"]
+    assert "leaderboard: significance: paired bootstraps of the main pairs" in steps
+
+
+def test_a_dry_run_of_everything_plans_in_one_summary_with_a_progress_bar(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("EGOTRAJ_BENCH_DATA", str(tmp_path / "no-data"))
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "-b", "all", "-p", "cv", "kalman", "--dry-run"]) == 0
+    out, err = capsys.readouterr()
+    assert "planning" in err  # the bar over the benchmarks
+    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "benchmark(s) whose data is not here" in warnings[0]
+    assert "run (data is generated on first use)" in out and "EgoSim-Crowd-v1" in out
+    assert "job(s) on data generated on first use" in out
+    assert not (tmp_path / "results").exists()

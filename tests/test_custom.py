@@ -210,3 +210,30 @@ def test_show_draws_a_records_saved_predictions(tmp_path, cleanup_ids):
     bare = tmp_path / "bare.json"
     bare.write_text(json.dumps({k: v for k, v in json.loads(record.read_text()).items() if k != "predictions_file"}))
     assert main(["show", str(path), "--scene", "1", "--result", str(bare), "--out", str(out)]) == 2
+
+
+def test_bad_files_and_an_unversioned_suite_id_fail_when_registered(tmp_path, cleanup_ids):
+    """Registration checks what it can at once, so a mistake is not found hours later in a job."""
+    good = tmp_path / "good.npz"
+    np.savez(good, **official_arrays(4, 3, "last", 0))
+    text = tmp_path / "notes.npz"
+    text.write_text("not a zip")
+    partial = tmp_path / "partial.npz"
+    np.savez(partial, all_obs=np.zeros((1, 8, 7)))
+    for files, message in (({"test": tmp_path / "nothere.npz"}, "does not exist"),
+                           ({"test": good, "val": text}, "is not an .npz file"),
+                           ({"test": partial}, "lacks all_pred, num_peds, seq_start_end")):
+        with pytest.raises(eb.EgoTrajError, match=message):
+            eb.register_benchmark("Mine-bad-v0", l2_files=files)
+        assert "Mine-bad-v0" not in benchmark_registry
+    from egotraj_bench.custom import register_l2_suite
+
+    for name in ("Mine-A-v0", "Mine-B-v0"):
+        eb.register_benchmark(name, l2_files={"test": good})
+        cleanup_ids.append(name)
+    with pytest.raises(eb.EgoTrajError, match="'Mine-v0-suite-v0'"):
+        register_l2_suite("Mine-v0-suite", ["Mine-A-v0", "Mine-B-v0"])
+    with pytest.raises(eb.EgoTrajError, match="unknown benchmark 'Mine-C-v0'"):
+        register_l2_suite("Mine-suite-v0", ["Mine-A-v0", "Mine-C-v0"])
+    cleanup_ids.append(register_l2_suite("Mine-suite-v0", ["Mine-A-v0", "Mine-B-v0"]))
+    assert [bench.id for bench in eb.expand("Mine-suite-v0")] == ["Mine-A-v0", "Mine-B-v0"]

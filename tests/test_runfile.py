@@ -515,3 +515,24 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
     assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
     assert json.dumps(run.variants["biflow-si"]["config"], sort_keys=True) == \
         '{"ego_anchor": false, "shared_encoder": false}'
+
+
+def test_the_leaderboard_command_renders_a_run_files_board_through_it_and_never_clobbers_it(run_toml, tmp_path,
+                                                                                            capsys):
+    runfile.run(runfile.load(run_toml), progress=False)  # the run renders BOARD.md with its progress note
+    expected = {name: (tmp_path / name).read_text() for name in ("BOARD.md", "RUNS.md")}
+    assert expected["BOARD.md"].count("**How far `runs.toml` is**") == 1
+    for name in expected:
+        (tmp_path / name).write_text("stale")
+    capsys.readouterr()
+    assert main(["leaderboard", "--results-dir", str(tmp_path / "out")]) == 0  # its folder: through the run file
+    assert {name: (tmp_path / name).read_text() for name in expected} == expected
+    assert "through" in capsys.readouterr().err
+    mine = tmp_path / "mine"
+    assert main(["evaluate", "-b", TBD, "-p", "cv", "--results-dir", str(mine), "--quiet",
+                 "--data-dir", str(tmp_path / "egotraj")]) == 0
+    capsys.readouterr()
+    assert main(["leaderboard", "--results-dir", str(mine), "--out", str(tmp_path / "BOARD.md")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "is the leaderboard of" in err[0]
+    assert (tmp_path / "BOARD.md").read_text() == expected["BOARD.md"]  # another folder never writes over it

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -314,3 +315,21 @@ def test_crowd_v1_concatenates_recordings_split_in_time(tmp_path, monkeypatch):
     assert train.num_agents == sum(p.num_agents for p in parts) > 0
     np.testing.assert_array_equal(train.all_obs[: parts[0].num_agents], parts[0].all_obs)
     assert bench.size()["test"]["scenes"] == bench.load("test").num_scenes
+
+
+def test_first_use_generation_says_what_it_does_and_a_dry_run_generates_nothing(tmp_path, monkeypatch,
+                                                                                stand_in_crowd, capsys):
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    bench = egobench.egosim_crowd(seed=0)
+    with egobench.generation(False), pytest.raises(egobench.NotGeneratedError, match="generated on first use"):
+        bench.load("test")
+    assert not (tmp_path / "cache" / "egosim").exists()
+    capsys.readouterr()
+    bench.load("test")
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("EgoSim: generating EgoSim-Crowd-v0 (first use; cached in ")
+    assert re.fullmatch(r"EgoSim: EgoSim-Crowd-v0 generated in \d+\.\d s", err[1]) and len(err) == 2
+    bench.load("val")  # cached: silent, and within generation(False) too
+    with egobench.generation(False):
+        bench.load("train")
+    assert capsys.readouterr().err == ""
