@@ -1,8 +1,8 @@
 """egotraj-bench: evaluate trajectory predictors under realistic ego-view observation noise.
 
     import egotraj_bench as eb
-    results = eb.evaluate(benchmarks="ETH-UCY-v0", predictors=["cv", "kalman"])
-    eb.leaderboard.write(results, "leaderboard/LEADERBOARD.md")
+    results = eb.evaluate(benchmarks="EgoSim-Crowd-v0", predictors=["cv", "kalman"], results_dir="results")
+    print(eb.leaderboard.main_table(results))
 
 The predictor contract (`eb.Predictor`, `eb.Prediction`) is part of the core; the models in
 `egotraj_bench.predictors` are imported by name on first use (see `egotraj_bench/builtin.py`),

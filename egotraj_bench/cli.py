@@ -36,7 +36,7 @@ examples:
   egotraj-bench evaluate                          classical predictors on the default benchmark
   egotraj-bench evaluate -b ETH-UCY-Hotel-v0 -p cv kalman --seeds 0 1
   egotraj-bench train biflow EgoSim-ETH-Hotel-v0 --budget cpu
-  egotraj-bench leaderboard                       rewrite leaderboard/LEADERBOARD.md
+  egotraj-bench leaderboard                       the leaderboard of ./results (results/LEADERBOARD.md)
   egotraj-bench check my_split.npz                validate an L2 file
   egotraj-bench check --predictor my-model        run the predictor checks
   egotraj-bench simulate EgoSim-Crowd-v0 --stats  generate a simulated benchmark, print its noise

@@ -293,11 +293,15 @@ def estimate_seconds(job: Job, folder: Path | None) -> float | None:
 def committed_results() -> Path | None:
     """The leaderboard's committed records (`leaderboard/results` of a source checkout), where
     they are installed: earlier job times to estimate from when a results folder has none."""
-    try:
-        from egotraj_bench import leaderboard
-    except ImportError:
+    import importlib.util
+
+    try:  # located, not imported: the core does not depend on the leaderboard package
+        spec = importlib.util.find_spec("egotraj_bench.leaderboard")
+    except (ImportError, ValueError):
         return None
-    folder = Path(leaderboard.__file__).resolve().parent / "results"
+    if spec is None or not spec.origin:
+        return None
+    folder = Path(spec.origin).resolve().parent / "results"
     return folder if folder.is_dir() else None
 
 

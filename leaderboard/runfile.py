@@ -333,7 +333,8 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
                              benchmark_options=entry.benchmark_options or None, executor=executor,
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
                              shard=shard, workers=workers, threads_per_worker=threads_per_worker,
-                             on_record=replaced, stop_by=stop_by)
+                             on_record=replaced, stop_by=stop_by,
+                             max_training_jobs=None)  # a run file declares its matrix: it is the confirmation
             summary["failures"].update(frame.attrs.get("failures") or {})
             summary["not_started"] += frame.attrs.get("not_started") or []
     finally:  # a record saved while a signal hit, or written by another shard: move its stale twin too

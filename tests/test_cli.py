@@ -89,7 +89,8 @@ def test_dry_run_lists_the_plan_and_runs_nothing(tmp_path, capsys):
     assert main([*args, "--seeds", "0", "1", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "4 job(s) planned: 3 to run, 1 skipped" in out
-    assert "skip (record exists)" in out and "1 job(s) with earlier records" in out
+    assert "skip (record exists)" in out  # cv seed 1 estimated from the cv record here, kalman from the committed
+    assert "for 3 job(s) with earlier records (2 of them from the committed leaderboard records)" in out
     assert len(list(results.rglob("*.json"))) == 1
 
 

@@ -519,7 +519,7 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
 
 def test_the_leaderboard_command_renders_a_run_files_board_through_it_and_never_clobbers_it(run_toml, tmp_path,
                                                                                             capsys):
-    runfile.run(runfile.load(run_toml), progress=False)  # the run renders BOARD.md with its progress note
+    runfile.run(runfile.load(run_toml), progress=False)  # the run renders its board, with its progress note
     expected = {name: (tmp_path / name).read_text() for name in ("BOARD.md", "RUNS.md")}
     assert expected["BOARD.md"].count("**How far `runs.toml` is**") == 1
     for name in expected:
@@ -536,3 +536,17 @@ def test_the_leaderboard_command_renders_a_run_files_board_through_it_and_never_
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "is the leaderboard of" in err[0]
     assert (tmp_path / "BOARD.md").read_text() == expected["BOARD.md"]  # another folder never writes over it
+
+
+def test_a_run_file_is_its_own_confirmation_of_a_large_training_plan(run_toml, monkeypatch):
+    """`evaluate` refuses more than 20 trainings unasked; a run file declares its matrix, so it asks."""
+    limits = []
+    real = runfile.evaluate
+
+    def spy(*args, **kwargs):
+        limits.append(kwargs.get("max_training_jobs", "default"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(runfile, "evaluate", spy)
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    assert limits and set(limits) == {None}
