@@ -14,6 +14,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from egotraj_bench import settings
 from egotraj_bench.data import eth_ucy
 from egotraj_bench.data.eth_ucy import FOLD_NAMES
@@ -55,7 +57,7 @@ class Benchmark:
             raise ValueError(f"{self.id} is a suite of {len(self.members)} benchmarks; load one of {', '.join(self.members)}")
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r}; splits are {', '.join(SPLITS)}")
-        scenes = self.loader(split)
+        scenes = freeze(self.loader(split))
         sha = scenes.provenance.get("sha256")
         if isinstance(sha, str):  # a loader that returns `read_l2(path)` as it is
             scenes.provenance["sha256"] = {str(scenes.provenance.get("file", f"{split}.npz")): sha}  # type: ignore[index]
@@ -65,6 +67,17 @@ class Benchmark:
     def folds(self) -> list[Benchmark]:
         """The benchmarks to run: its members for a suite, itself otherwise."""
         return [get(m, **self.options) for m in self.members] if self.is_suite else [self]
+
+
+def freeze(scenes: SceneSet) -> SceneSet:
+    """The SceneSet with read-only arrays. Loaders memoise splits, so every job of a process
+    gets the same arrays: a predictor that wrote into its training split in place would
+    change the next job's data under the same job key. Now such a write raises instead
+    (copy what you change: `np.array(train.all_obs)`)."""
+    for array in (scenes.all_obs, scenes.all_pred, scenes.seq_start_end, scenes.is_ego, *scenes.strata.values()):
+        if isinstance(array, np.ndarray):
+            array.flags.writeable = False
+    return scenes
 
 
 def get(benchmark_id: str, **options: Any) -> Benchmark:

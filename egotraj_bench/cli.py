@@ -397,7 +397,10 @@ def import_user_code(targets: Sequence[str]) -> None:
             if target.endswith(".py") or path.is_file():
                 if not path.is_file():
                     raise EgoTrajError(f"--import {target}: no such file")
-                name = f"egotraj_user_{abs(hash(str(path.resolve())))}"
+                name = user_module_name(path)
+                folder = str(path.resolve().parent)
+                if folder not in sys.path:  # its sibling modules import as they do for `python FILE.py`
+                    sys.path.append(folder)
                 spec = importlib.util.spec_from_file_location(name, path)
                 module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
                 sys.modules[name] = module
@@ -408,6 +411,32 @@ def import_user_code(targets: Sequence[str]) -> None:
             raise
         except ImportError as exc:
             raise EgoTrajError(f"--import {target}: cannot import it ({exc})") from exc
+
+
+def user_module_name(path: Path) -> str:
+    """The module name of an `--import FILE.py`: its stem, as `import my_model` names it (the
+    name enters the code fingerprint, so both ways give one job key, in every process). Where
+    the stem is taken by another module (a file named like a library), the stem plus a digest
+    of the file's path, which is as stable."""
+    import hashlib
+    import importlib.util
+
+    real = path.resolve()
+    stem = path.stem
+    if stem.isidentifier():
+        loaded = sys.modules.get(stem)
+        if loaded is not None:
+            if getattr(loaded, "__file__", None) and Path(loaded.__file__).resolve() == real:
+                return stem
+        else:
+            try:
+                spec = importlib.util.find_spec(stem)
+            except (ImportError, ValueError):
+                spec = None
+            if spec is None or (spec.origin and Path(spec.origin).resolve() == real):
+                return stem
+    safe = "".join(c if c.isalnum() or c == "_" else "_" for c in stem)
+    return f"egotraj_user_{safe}_{hashlib.sha256(str(real).encode()).hexdigest()[:12]}"
 
 
 def parse_setting(text: str, flag: str) -> tuple[str, object]:

@@ -38,9 +38,13 @@ from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.records import (
     RECORD_SCHEMA,
     RecordError,
+    RecordExistsError,
+    identity_key,
+    per_agent_bytes,
+    per_agent_path,
+    read_json,
     read_record,
     records_to_frame,
-    write_per_agent,
     write_record,
 )
 from egotraj_bench.registry import make_predictor
@@ -113,7 +117,14 @@ def run_job(job: Job) -> dict[str, Any]:
                            f"(planned {job.identity['data_sha256']}, found {used}); rerun to plan again")
     if predictor.learned:
         quiet = {"progress": False} if os.environ.get(JOB_BARS_ENV) == "0" and _takes_progress(predictor) else {}
-        predictor = predictor.fit(train, val, seed=job.seed, budget=job.budget or "cpu", **quiet) or predictor
+        try:
+            predictor = predictor.fit(train, val, seed=job.seed, budget=job.budget or "cpu", **quiet) or predictor
+        except ValueError as exc:
+            if "read-only" not in str(exc):
+                raise
+            raise EgoTrajError(f"{job.predictor} wrote into its training data, whose arrays are read-only (the "
+                               "jobs of a run share them); copy what it changes, e.g. np.array(train.all_obs) "
+                               f"({exc})") from exc
     predictor.seed(job.seed)
     accumulator = MetricAccumulator(job.k_list)
     k_max = max(job.k_list)
@@ -121,8 +132,9 @@ def run_job(job: Job) -> dict[str, Any]:
     for index, obs in test.batches(job.batch_size):
         truth = test.subset(index)
         prediction = check_prediction(predictor.predict(obs, k_max), obs, k_max, job.predictor)
-        if job.save_predictions:
-            kept.append(prediction)
+        if job.save_predictions:  # copies: a predictor may hand back the same buffer every batch
+            kept.append((np.array(prediction.trajectories, copy=True),
+                         None if prediction.scores is None else np.array(prediction.scores, copy=True)))
         accumulator.update(
             prediction.trajectories, prediction.scores, truth.future, truth.seq_start_end,
             is_ego=truth.is_ego, history=truth.history, past=truth.past, valid=truth.valid,
@@ -166,8 +178,8 @@ def run_job(job: Job) -> dict[str, Any]:
         record["strata"] = accumulator.compute_strata(test.strata)
     record[PER_AGENT_KEY] = per_agent_errors(accumulator)
     if job.save_predictions:  # taken off the record and written beside it by `save_record`
-        scores = None if any(p.scores is None for p in kept) else np.concatenate([p.scores for p in kept])
-        record[PREDICTIONS_KEY] = (np.concatenate([p.trajectories for p in kept]), scores, used[job.split])
+        scores = None if any(s is None for _, s in kept) else np.concatenate([s for _, s in kept])
+        record[PREDICTIONS_KEY] = (np.concatenate([t for t, _ in kept]), scores, used[job.split])
     return record
 
 
@@ -186,27 +198,33 @@ def per_agent_errors(accumulator: MetricAccumulator) -> dict[str, np.ndarray]:
 
 def save_record(record: dict[str, Any], path: Path, overwrite: bool = False) -> dict[str, Any]:
     """Write a record from `run_job` and return it as written: its per-agent errors go to
-    `<stem>.agents.npz` (see `records.write_per_agent`), kept predictions to
-    `<stem>.predictions.npz`; the JSON names each file and its sha256."""
+    `<stem>.agents.npz` (see `records.per_agent_bytes`), kept predictions to
+    `<stem>.predictions.npz`; the JSON names each file and its sha256. All are written as one
+    unit, the JSON last (`records.write_record`): a failed write or a record another run
+    wrote first leaves every file there as it was."""
     record = dict(record)
+    beside: list[tuple[Path, bytes]] = []
     arrays = record.pop(PER_AGENT_KEY, None)
     if arrays:
-        record["per_agent"] = write_per_agent(arrays, path)
+        data, record["per_agent"] = per_agent_bytes(arrays, path)
+        beside.append((per_agent_path(path), data))
     if PREDICTIONS_KEY in record:
-        record["predictions_file"] = _save_predictions(record.pop(PREDICTIONS_KEY), record, path)
-    write_record(record, path, overwrite=overwrite)
+        target, data, record["predictions_file"] = _predictions_file(record.pop(PREDICTIONS_KEY), record, path)
+        beside.append((target, data))
+    write_record(record, path, overwrite=overwrite, beside=beside)
     return record
 
 
-def _save_predictions(kept: tuple, record: dict[str, Any], path: Path) -> dict[str, str]:
-    from egotraj_bench.data.l2 import sha256_of
-    from egotraj_bench.predictions import write_predictions
+def _predictions_file(kept: tuple, record: dict[str, Any], path: Path) -> tuple[Path, bytes, dict[str, str]]:
+    import hashlib
+
+    from egotraj_bench.predictions import predictions_bytes
 
     trajectories, scores, checksums = kept
     target = path.with_name(path.stem + ".predictions.npz")
-    write_predictions(target, trajectories, scores, benchmark=record["benchmark"], split=record["split"],
-                      data_sha256=checksums)
-    return {"file": target.name, "sha256": sha256_of(target)}
+    data = predictions_bytes(trajectories, scores, benchmark=record["benchmark"], split=record["split"],
+                             data_sha256=checksums)
+    return target, data, {"file": target.name, "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def _takes_progress(predictor: Any) -> bool:
@@ -245,6 +263,12 @@ def existing_record(job: Job, folder: Path) -> dict[str, Any] | None:
     if record["job_key"] != job.key:
         raise RecordError(f"{path} holds job key {record['job_key']}, not {job.key}; "
                           "delete the file or rerun with --force to replace it")
+    names = {field: record["job"].get(field) for field in ("predictor", "benchmark", "split", "seed")}
+    if identity_key(record["job"]) != job.key or names != {field: getattr(job, field) for field in names} \
+            or record["predictor"] != job.predictor:
+        raise RecordError(f"{path}: its identity (job {names}) does not hash to its key {job.key}, or names "
+                          f"another job than {job}: it was edited or copied from another record; delete the "
+                          "file or rerun with --force to replace it")
     return record
 
 
@@ -268,8 +292,8 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     times: dict[tuple[bool, bool, bool], list[float]] = {}  # (other suite, other budget, sibling): min is closest
     for path in Path(folder).glob(f"*/{job.predictor}/*.json"):
         try:
-            record = json.loads(path.read_text())
-        except (OSError, ValueError):
+            record = read_json(path)
+        except RecordError:
             continue
         value = record.get("elapsed_s") if isinstance(record, dict) else None
         if isinstance(value, (int, float)):
@@ -438,7 +462,11 @@ def evaluate(
                     break
                 continue
             if folder is not None:
-                outcome = save_record(outcome, job.record_path(folder), overwrite=force)
+                try:
+                    outcome = save_record(outcome, job.record_path(folder), overwrite=force)
+                except RecordExistsError:  # another run of this job finished first: keep its record
+                    outcome = existing_record(job, folder)
+                    _say(f"{job}: another run saved this job's record meanwhile; kept it", progress)
                 job.failure_path(folder).unlink(missing_ok=True)
             if on_record is not None:
                 on_record(job, outcome)

@@ -34,7 +34,7 @@ from typing import Any
 from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import DataNotFoundError, EgoTrajError
 from egotraj_bench.metrics import DEFAULT_K
-from egotraj_bench.records import failure_path, record_path
+from egotraj_bench.records import failure_path, identity_key, record_path
 from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
 
 # Inputs that are not part of the job identity, and why. Declared once, documented in the README.
@@ -93,12 +93,6 @@ class Job:
         return f"{self.predictor} on {self.benchmark}/{self.split} seed {self.seed}"
 
 
-def identity_key(identity: dict[str, Any]) -> str:
-    """sha256 of the canonical JSON of an identity, 16 hex digits."""
-    text = json.dumps(identity, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 # ------------------------------------------------------------------------ fingerprints
 def _package_of(module_name: str) -> str:
     """The package whose modules count as one predictor's code (`egotraj_bench.predictors`,
@@ -129,7 +123,14 @@ def _module_closure(modules: Iterable[ModuleType]) -> dict[str, ModuleType]:
 
 def code_fingerprint(predictor: Any) -> str:
     """sha256 over the source files of a predictor's classes (and of wrapped predictors,
-    e.g. CoFE's base) and of the modules of their package that those files use."""
+    e.g. CoFE's base) and of the modules of their package that those files use, then over
+    every other user-code module they import (`code_identity.user_code`: files outside the
+    interpreter's library and outside egotraj_bench, a helper module beside a model file
+    included). The built-in predictors import no such module, so their fingerprint is the
+    one it always was. Module names enter the hash, so a model must be importable under one
+    name: `--import my_model.py` imports it as `my_model`, as `import my_model` does."""
+    from egotraj_bench.code_identity import CodeIdentityError, user_code
+
     classes: list[type] = []
     seen: set[int] = set()
 
@@ -145,12 +146,20 @@ def code_fingerprint(predictor: Any) -> str:
     visit(predictor)
     modules = [sys.modules[c.__module__] for c in classes if c.__module__ in sys.modules]
     digest = hashlib.sha256()
-    for name, module in sorted(_module_closure(modules).items()):
+    closure = _module_closure(modules)
+    for name, module in sorted(closure.items()):
         try:
             source = Path(inspect.getsourcefile(module) or "").read_bytes()
         except (OSError, TypeError):
             source = b"<no source>"
         digest.update(name.encode() + b"\0" + hashlib.sha256(source).digest())
+    try:
+        extra = user_code(modules, classes)
+    except CodeIdentityError as exc:
+        raise PlanError(str(exc)) from exc
+    for name, source in sorted(extra.items()):
+        if name not in closure:  # hashed above, as before
+            digest.update(b"+" + name.encode() + b"\0" + hashlib.sha256(source).digest())
     return digest.hexdigest()
 
 

@@ -232,16 +232,20 @@ class MetricAccumulator:
         return out
 
     def compute_strata(self, labels: Mapping[str, np.ndarray], k: int | None = None) -> dict[str, dict[str, float]]:
-        """Pooled minADE/minFDE@k per value of each row label: {"name=value": {...}}."""
+        """Pooled minADE/minFDE@k per value of each row label: {"name=value": {...}}. Rows whose
+        float label is NaN (unknown) are left out of that label's strata."""
         rows = self.row_values()
         k = k or max(self.k_list)
         out: dict[str, dict[str, float]] = {}
         for name, values in labels.items():
-            values = bin_labels(name, np.asarray(values))
+            values = np.asarray(values)
             if values.shape[0] != len(rows["is_ego"]):
                 raise ValueError(f"stratum {name!r} has {values.shape[0]} rows, the split has {len(rows['is_ego'])}")
-            for value in np.unique(values):
-                chosen = values == value
+            # a row without a label (NaN/inf) is in no stratum: searchsorted would put NaN in the top bin
+            labelled = np.isfinite(values) if values.dtype.kind == "f" else np.ones(len(values), dtype=bool)
+            values = bin_labels(name, values)
+            for value in np.unique(values[labelled]):
+                chosen = (values == value) & labelled
                 out[f"{name}={value}"] = {
                     f"minADE@{k}": _mean(rows[f"minADE@{k}"][chosen]),
                     f"minFDE@{k}": _mean(rows[f"minFDE@{k}"][chosen]),

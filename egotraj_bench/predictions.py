@@ -26,9 +26,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from egotraj_bench.data.l2 import sha256_of
+from egotraj_bench.data.l2 import read_npz_arrays, sha256_of
 from egotraj_bench.data.scenes import PRED_LEN, Observation
-from egotraj_bench.errors import EgoTrajError
+from egotraj_bench.errors import DataFormatError, EgoTrajError
 from egotraj_bench.fileio import atomic_open
 from egotraj_bench.predictor import Prediction, Predictor
 
@@ -48,6 +48,17 @@ class PredictionsFile:
 
 def write_predictions(path: str | os.PathLike, trajectories: np.ndarray, scores: np.ndarray | None, *,
                       benchmark: str, split: str, data_sha256: dict[str, str]) -> Path:
+    data = predictions_bytes(trajectories, scores, benchmark=benchmark, split=split, data_sha256=data_sha256)
+    with atomic_open(path, "wb") as handle:
+        handle.write(data)
+    return Path(path)
+
+
+def predictions_bytes(trajectories: np.ndarray, scores: np.ndarray | None, *, benchmark: str, split: str,
+                      data_sha256: dict[str, str]) -> bytes:
+    """The bytes of a predictions file (what `write_predictions` writes)."""
+    import io
+
     arrays: dict[str, Any] = {
         "trajectories": np.asarray(trajectories, dtype=np.float32),
         "benchmark": np.asarray(benchmark), "split": np.asarray(split),
@@ -55,9 +66,9 @@ def write_predictions(path: str | os.PathLike, trajectories: np.ndarray, scores:
     }
     if scores is not None:
         arrays["scores"] = np.asarray(scores, dtype=np.float32)
-    with atomic_open(path, "wb") as handle:
-        np.savez_compressed(handle, **arrays)
-    return Path(path)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
 
 
 def read_predictions(path: str | os.PathLike) -> PredictionsFile:
@@ -65,11 +76,10 @@ def read_predictions(path: str | os.PathLike) -> PredictionsFile:
     path = Path(path)
     if not path.is_file():
         raise PredictionsFileError(f"{path}: no such predictions file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
-    except Exception as exc:  # noqa: BLE001 - every unreadable file gets the same clear message
-        raise PredictionsFileError(f"{path}: not a readable npz predictions file ({type(exc).__name__}: {exc})") from exc
+    try:  # headers and unpacked sizes are checked before any member is inflated
+        arrays = read_npz_arrays(path, hint="Write it with egotraj_bench.predictions.write_predictions")
+    except DataFormatError as exc:
+        raise PredictionsFileError(f"not a readable npz predictions file: {exc}") from exc
     missing = [k for k in ("trajectories", "benchmark", "split", "data_sha256") if k not in arrays]
     if missing:
         raise PredictionsFileError(f"{path}: missing key(s) {missing}; the file has {sorted(arrays)}")

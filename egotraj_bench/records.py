@@ -26,7 +26,7 @@ from typing import Any, TypedDict
 import pandas as pd
 
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.fileio import atomic_open
+from egotraj_bench.fileio import publish, read_bounded
 
 RECORD_SCHEMA = 2
 FAILED_DIR = "failed"
@@ -37,6 +37,13 @@ KEY_IN_PATH = 10  # hex digits of the job key in the file name
 
 class RecordError(EgoTrajError, ValueError):
     """A record file that cannot be read or does not follow the schema."""
+
+
+class RecordExistsError(RecordError):
+    """A record would replace one already there (another run wrote it first); nothing was written."""
+
+
+MAX_RECORD_BYTES = 16 << 20  # a record is a few kB; a larger "record" is not one, and is not read
 
 
 class Provenance(TypedDict, total=False):
@@ -141,6 +148,14 @@ def record_problem(record: Any) -> str | None:
     return None
 
 
+def identity_key(identity: dict[str, Any]) -> str:
+    """sha256 of the canonical JSON of an identity, 16 hex digits (a job's key)."""
+    import hashlib
+
+    text = json.dumps(identity, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 # --------------------------------------------------------------------------------- io
 def jsonable(value: Any) -> Any:
     """Plain JSON values: numpy scalars/arrays to Python, non-finite floats to None."""
@@ -159,35 +174,64 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def write_record(record: dict[str, Any], path: str | os.PathLike, *, overwrite: bool = False) -> Path:
-    """Atomic write (a reader never sees half a record). An existing file is replaced only
-    with `overwrite=True`, so a result is never lost by accident."""
+def record_bytes(record: dict[str, Any], path: str | os.PathLike) -> bytes:
+    """A record as the text `write_record` stores, validated first."""
     problem = record_problem(record)
     if problem is not None:
         raise RecordError(f"refusing to write an invalid record to {path}: {problem}")
+    return (json.dumps(jsonable(record), indent=2, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def write_record(record: dict[str, Any], path: str | os.PathLike, *, overwrite: bool = False,
+                 beside: Sequence[tuple[Path, bytes]] = ()) -> Path:
+    """Atomic write (a reader never sees half a record). An existing file is replaced only
+    with `overwrite=True`, so a result is never lost by accident. `beside`: files that belong
+    to the record (its per-agent file), written with it as one unit (`fileio.publish`): all
+    or none, the JSON last, and none of them when another run's record is already there."""
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise RecordError(f"{path} exists; pass overwrite=True (or --force) to replace it")
-    text = json.dumps(jsonable(record), indent=2, sort_keys=True, allow_nan=False)
-    with atomic_open(path, "w", encoding="utf-8") as handle:
-        handle.write(text + "\n")
+    text = record_bytes(record, path)
+    try:
+        publish([*beside, (path, text)], exclusive=not overwrite)
+    except FileExistsError as exc:
+        raise RecordExistsError(f"{path} exists; pass overwrite=True (or --force) to replace it") from exc
+    except OSError as exc:
+        kept = "the record there is kept as it was" if path.exists() else "nothing was written"
+        raise RecordError(f"{path}: cannot write the record ({exc.strerror or exc}); {kept}") from exc
     return path
 
 
-def read_record(path: str | os.PathLike) -> Record:
-    """One record, validated; any problem is a RecordError naming the file."""
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number (a record holds null where a metric is undefined)")
+
+
+def read_json(path: str | os.PathLike, limit: int = MAX_RECORD_BYTES) -> Any:
+    """A JSON file of at most `limit` bytes, strictly: NaN/Infinity, a FIFO or device, an
+    oversized or absurdly nested file are each one RecordError naming the file."""
     path = Path(path)
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
+        text = read_bounded(path, limit).decode("utf-8")
+        return json.loads(text, parse_constant=_no_constant)
     except OSError as exc:
         raise RecordError(f"{path}: cannot read the record ({exc.strerror or exc})") from exc
     except UnicodeDecodeError as exc:
         raise RecordError(f"{path}: not UTF-8 text ({exc.reason}); delete it or restore it from git") from exc
-    except json.JSONDecodeError as exc:
+    except RecursionError as exc:
+        raise RecordError(f"{path}: not a record (JSON nested too deeply to read); delete it") from exc
+    except ValueError as exc:  # JSONDecodeError, and NaN/Infinity
         raise RecordError(f"{path}: not valid JSON ({exc}); delete it or restore it from git") from exc
+
+
+def read_record(path: str | os.PathLike) -> Record:
+    """One record, validated; any problem is a RecordError naming the file. A record with a
+    per-agent file must agree with it (`per_agent_problem`): an edited metric is refused."""
+    path = Path(path)
+    record = read_json(path)
     problem = record_problem(record)
     if problem is not None:
         raise RecordError(f"{path}: {problem}")
+    problem = per_agent_problem(record, path)  # names its own file
+    if problem is not None:
+        raise RecordError(problem if problem.startswith(str(path.parent)) else f"{path}: {problem}")
     return record
 
 
@@ -238,7 +282,9 @@ def load_frame(results_dir: str | os.PathLike) -> pd.DataFrame:
 # --------------------------------------------------------------------------- per agent
 PER_AGENT_SUFFIX = ".agents.npz"
 PER_AGENT_UNIT = "cm"
-PER_AGENT_MAX = 65535  # uint16: errors above 655.35 m are stored as 655.35 m
+PER_AGENT_MAX = 65535  # uint16 holds errors up to 655.35 m; a key with a larger one is stored wider
+MAX_PER_AGENT_BYTES = 256 << 20
+ROUNDING_M = 0.005  # half a centimetre: how far a stored error may be from the metres it came from
 
 
 def per_agent_path(record_file: str | os.PathLike) -> Path:
@@ -247,14 +293,16 @@ def per_agent_path(record_file: str | os.PathLike) -> Path:
     return path.with_name(path.stem + PER_AGENT_SUFFIX)
 
 
-def write_per_agent(arrays: dict[str, Any], record_file: str | os.PathLike) -> dict[str, Any]:
-    """Save per-agent errors (metres, one value per agent row of the split) beside a record,
-    for paired significance tests; returns the record's `per_agent` entry.
+def per_agent_bytes(arrays: dict[str, Any], record_file: str | os.PathLike) -> tuple[bytes, dict[str, Any]]:
+    """Per-agent errors (metres, one value per agent row of the split) as the bytes of the
+    file beside a record, and the record's `per_agent` entry naming it.
 
-    Stored as whole centimetres in uint16 (rounded, clipped to 0..655.35 m) in a compressed
-    npz: 2 bytes per value keeps the committed results small, and 0.5 cm of rounding is far
-    below any difference a table reports (2 decimals of a metre). The sha256 of the file goes
-    into the record, so `read_per_agent` can refuse a file that does not belong to it.
+    Stored as whole centimetres (rounded) in a compressed npz: uint16, 2 bytes per value,
+    keeps the committed results small, and 0.5 cm of rounding is far below any difference a
+    table reports (2 decimals of a metre). A key holding an error above 655.35 m is stored as
+    uint32 (or float64 centimetres beyond 42,949 km), so no error is clipped; readers divide
+    whatever integer or float type they find by 100. The sha256 of the file goes into the
+    record, so `read_per_agent` can refuse a file that does not belong to it.
     """
     import hashlib
     import io
@@ -266,15 +314,25 @@ def write_per_agent(arrays: dict[str, Any], record_file: str | os.PathLike) -> d
         values = np.asarray(values, dtype=np.float64)
         if values.ndim != 1 or not np.isfinite(values).all():
             raise RecordError(f"per-agent '{key}' must be a 1-d array of finite metres, got shape {values.shape}")
-        stored[key] = np.clip(np.rint(values * 100.0), 0, PER_AGENT_MAX).astype(np.uint16)
+        centimetres = np.maximum(np.rint(values * 100.0), 0)
+        largest = centimetres.max(initial=0)
+        dtype = np.uint16 if largest <= PER_AGENT_MAX else np.uint32 if largest <= np.iinfo(np.uint32).max \
+            else np.float64
+        stored[key] = centimetres.astype(dtype)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **stored)
     data = buffer.getvalue()
     target = per_agent_path(record_file)
-    with atomic_open(target, "wb") as handle:
-        handle.write(data)
-    return {"file": target.name, "sha256": hashlib.sha256(data).hexdigest(), "unit": PER_AGENT_UNIT,
-            "keys": sorted(stored)}
+    return data, {"file": target.name, "sha256": hashlib.sha256(data).hexdigest(), "unit": PER_AGENT_UNIT,
+                  "keys": sorted(stored)}
+
+
+def write_per_agent(arrays: dict[str, Any], record_file: str | os.PathLike) -> dict[str, Any]:
+    """Save per-agent errors beside a record (`per_agent_bytes`); returns the record's
+    `per_agent` entry. `write_record(..., beside=...)` writes both as one unit instead."""
+    data, entry = per_agent_bytes(arrays, record_file)
+    publish([(per_agent_path(record_file), data)])
+    return entry
 
 
 def read_per_agent(record: dict[str, Any], record_file: str | os.PathLike) -> dict[str, Any]:
@@ -288,9 +346,9 @@ def read_per_agent(record: dict[str, Any], record_file: str | os.PathLike) -> di
     entry = record.get("per_agent")
     if not isinstance(entry, dict) or not entry.get("file"):
         raise RecordError(f"{record_file}: the record has no per-agent file (rerun the job to make one)")
-    path = Path(record_file).with_name(str(entry["file"]))
+    path = Path(record_file).with_name(Path(str(entry["file"])).name)
     try:
-        data = path.read_bytes()
+        data = read_bounded(path, MAX_PER_AGENT_BYTES)
     except OSError as exc:
         raise RecordError(f"{path}: cannot read the per-agent file ({exc.strerror or exc})") from exc
     if hashlib.sha256(data).hexdigest() != entry.get("sha256"):
@@ -298,8 +356,48 @@ def read_per_agent(record: dict[str, Any], record_file: str | os.PathLike) -> di
                           "changed or belongs to another run (rerun the job)")
     if entry.get("unit") != PER_AGENT_UNIT:
         raise RecordError(f"{path}: unknown unit {entry.get('unit')!r} (expected {PER_AGENT_UNIT!r})")
-    with np.load(io.BytesIO(data)) as arrays:
-        return {key: arrays[key].astype(np.float64) / 100.0 for key in arrays.files}
+    import zipfile
+
+    from egotraj_bench.data.l2 import check_unpacked_sizes
+    from egotraj_bench.errors import DataFormatError
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            check_unpacked_sizes(archive, path)
+        with np.load(io.BytesIO(data), allow_pickle=False) as arrays:
+            values = {key: arrays[key] for key in arrays.files}
+    except (DataFormatError, zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise RecordError(f"{path}: not a readable per-agent file ({exc})") from exc
+    for key, array in values.items():
+        if array.ndim != 1 or array.dtype.kind not in "uif":
+            raise RecordError(f"{path}: per-agent '{key}' should be a 1-d array of numbers, found {array.dtype} "
+                              f"{list(array.shape)}")
+    return {key: array.astype(np.float64) / 100.0 for key, array in values.items()}
+
+
+def per_agent_problem(record: dict[str, Any], record_file: str | os.PathLike) -> str | None:
+    """Where a record's metrics disagree with its per-agent file (None if they agree or it
+    has none): each stored key's mean must be its metric to the half centimetre of rounding,
+    so a metric edited in the JSON (while `compare` reads the file) is caught."""
+    import numpy as np
+
+    if not isinstance(record.get("per_agent"), dict) or not record["per_agent"].get("file"):
+        return None
+    try:
+        values = read_per_agent(record, record_file)
+    except RecordError as exc:
+        return str(exc)
+    for key, array in sorted(values.items()):
+        metric = record["metrics"].get(key)
+        if metric is None or not len(array):
+            continue
+        mean = float(np.mean(array))
+        tolerance = ROUNDING_M + 1e-9 * max(1.0, abs(mean))
+        clipped = bool((array == PER_AGENT_MAX / 100.0).any())  # files before wider types: a lower bound
+        if (mean - metric > tolerance) if clipped else abs(mean - metric) > tolerance:
+            return (f"metric '{key}' is {metric!r} but its per-agent file averages {mean:.4f}: the record was "
+                    "edited or mixed with another run's file; restore it from git or rerun the job")
+    return None
 
 
 # ---------------------------------------------------------------------------- migration
@@ -307,8 +405,6 @@ def upgrade_v1(record: dict[str, Any]) -> Record:
     """A schema-1 record in schema 2. Schema 1 kept no code fingerprint and no benchmark
     options, so the identity says `null` there: its key can never equal a fresh job's key,
     and a rerun writes a new record beside it instead of trusting it."""
-    from egotraj_bench.jobs import identity_key
-
     provenance = dict(record.get("provenance") or {})
     identity = {
         "predictor": record["predictor"], "config": record.get("predictor_config") or {},
@@ -338,9 +434,9 @@ def migrate_folder(results_dir: str | os.PathLike) -> list[Path]:
     written: list[Path] = []
     for path in record_files(root):
         try:
-            record = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise RecordError(f"{path}: cannot read it ({exc})") from exc
+            record = read_json(path)
+        except RecordError as exc:
+            raise RecordError(f"{path}: cannot read it ({str(exc).removeprefix(f'{path}: ')})") from exc
         if not isinstance(record, dict) or record.get("schema", 1) == RECORD_SCHEMA:
             continue
         if record.get("schema", 1) != 1:

@@ -129,10 +129,10 @@ def test_per_agent_errors_round_trip_in_centimetres_and_a_tampered_file_is_refus
     entry = write_per_agent(arrays, path)
     assert entry["file"] == "test-seed0-abc.agents.npz" and entry["unit"] == "cm"
     assert entry["keys"] == ["minADE@20", "minFDE@20"] and per_agent_path(path).exists()
-    rec = {**record(), "per_agent": entry}
+    rec = {**record(ade=float(np.mean(arrays["minADE@20"]))), "per_agent": entry}
     write_record(rec, path)
     back = read_per_agent(read_record(path), path)
-    assert back["minADE@20"].tolist() == [0.0, 0.12, 1.0, 655.35]  # whole cm, clipped at 655.35 m
+    assert back["minADE@20"].tolist() == [0.0, 0.12, 1.0, 700.0]  # whole cm, above 655.35 m in a wider type
     assert back["minFDE@20"].tolist() == [0.5, 0.25, 2.0, 3.0]
     other = write_per_agent({"minADE@20": np.array([9.0, 9.0, 9.0, 9.0])}, tmp_path / "x" / "o.json")
     per_agent_path(path).write_bytes((tmp_path / "x" / other["file"]).read_bytes())

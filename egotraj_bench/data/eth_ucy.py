@@ -42,6 +42,13 @@ def read_trajectory_file(path: str | os.PathLike) -> np.ndarray:
         raise DataFormatError(path, None, f"expected 4 columns (frame, ped, x, y), found {table.shape[1]}")
     if not np.isfinite(table).all():
         raise DataFormatError(path, None, "contains NaN or inf values")
+    keys, counts = np.unique(table[:, :2], axis=0, return_counts=True)
+    if (counts > 1).any():  # one position per person and frame: a second row would silently win
+        frame, ped = keys[np.argmax(counts > 1)]
+        lines = np.flatnonzero((table[:, 0] == frame) & (table[:, 1] == ped)) + 1
+        raise DataFormatError(path, None, f"{int((counts > 1).sum())} (frame, ped) pairs appear on more than one "
+                                          f"row, first frame {frame:g} ped {ped:g} on rows {lines.tolist()}; "
+                                          "keep one row per person and frame")
     return table
 
 

@@ -32,6 +32,10 @@ from egotraj_bench.fileio import atomic_open
 
 OFFICIAL_KEYS = ("all_obs", "all_pred", "num_peds", "seq_start_end")
 STRATA_PREFIX = "strata_"
+# The largest |x| or |y| a file may hold, in metres: scenes span tens of metres (ETH-UCY's
+# largest is 16 m), and a value far beyond is a unit or offset error that evaluate would
+# otherwise blame on every predictor.
+MAX_ABS_COORD = 1e4
 EgoRule = Literal["auto", "first", "last", "none"]
 
 
@@ -94,6 +98,7 @@ def read_npz_arrays(path: str | os.PathLike, hint: str | None = None) -> dict[st
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(path) as archive:
+            check_unpacked_sizes(archive, path, hint)
             for info in archive.infolist():
                 if info.is_dir():
                     continue
@@ -110,6 +115,29 @@ def read_npz_arrays(path: str | os.PathLike, hint: str | None = None) -> dict[st
         raise DataFormatError(path, None, f"not a readable npz file: the archive is truncated or corrupt "
                                           f"({detail}). {hint}") from exc
     return arrays
+
+
+# Limits on what an npz may unpack to, checked from its zip directory before anything is
+# inflated: a few kilobytes of zeros can claim gigabytes. Real files pack at most ~30:1 (flags
+# and indices; float arrays 2-20:1); deflate reaches ~1000:1 on constant data.
+MAX_UNPACKED_BYTES = 8 << 30  # all members together
+MAX_PACKING_RATIO = 200  # uncompressed / compressed, for members above RATIO_FROM_BYTES
+RATIO_FROM_BYTES = 16 << 20
+
+
+def check_unpacked_sizes(archive: zipfile.ZipFile, path: str | os.PathLike, hint: str = "") -> None:
+    """Refuse an archive whose members would unpack to more than the limits above."""
+    infos = [info for info in archive.infolist() if not info.is_dir()]
+    total = sum(info.file_size for info in infos)
+    if total > MAX_UNPACKED_BYTES:
+        raise DataFormatError(path, None, f"its members unpack to {total / 2**30:.1f} GiB, above the "
+                                          f"{MAX_UNPACKED_BYTES / 2**30:.0f} GiB limit of one file. {hint}".rstrip())
+    for info in infos:
+        if info.file_size > RATIO_FROM_BYTES and info.file_size > MAX_PACKING_RATIO * max(info.compress_size, 1):
+            raise DataFormatError(path, info.filename.removesuffix(".npy"),
+                                  f"{info.compress_size} packed bytes unpack to {info.file_size} "
+                                  f"({info.file_size // max(info.compress_size, 1)}:1, data packs at most "
+                                  f"~30:1): a decompression bomb or a padded file, not read. {hint}".rstrip())
 
 
 _REDO = ("Check it is an L2 npz file; if it was downloaded, re-download it "
@@ -184,6 +212,13 @@ def validate_l2(arrays: Mapping[str, np.ndarray], path: str | os.PathLike = "<ar
         if bad.any():
             where = tuple(int(i) for i in np.argwhere(bad)[0])
             raise DataFormatError(path, key, f"{int(bad.sum())} NaN/inf values, first at index {where}")
+    for key, arr in (("all_obs", obs), ("all_pred", pred)):
+        far = np.abs(arr[:, :, :2]) > MAX_ABS_COORD
+        if far.any():
+            where = tuple(int(i) for i in np.argwhere(far)[0])
+            raise DataFormatError(path, key, f"{int(far.sum())} x/y values beyond {MAX_ABS_COORD:g} m (first "
+                                             f"{float(arr[where]):g} at index {where}): scenes span tens of metres; "
+                                             "write coordinates in metres relative to the scene")
     flags = obs[:, :, COL_VALID]
     if not np.isin(flags, (0.0, 1.0)).all():
         odd = np.unique(flags[~np.isin(flags, (0.0, 1.0))])[:5]
