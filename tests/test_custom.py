@@ -210,3 +210,77 @@ def test_show_draws_a_records_saved_predictions(tmp_path, cleanup_ids):
     bare = tmp_path / "bare.json"
     bare.write_text(json.dumps({k: v for k, v in json.loads(record.read_text()).items() if k != "predictions_file"}))
     assert main(["show", str(path), "--scene", "1", "--result", str(bare), "--out", str(out)]) == 2
+
+
+MODEL_FILE = """import egotraj_bench as eb
+import numpy as np
+
+from my_helper import step
+
+
+@eb.register_predictor("my-model", replace=True)
+class MyModel(eb.Predictor):
+    def predict(self, obs, k):
+        last = obs.history[:, -1].astype(np.float64)
+        future = last[:, None, None] + step() * np.arange(1, 13)[None, None, :, None]
+        return eb.Prediction(np.repeat(future, k, axis=1))
+"""
+
+
+def _cli(args, cwd):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    done = subprocess.run([sys.executable, "-m", "egotraj_bench.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stderr + done.stdout
+
+
+def test_an_imported_model_file_resumes_in_a_new_process_and_its_edited_helper_is_new_code(tmp_path):
+    """Issue 37.1 / 38.2: `--import my_model.py` must name the module alike in every process
+    (no `hash()`), share its key with `import my_model` from Python, and hash the helper
+    module beside it, which lies outside the predictor's own package."""
+    import subprocess
+    import sys
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=6)
+    (tmp_path / "my_model.py").write_text(MODEL_FILE)
+    (tmp_path / "my_helper.py").write_text("def step():\n    return 0.1\n")
+    args = ["evaluate", "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "-p", "my-model", "--import",
+            "my_model.py", "--results-dir", "r"]
+    _cli(args, tmp_path)
+    first = sorted((tmp_path / "r").rglob("*.json"))
+    assert len(first) == 1
+    said = _cli(args, tmp_path)  # a second process: the same key, so the job is skipped
+    assert "1 job(s) skipped" in said and sorted((tmp_path / "r").rglob("*.json")) == first, said
+    key = json.loads(first[0].read_text())["job_key"]
+    plan = ("import sys; sys.path.insert(0, '.'); import my_model; from egotraj_bench.jobs import plan_jobs; "
+            f"print(plan_jobs('EgoTraj-TBD-v0', ['my-model'], benchmark_options={{'data_dir': {str(data)!r}}})[0].key)")
+    from_python = subprocess.run([sys.executable, "-c", plan], cwd=tmp_path, capture_output=True, text=True,
+                                 timeout=300, env={**__import__("os").environ, "PYTHONPATH": str(REPO_ROOT)})
+    assert from_python.stdout.strip() == key, from_python.stderr
+    (tmp_path / "my_helper.py").write_text("def step():\n    return 0.2\n")  # an edit outside the model file
+    said = _cli(args, tmp_path)
+    records = sorted((tmp_path / "r").rglob("*.json"))
+    assert len(records) == 2 and "written beside them" in said
+    ades = sorted(json.loads(p.read_text())["metrics"]["minADE@20"] for p in records)
+    assert ades[0] != ades[1]  # the new record holds the edited code's numbers
+
+
+def test_a_predictions_file_that_would_unpack_to_gigabytes_is_refused_before_inflating(tmp_path, monkeypatch):
+    """Issue 38.9: `score` reads the zip directory first; a kB-sized file of zeros claiming
+    tens of MB is one error, and no member is inflated (it was 1 GB of RSS for 863 kB)."""
+    from egotraj_bench.predictions import PredictionsFileError, read_predictions
+    from tests.data.test_l2 import _zero_bomb
+
+    path = _zero_bomb(tmp_path / "preds.npz", "trajectories", 48, shape_tail=(20, 12, 2))
+    calls = []
+    real = np.lib.format.read_array
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with pytest.raises(PredictionsFileError, match=r"preds.npz, key 'trajectories': \d+ packed bytes unpack to "
+                                                   r"\d+ \(\d+:1, data packs at most ~30:1\)"):
+        read_predictions(path)
+    assert calls == []

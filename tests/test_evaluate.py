@@ -570,3 +570,163 @@ def test_a_nested_results_folder_is_made_and_a_path_under_a_file_is_refused(tbd_
     with pytest.raises(eb.EgoTrajError, match=r"^results folder .*file/sub is not writable \(Not a directory\); "
                                               r"choose another with --results-dir$"):
         eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=tmp_path / "file" / "sub", progress=False)
+
+
+# ------------------------------------------------------------------- integrity (issue 38)
+def test_saved_predictions_are_what_was_scored_when_the_predictor_reuses_its_buffer(tbd_options, tmp_path,
+                                                                                    temporary_predictor):
+    """Issue 38.1: kept batches are copies, so a predictor that hands back one buffer every
+    batch still saves every batch's own values, and `score` of the file gives the record."""
+    from egotraj_bench.predictions import score
+
+    class OneBuffer(eb.Predictor):
+        buffer = np.zeros((1000, 20, 12, 2))
+
+        def predict(self, obs, k):
+            rows = self.buffer[: obs.num_agents, :k]
+            rows[:] = eb.make_predictor("cv").predict(obs, k).trajectories
+            return eb.Prediction(rows)
+
+    temporary_predictor("one-buffer", OneBuffer)
+    results = tmp_path / "r"
+    record = eb.evaluate(TBD, ["one-buffer"], benchmark_options=tbd_options, results_dir=results, progress=False,
+                         batch_size=4, save_predictions=True).attrs["records"][0]
+    scenes = eb.load(TBD, "test", **tbd_options)
+    assert scenes.num_scenes > 4  # several batches
+    expected = eb.make_predictor("cv").predict(scenes.observation(), 20).trajectories
+    from egotraj_bench.predictions import read_predictions
+
+    path = next(results.rglob("*.predictions.npz"))
+    assert np.allclose(read_predictions(path).trajectories, expected, atol=1e-5)
+    scored = score(TBD, path, "one-buffer-file", results_dir=tmp_path / "s",
+                   benchmark_options=tbd_options).attrs["records"][0]
+    for key, value in record["metrics"].items():
+        assert scored["metrics"][key] == pytest.approx(value, abs=1e-5, nan_ok=True), key
+
+
+def test_a_predictor_that_writes_into_its_training_split_fails_alone_and_changes_no_other_record(
+        tmp_path, temporary_predictor):
+    """Issue 38.3: loaders memoise splits, so the jobs of a run share arrays; they are
+    read-only, so a predictor that edits its training split in place gets a clear error and
+    the next predictor's record equals its record alone."""
+    from egotraj_bench.benchmarks import Benchmark
+    from egotraj_bench.checker import synthetic_scenes
+    from egotraj_bench.evaluate import JobFailedWarning
+    from egotraj_bench.registry import benchmark_registry
+
+    memo = {split: synthetic_scenes(8, seed=i) for i, split in enumerate(("train", "val", "test"))}
+
+    def factory():
+        return Benchmark(id="Shared-v0", description="memoised splits", source="test",
+                         loader=lambda split: memo[split])
+
+    class Mutator(eb.Predictor):
+        learned = True
+
+        def fit(self, train, val=None, *, seed=0, budget="cpu", **options):
+            train.all_pred[:, :, :2] += 100.0  # in place
+            return self
+
+        def predict(self, obs, k):
+            return eb.make_predictor("cv").predict(obs, k)
+
+    class TrainMean(eb.Predictor):
+        learned = True
+
+        def fit(self, train, val=None, *, seed=0, budget="cpu", **options):
+            self.offset = float(train.all_pred[:, :, :2].mean())
+            return self
+
+        def predict(self, obs, k):
+            return eb.Prediction(eb.make_predictor("cv").predict(obs, k).trajectories + self.offset)
+
+    eb.register_benchmark("Shared-v0", factory)
+    temporary_predictor("mutator", Mutator)
+    temporary_predictor("train-mean", TrainMean)
+    try:
+        alone = eb.evaluate("Shared-v0", ["train-mean"], progress=False, results_dir=tmp_path / "a")
+        with pytest.warns(JobFailedWarning):
+            both = eb.evaluate("Shared-v0", ["mutator", "train-mean"], progress=False, results_dir=tmp_path / "b",
+                               on_error="skip")
+        assert list(both["predictor"]) == ["train-mean"]
+        assert both["minADE@20"].iloc[0] == alone["minADE@20"].iloc[0]
+        message = both.attrs["failures"]["mutator on Shared-v0/test seed 0"]
+        assert "mutator wrote into its training data, whose arrays are read-only" in message
+        assert np.abs(memo["train"].all_pred[:, :, :2]).max() < 100  # the shared split is as loaded
+    finally:
+        benchmark_registry.unregister("Shared-v0")
+
+
+def _files(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_full_disk_during_a_forced_rerun_leaves_the_old_record_and_its_per_agent_file(tbd_options, tmp_path,
+                                                                                        monkeypatch):
+    """Issue 38.4: the per-agent file and the JSON are one unit; a write that fails (ENOSPC)
+    replaces neither, so the old record still reads and still matches its per-agent file."""
+    import errno
+
+    from egotraj_bench.records import read_per_agent
+
+    results = tmp_path / "r"
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    before = _files(results)
+    real_fdopen = os.fdopen
+
+    class Full:
+        def __init__(self, handle):
+            self.handle = handle
+
+        def write(self, data):
+            if data[:1] in ("{", b"{"):  # the JSON, written after the per-agent file
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.handle.write(data)
+
+        def __getattr__(self, name):
+            return getattr(self.handle, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return self.handle.__exit__(*exc)
+
+    monkeypatch.setattr(os, "fdopen", lambda *a, **k: Full(real_fdopen(*a, **k)))
+    with pytest.raises(RecordError, match="No space left on device.*the record there is kept as it was"):
+        eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False, force=True)
+    monkeypatch.setattr(os, "fdopen", real_fdopen)
+    assert _files(results) == before  # nothing replaced, no temporary file left
+    path = next(results.rglob("*.json"))
+    assert read_per_agent(read_record(path), path)
+
+
+def test_a_record_another_run_saved_first_is_kept_with_its_own_per_agent_file(tbd_options, tmp_path, monkeypatch):
+    """Issue 38.4: two runs of one job; the one that finishes second must not replace the
+    winner's per-agent file before it finds the winner's JSON: it keeps the winner's record."""
+    import importlib
+
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")
+    from egotraj_bench.evaluate import PER_AGENT_KEY, save_record
+    from egotraj_bench.records import read_per_agent
+
+    results = tmp_path / "r"
+    real = evaluate_module.run_job
+
+    def racing(job):
+        record = real(job)
+        winner = {**record, "metrics": dict(record["metrics"]),
+                  PER_AGENT_KEY: {k: v + 0.5 for k, v in record[PER_AGENT_KEY].items()}}
+        for key in winner[PER_AGENT_KEY]:
+            winner["metrics"][key] += 0.5
+        save_record(winner, job.record_path(results))  # the other run, between plan and write
+        return record
+
+    monkeypatch.setattr(evaluate_module, "run_job", racing)
+    frame = eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, results_dir=results, progress=False)
+    path = next(results.rglob("*.json"))
+    kept = read_record(path)
+    values = read_per_agent(kept, path)  # the winner's JSON and the winner's file
+    assert frame["minADE@20"].iloc[0] == kept["metrics"]["minADE@20"]
+    assert values["minADE@20"].mean() == pytest.approx(kept["metrics"]["minADE@20"], abs=0.005)
+    assert len(list(results.rglob("*.agents.npz"))) == 1 and not list(results.rglob("*.part"))

@@ -551,3 +551,59 @@ def test_the_code_fingerprint_ends_on_predictors_that_refer_to_each_other():
     first, second = Loop(), Loop()
     first.partner, second.partner = second, first
     assert code_fingerprint(first) == code_fingerprint(Loop())
+
+
+def test_the_code_fingerprint_follows_user_modules_outside_the_predictors_package(tmp_path, monkeypatch):
+    """Issue 38.2: a helper module beside the model (another top-level module, imported at the
+    top or inside a function) is the predictor's code; numpy (site-packages) and egotraj_bench
+    (versioned in the identity) are not."""
+    (tmp_path / "fp_model.py").write_text(
+        "import numpy as np\n\nimport egotraj_bench as eb\nfrom fp_helper import step\n\n\n"
+        "class Model(eb.Predictor):\n    def predict(self, obs, k):\n        import fp_lazy\n\n"
+        "        return step() + fp_lazy.X + np.zeros(1)\n")
+    (tmp_path / "fp_helper.py").write_text("def step():\n    return 1\n")
+    (tmp_path / "fp_lazy.py").write_text("X = 1\n")
+    (tmp_path / "fp_other.py").write_text("X = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        model = importlib.import_module("fp_model")
+        importlib.import_module("fp_other")
+        first = code_fingerprint(model.Model())
+        (tmp_path / "fp_other.py").write_text("X = 2\n")  # imported by no one the model uses
+        assert code_fingerprint(model.Model()) == first
+        (tmp_path / "fp_helper.py").write_text("def step():\n    return 2\n")
+        helper_edited = code_fingerprint(model.Model())
+        assert helper_edited != first
+        (tmp_path / "fp_lazy.py").write_text("X = 2\n")  # never imported yet: found from the source
+        assert code_fingerprint(model.Model()) not in (first, helper_edited)
+        assert "fp_lazy" not in sys.modules  # found without running it
+    finally:
+        for name in ("fp_model", "fp_helper", "fp_lazy", "fp_other"):
+            sys.modules.pop(name, None)
+
+
+def test_a_predictor_in_a_module_without_a_file_or_source_is_refused_with_the_reason():
+    """Issue 38.2: such a module contributed nothing to the fingerprint, so edits to it
+    reused old records; now planning says why it cannot be named."""
+    module = types.ModuleType("fp_nowhere")
+    exec("import egotraj_bench as eb\n\nclass Ghost(eb.Predictor):\n    def predict(self, obs, k):\n"
+         "        raise AssertionError\n", vars(module))
+    sys.modules["fp_nowhere"] = module
+    try:
+        with pytest.raises(PlanError, match=r"class Ghost is defined in module 'fp_nowhere', which has no file "
+                                            r"and no source .* put it in a \.py file"):
+            code_fingerprint(module.Ghost())
+    finally:
+        sys.modules.pop("fp_nowhere")
+
+
+def test_the_builtin_predictors_bring_no_code_beyond_their_package():
+    """Their fingerprints (and so the committed records' keys) are what they were before user
+    modules counted: every module they use is theirs, the framework's or the library's."""
+    from egotraj_bench.code_identity import user_code
+
+    for name in eb.list_predictors():
+        predictor = eb.make_predictor(name)
+        classes = [c for c in type(predictor).__mro__ if c.__module__ not in ("builtins", "abc", "typing")]
+        modules = [sys.modules[c.__module__] for c in classes]
+        assert user_code(modules, classes) == {}, name

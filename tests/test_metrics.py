@@ -324,3 +324,17 @@ def test_merge_into_an_empty_accumulator_and_refuses_other_k_lists():
 
 def test_scene_groups_with_gaps_average_only_present_groups():
     assert M._group_mean(np.array([1.0, 3.0, 5.0]), np.array([0, 0, 2])).tolist() == [2.0, 5.0]
+
+
+def test_rows_without_a_noise_label_are_in_no_stratum():
+    """Issue 38.5: a NaN `loc_error` is unknown, not "2m+" (searchsorted sorts NaN last)."""
+    acc = M.MetricAccumulator((1,))
+    hist = np.zeros((3, 8, 2))
+    future = np.zeros((3, 12, 2))
+    future[:, :, 0] = np.array([1.0, 2.0, 4.0])[:, None]  # minADE@1 of each row: 1, 2 and 4 m
+    acc.update(np.zeros((3, 1, 12, 2)), None, future, np.array([[0, 3]]), is_ego=np.zeros(3, bool),
+               history=hist, past=hist, valid=np.ones((3, 8), bool))
+    strata = acc.compute_strata({"loc_error": np.array([0.1, np.nan, 3.0])})
+    assert strata == {"loc_error=0-0.25m": {"minADE@1": 1.0, "minFDE@1": 1.0, "num_agents": 1},
+                      "loc_error=2m+": {"minADE@1": 4.0, "minFDE@1": 4.0, "num_agents": 1}}
+    assert acc.compute_strata({"loc_error": np.full(3, np.nan)}) == {}

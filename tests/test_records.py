@@ -329,3 +329,111 @@ def test_per_agent_values_are_stored_as_uint16_centimetres_clipped_at_zero(tmp_p
 
 def test_upgrade_v1_keeps_the_split():
     assert upgrade_v1({**v1_record(), "split": "val"})["job"]["split"] == "val"
+
+
+# ------------------------------------------------------------------- integrity (issue 38.8)
+def _record_with_per_agent(folder, ade=1.0):
+    import numpy as np
+
+    from egotraj_bench.evaluate import PER_AGENT_KEY, save_record
+
+    values = np.array([ade - 0.5, ade + 0.5])
+    path = record_path(folder, "B-v0", "cv", "test", 0, record()["job_key"])
+    rec = {**record(ade=float(values.mean())), PER_AGENT_KEY: {"minADE@20": values}}
+    save_record(rec, path)
+    return path
+
+
+def test_a_metric_edited_in_the_json_disagrees_with_the_per_agent_file_and_is_refused(tmp_path):
+    path = _record_with_per_agent(tmp_path)
+    assert read_record(path)["metrics"]["minADE@20"] == 1.0
+    text = path.read_text()
+    path.write_text(text.replace('"minADE@20": 1.0', '"minADE@20": 0.5'))
+    with pytest.raises(RecordError, match=r"metric 'minADE@20' is 0.5 but its per-agent file averages 1.0000"):
+        load_records(tmp_path)
+    path.write_text(text.replace('"minADE@20": 1.0', '"minADE@20": 1.004'))  # within the half centimetre
+    assert load_records(tmp_path)[0]["metrics"]["minADE@20"] == 1.004
+
+
+def test_the_leaderboard_refuses_an_edited_record_in_one_line(tmp_path, capsys):
+    from egotraj_bench.cli import main
+
+    path = _record_with_per_agent(tmp_path / "r")
+    path.write_text(path.read_text().replace('"minADE@20": 1.0', '"minADE@20": 0.1'))
+    assert main(["leaderboard", "--results-dir", str(tmp_path / "r"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "per-agent file averages" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("constant", ["Infinity", "-Infinity", "NaN"])
+def test_non_json_numbers_fail_validation(tmp_path, constant):
+    path = tmp_path / "B-v0" / "cv" / "r.json"
+    write_record(record(), path)
+    path.write_text(path.read_text().replace('"minADE@20": 0.5', f'"minADE@20": {constant}'))
+    with pytest.raises(RecordError, match=f"not valid JSON \\({constant} is not a JSON number"):
+        read_record(path)
+
+
+def test_hostile_files_in_a_results_tree_are_one_clear_error_without_hanging(tmp_path):
+    import os
+    import threading
+
+    from egotraj_bench.evaluate import estimate
+    from egotraj_bench.jobs import Job
+
+    root = tmp_path / "r"
+    write_record(record(), root / "B-v0" / "cv" / "a.json")
+    bomb = root / "B-v0" / "cv" / "bomb.json"
+    bomb.write_text("[" * 200_000)
+    cases = {"bomb": (bomb, "nested too deeply")}
+    zero = root / "B-v0" / "cv" / "zero.json"
+    zero.symlink_to("/dev/zero")
+    cases["zero"] = (zero, "is a device, not a regular file")
+    fifo = root / "B-v0" / "cv" / "fifo.json"
+    os.mkfifo(fifo)
+    cases["fifo"] = (fifo, "is a FIFO, not a regular file")
+    outcome = {}
+
+    def attempt():
+        for name, (path, words) in cases.items():
+            try:
+                read_record(path)
+            except RecordError as exc:
+                outcome[name] = words in str(exc) and str(exc).startswith(str(path))
+        outcome["estimate"] = estimate(Job("cv", "B-v0", identity={"x": 1}), root)  # skips them all
+        try:
+            load_records(root)
+        except RecordError as exc:
+            outcome["load"] = str(exc)
+
+    thread = threading.Thread(target=attempt, daemon=True)
+    thread.start()
+    thread.join(60)
+    assert not thread.is_alive(), "reading the results tree hangs"
+    assert outcome["bomb"] and outcome["zero"] and outcome["fifo"], outcome
+    assert outcome["estimate"] == (None, None) and "bomb.json: not a record" in outcome["load"]
+
+
+def test_a_record_whose_identity_names_another_job_is_not_reused(tmp_path):
+    """The file at cv's path holds kalman's record with cv's key pasted in: its own identity
+    does not hash to that key, so evaluate refuses it rather than reusing it."""
+    import egotraj_bench as eb
+    from egotraj_bench.evaluate import existing_record
+    from egotraj_bench.jobs import Job, resolve
+    from tests.fixtures import write_tbd
+
+    options = {"data_dir": str(write_tbd(tmp_path / "egotraj", num_scenes=5))}
+    results = tmp_path / "r"
+    eb.evaluate("EgoTraj-TBD-v0", ["cv", "kalman"], benchmark_options=options, results_dir=results, progress=False)
+    cv = resolve(Job("cv", "EgoTraj-TBD-v0", benchmark_options=options))
+    kalman = resolve(Job("kalman", "EgoTraj-TBD-v0", benchmark_options=options))
+    forged = {**read_record(kalman.record_path(results)), "job_key": cv.key}
+    forged.pop("per_agent")
+    write_record(forged, cv.record_path(results), overwrite=True)
+    with pytest.raises(RecordError, match="does not hash to its key .* it was edited or copied from another record"):
+        existing_record(cv, results)
+    forged["predictor"] = "cv"
+    forged["job"] = {**forged["job"], "predictor": "cv"}  # relabelled, still kalman's config and code
+    write_record(forged, cv.record_path(results), overwrite=True)
+    with pytest.raises(RecordError, match="does not hash to its key"):
+        eb.evaluate("EgoTraj-TBD-v0", ["cv"], benchmark_options=options, results_dir=results, progress=False)

@@ -99,3 +99,12 @@ def test_eth_windows_match_a_direct_count(eth_ucy_dir):
             scenes += 1
             rows += len(full)
     assert (scenes, rows) == (70, 181)
+
+
+def test_a_person_twice_in_one_frame_is_refused(tmp_path):
+    """Issue 38.9: two rows for one (frame, ped) would be silently resolved to the later one."""
+    twice = tmp_path / "twice.txt"
+    twice.write_text("0\t1\t2.0\t3.0\n10\t1\t2.5\t3.0\n10\t1\t9.0\t9.0\n10\t2\t1.0\t1.0\n")
+    with pytest.raises(DataFormatError, match=r"twice.txt: 1 \(frame, ped\) pairs appear on more than one row, "
+                                              r"first frame 10 ped 1 on rows \[2, 3\]"):
+        eth_ucy.read_trajectory_file(twice)

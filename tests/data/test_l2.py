@@ -481,3 +481,51 @@ def test_validation_messages_name_the_first_bad_scene_and_values(arrays):
     ego[:7] = [0, 1, 2, 3, 4, 5, 6]
     with pytest.raises(DataFormatError, match=r"found values \[2, 3, 4, 5, 6\]$"):
         validate_l2({**rows, "is_ego": ego})
+
+
+def _zero_bomb(path, key, megabytes, shape_tail=(8, 7)):
+    """An npz whose one member is `megabytes` of zeros: a few kB on disk, its header honest."""
+    import zipfile
+
+    rows = (megabytes << 20) // (4 * int(np.prod(shape_tail)))
+    chunk = bytes(1 << 20)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive, \
+            archive.open(f"{key}.npy", "w", force_zip64=True) as member:
+        np.lib.format.write_array_header_1_0(member, {"descr": "<f4", "fortran_order": False,
+                                                      "shape": (rows, *shape_tail)})
+        written = 0
+        while written < rows * 4 * int(np.prod(shape_tail)):
+            part = chunk[: rows * 4 * int(np.prod(shape_tail)) - written]
+            member.write(part)
+            written += len(part)
+    return path
+
+
+def test_a_decompression_bomb_is_refused_from_the_zip_directory_before_inflating(tmp_path, monkeypatch):
+    """Issue 38.9: 64 MB of zeros packed into ~64 kB; refused without reading the member."""
+    path = _zero_bomb(tmp_path / "bomb.npz", "all_obs", 64)
+    assert path.stat().st_size < 200_000
+    calls = []
+    real = np.lib.format.read_array
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with pytest.raises(DataFormatError, match=r"bomb.npz, key 'all_obs': \d+ packed bytes unpack to 671089\d\d "
+                                              r"\(\d+:1, data packs at most ~30:1\): a decompression bomb"):
+        read_l2(path)
+    assert calls == []
+
+
+def test_check_refuses_coordinates_no_scene_has(tmp_path, arrays, capsys):
+    """Issue 38.9: a unit or offset error (1e30 m) is the file's fault, said by `check`, not a
+    prediction error evaluate would blame on the predictor later."""
+    from egotraj_bench.cli import main
+
+    far = {**arrays, "all_pred": arrays["all_pred"].copy()}
+    far["all_pred"][2, 15, 0] = 1e30
+    path = save(tmp_path, far)
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "key 'all_pred': 1 x/y values beyond 10000 m (first 1e+30 at index (2, 15, 0))" in err
+    assert len(err.strip().splitlines()) == 1
+    near = {**arrays, "all_obs": arrays["all_obs"].copy()}
+    near["all_obs"][:, :, 3] = 4000.0  # image columns are pixels, not metres: not checked
+    assert main(["check", str(save(tmp_path, near, "near.npz"))]) == 0
