@@ -5,7 +5,8 @@ hashed into `Job.key`) holds every input that can change a number:
 
 - the predictor's name, its config (as the predictor resolves it), the training budget of
   learned predictors, and a fingerprint of its code (the source files of its classes and of
-  the modules of its package they use);
+  the modules of its package they use, then every other user module they import: see
+  `egotraj_bench.code_identity`);
 - the benchmark id, version and options (EgoSim seed, preset, overrides), and the sha256 of
   every data file the job reads (the test split, and train/val for learned predictors);
 - split, seed, K list, stratify, and the package version;

@@ -26,7 +26,7 @@ from typing import Any, TypedDict
 import pandas as pd
 
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.fileio import publish, read_bounded
+from egotraj_bench.publish import publish, read_bounded
 
 RECORD_SCHEMA = 2
 FAILED_DIR = "failed"

@@ -106,6 +106,9 @@ def read_npz_arrays(path: str | os.PathLike, hint: str | None = None) -> dict[st
                     raise DataFormatError(path, None, f"not a readable npz file: member {info.filename!r} is "
                                                       f"not a .npy array. {hint}")
                 key = info.filename[: -len(".npy")]
+                if key in arrays:  # zip allows one name twice; numpy would silently keep the later one
+                    raise DataFormatError(path, key, f"the archive holds two members named {info.filename!r}; "
+                                                     f"which one is meant is unknown. {hint}")
                 arrays[key] = _read_member(path, archive, info, key, hint)
     except DataFormatError:
         raise

@@ -529,3 +529,20 @@ def test_check_refuses_coordinates_no_scene_has(tmp_path, arrays, capsys):
     near = {**arrays, "all_obs": arrays["all_obs"].copy()}
     near["all_obs"][:, :, 3] = 4000.0  # image columns are pixels, not metres: not checked
     assert main(["check", str(save(tmp_path, near, "near.npz"))]) == 0
+
+
+def test_an_archive_holding_one_key_twice_is_refused(tmp_path, arrays):
+    """Issue 38.9: a zip may hold two members of one name, and numpy keeps the later one."""
+    import io
+    import warnings
+    import zipfile
+
+    path = save(tmp_path, arrays)
+    other = io.BytesIO()
+    np.lib.format.write_array(other, arrays["all_pred"] + 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zipfile warns of the duplicate name
+        with zipfile.ZipFile(path, "a") as archive:
+            archive.writestr("all_pred.npy", other.getvalue())
+    with pytest.raises(DataFormatError, match=r"key 'all_pred': the archive holds two members named 'all_pred.npy'"):
+        read_l2(path)

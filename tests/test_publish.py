@@ -1,4 +1,4 @@
-"""Atomic writes, files published as one unit under a folder lock, and bounded reads."""
+"""Files written as one unit under a folder lock (`publish`), and bounded reads of untrusted files."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from egotraj_bench.fileio import folder_lock, publish, read_bounded
+from egotraj_bench.publish import folder_lock, publish, read_bounded
 
 
 def test_publish_renames_every_file_or_none_and_the_last_one_last(tmp_path):
