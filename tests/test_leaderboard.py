@@ -273,7 +273,7 @@ def test_compare_pairs_the_same_agents_and_refuses_other_data(tmp_path):
     assert (ade.metric, ade.agents, ade.seeds_a, ade.seeds_b) == ("minADE@20", 50, 2, 1)
     assert (ade.diff, ade.low, ade.high) == pytest.approx((1.0, 1.0, 1.0), abs=1e-9)
     assert ade.verdict == "kalman lower" and fde.diff == pytest.approx(2.0, abs=1e-9)
-    _with_agents(tmp_path, make_record("interp-cv", "EgoTraj-TBD-v0", 0.5, data="other"), errors)
+    _with_agents(tmp_path, make_record("interp-cv", "EgoTraj-TBD-v0", float(errors.mean()), data="other"), errors)
     with pytest.raises(CompareError, match="different test data"):
         compare(long_frame(tmp_path), "interp-cv", "kalman")
 
