@@ -111,7 +111,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                timeout=args.timeout, save_predictions=args.save_predictions,
                                progress=not args.quiet, workers=args.workers,
                                threads_per_worker=args.threads_per_worker, ray_address=args.ray_address,
-                               stop_by=_stop_by(args.time_limit))
+                               stop_by=_stop_by(args.time_limit), isolate=args.isolate)
         except EvaluationError as exc:
             print(f"error: {exc}", file=sys.stderr)
             print(f"finished records are in {args.results_dir}; tracebacks in {args.results_dir / 'failed'}",
@@ -171,7 +171,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet,
-                          stop_by=_stop_by(args.time_limit))
+                          stop_by=_stop_by(args.time_limit), isolate=args.isolate)
     plan = summary["plan"]
     if not args.dry_run:  # printed after the run: the left-to-run counts are those it started from
         print("\nthe plan this run started from:")
@@ -319,6 +319,15 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
     p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
     p.add_argument("--k", type=int, default=20)
     p.set_defaults(func=cmd_compare)
+
+
+def add_isolate_option(parser: argparse.ArgumentParser) -> None:
+    """`--isolate` / `--no-isolate` (default: on for --executor ray only)."""
+    parser.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=None,
+                        help="build, train and run each predictor in a worker process that is sent observations "
+                             "only (never the test future or clean past), for untrusted predictors; costs a "
+                             "process start per job (docs/protocol.md#isolated-mode); default: on for "
+                             "--executor ray, off otherwise")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -538,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list the planned jobs (run or skip, estimated time) and exit")
     p.add_argument("--save-predictions", action="store_true",
                    help="also write each job's predictions beside its record (<record>.predictions.npz)")
+    add_isolate_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
@@ -582,6 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")
     p.add_argument("--time-limit", type=duration, default=None, metavar="DURATION", help=TIME_LIMIT_HELP)
+    add_isolate_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 

@@ -149,9 +149,11 @@ class EgoTrajEnv(gymnasium.Env):
     Reward: minus the scene's minADE@K over its agents.
 
     `info` after `reset` describes the observed scene (`scene_index`, `scene_id`,
-    `num_agents`, `strata` = noise labels of its rows when the data has them). `info` after
+    `num_agents`) and nothing derived from its truth: the noise labels (`loc_error` is the
+    history's distance from the clean past) come only once the scene is scored. `info` after
     `step` holds every metric of the scene just scored (undefined ones, e.g. `nonego/*` of a
-    scene without a non-ego agent, are left out), the same keys for that scene, and
+    scene without a non-ego agent, are left out), the same keys for that scene with its
+    `strata` (the noise labels of its rows, when the data has them), and
     `next_scene_index` for the scene in the returned observation (-1 at the end, where the
     observation is all zero). The last step also carries `episode_metrics`.
 
@@ -222,7 +224,7 @@ class EgoTrajEnv(gymnasium.Env):
         self._scored = {}
         first = int(self._order[0])
         self._shown = (first, None)
-        return self.scene_observation(first), self.scene_info(first)
+        return self.scene_observation(first), self.scene_info(first, scored=False)
 
     def step(self, action: Mapping[str, np.ndarray]
              ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -266,14 +268,15 @@ class EgoTrajEnv(gymnasium.Env):
             is_ego[:count] = self.scenes.is_ego[rows]
         return {"history": history, "valid": valid, "agent_mask": mask, "is_ego": is_ego}
 
-    def scene_info(self, index: int) -> dict[str, Any]:
+    def scene_info(self, index: int, scored: bool = True) -> dict[str, Any]:
+        """What `info` says of a scene; its noise labels (truth-derived) only once `scored`."""
         rows = self.scenes.scene_rows(index)
         info: dict[str, Any] = {
             "scene_index": int(index),
             "scene_id": f"{self.benchmark.id}/{self.split}/{index}",
             "num_agents": rows.stop - rows.start,
         }
-        if self.scenes.strata:
+        if scored and self.scenes.strata:
             info["strata"] = {name: np.array(values[rows]) for name, values in self.scenes.strata.items()}
         return info
 
@@ -418,7 +421,7 @@ class EgoTrajVectorEnv(VectorEnv):
         return {name: np.stack([slot[name] for slot in slots]) for name in slots[0]}
 
     def _slot_info(self, index: int) -> dict[str, Any]:
-        info = self.env.scene_info(index)
+        info = self.env.scene_info(index, scored=False)
         return {"scene_index": info["scene_index"], "num_agents": info["num_agents"]}
 
 

@@ -13,6 +13,7 @@ import inspect
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -33,9 +34,10 @@ from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
-from egotraj_bench.jobs import Job, plan_jobs, resolve
+from egotraj_bench.jobs import Job, PredictorBuildError, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.records import (
+    FAILED_DIR,
     RECORD_SCHEMA,
     RecordError,
     read_record,
@@ -93,7 +95,6 @@ def environment() -> dict[str, str]:
 # ------------------------------------------------------------------------------- a job
 def run_job(job: Job) -> dict[str, Any]:
     """Fit (if learned), predict the split batch by batch, and return the result record."""
-    from egotraj_bench.predictor import check_prediction
 
     if not job.identity:
         job = resolve(job)
@@ -103,8 +104,27 @@ def run_job(job: Job) -> dict[str, Any]:
     test = benchmark.load(job.split)
     if test.num_scenes == 0:
         raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
-    predictor = make_predictor(job.predictor, **job.predictor_config)
+    if job.isolate:  # built, trained and run in a worker that is sent observations only
+        from egotraj_bench.isolation import RemotePredictor
+
+        predictor = RemotePredictor(job.predictor, job.predictor_config)
+    else:
+        predictor = make_predictor(job.predictor, **job.predictor_config)
+    try:
+        return _run_predictor(job, predictor, benchmark, test, revision, started)
+    finally:
+        if job.isolate:
+            predictor.close()
+
+
+def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision: str | None,
+                   started: float) -> dict[str, Any]:
+    from egotraj_bench.predictor import check_prediction
+
     used = {job.split: dict(test.provenance.get("sha256", {}))}
+    if predictor.learned != job.learned:
+        raise EgoTrajError(f"predictor {job.predictor!r} says it is {'' if predictor.learned else 'not '}learned, "
+                           f"but it was planned as {'' if job.learned else 'not '}learned; rerun to plan again")
     if predictor.learned:
         train, val = benchmark.load("train"), benchmark.load("val")
         used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
@@ -156,6 +176,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "device": str(getattr(predictor, "device", "cpu")),  # NON_SEMANTIC: not in the job key
             "precision": getattr(predictor, "precision", None),  # resolved; in the job key unless fp32
             "environment": environment(),
+            "isolated": job.isolate,  # NON_SEMANTIC: where the predictor ran, not what it computes
         },
         "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "elapsed_s": round(time.perf_counter() - started, 3),
@@ -323,6 +344,21 @@ def _write_failure(failure: JobFailure, folder: Path) -> Path:
     return atomic_write_text(job.failure_path(folder), text)
 
 
+def _with_log(exc: PredictorBuildError, results_dir: str | os.PathLike | None) -> EgoTrajError:
+    """A predictor that could not be built: its traceback to `<results_dir>/failed/`, the
+    console one line naming that file."""
+    if results_dir is None or not exc.details:
+        return exc
+    name = re.sub(r"[^A-Za-z0-9_.+-]", "_", exc.predictor or "predictor")
+    try:
+        path = atomic_write_text(Path(results_dir) / FAILED_DIR / f"{name[:100]}.build.txt",
+                                 f"{exc}\nwhen: {datetime.now(timezone.utc).strftime('%Y-%m-%dT%H:%M:%SZ')}\n\n"
+                                 f"{exc.details}")
+    except OSError:
+        return exc
+    return PredictorBuildError(f"{exc} (traceback in {path})", exc.details)
+
+
 def _say(message: str, verbose: bool) -> None:
     if verbose:
         tqdm.write(message, file=sys.stderr)
@@ -353,6 +389,7 @@ def evaluate(
     ray_address: str | None = None,
     on_record: Callable[[Job, dict[str, Any]], None] | None = None,
     stop_by: float | None = None,
+    isolate: bool | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -378,6 +415,12 @@ def evaluate(
     half-trained; a job without an estimate starts while time is left. The jobs not started are
     said and listed in `frame.attrs["not_started"]`; a rerun runs them. Sequential and process
     executors only (Ray is handed every job at once).
+
+    `isolate=True` builds, trains and runs each predictor in a worker process that is sent
+    observations only, never the test future or clean past, and scores here
+    (`egotraj_bench.isolation`; docs/protocol.md#isolated-mode). Default (None): on for the
+    Ray executor, off for the others. It is not part of the job key: an honest predictor
+    gives the same numbers either way; the record says where it ran (`provenance.isolated`).
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -388,9 +431,17 @@ def evaluate(
     if stop_by is not None and isinstance(runner, RayExecutor):
         raise EgoTrajError("a time limit needs the sequential or process executor: Ray is handed every job "
                            "at once; drop --time-limit or use --executor process")
-    jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
-                     predictor_config=predictor_config, benchmark_options=benchmark_options,
-                     stratify=stratify, batch_size=batch_size, shard=shard)
+    if isolate is None:
+        isolate = isinstance(runner, RayExecutor)
+    if results_dir is not None and str(results_dir) == "":
+        raise EgoTrajError("the results folder is an empty path; name a folder (e.g. results), or '.' for "
+                           "the current one")
+    try:
+        jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
+                         predictor_config=predictor_config, benchmark_options=benchmark_options,
+                         stratify=stratify, batch_size=batch_size, shard=shard, isolate=bool(isolate))
+    except PredictorBuildError as exc:
+        raise _with_log(exc, results_dir) from None
     if save_predictions:
         if results_dir is None:
             raise EgoTrajError("save_predictions needs a results_dir to write the files to")
@@ -416,6 +467,10 @@ def evaluate(
         bare = sum("predictions_file" not in r for r in records)
         if save_predictions and bare:
             _say(f"{bare} skipped job(s) have no predictions file; --force reruns them to write one", progress)
+        shared = sum(not (r.get("provenance") or {}).get("isolated") for r in records)
+        if isolate and shared:
+            _say(f"{shared} skipped job(s) have records made without isolation; --force reruns them isolated",
+                 progress)
     if beside:
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)

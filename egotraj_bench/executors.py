@@ -12,14 +12,17 @@ in by implementing `Executor.map`.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
@@ -50,15 +53,83 @@ class JobFailure:
         return self.message
 
 
-def capture(fn: Callable[[Job], Outcome], job: Job) -> Outcome | JobFailure:
-    """Run one job; an exception becomes a JobFailure (Ctrl-C still stops the run)."""
+class JobExit(SystemExit):
+    """`os._exit` called inside a job in the job's own process (see `exits_as_errors`)."""
+
+
+@contextmanager
+def exits_as_errors() -> Iterator[None]:
+    """While a job runs, `os._exit` in this process raises `JobExit` (so `capture` makes it the
+    job's failure) instead of ending the whole run with no message; a process the job forked
+    still exits as it asks."""
+    real, pid = os._exit, os.getpid()
+
+    def guarded(code: int) -> None:
+        if os.getpid() != pid:
+            real(code)
+        raise JobExit(code)
+
+    os._exit = guarded  # type: ignore[assignment]
     try:
-        return fn(job)
-    except Exception as exc:  # noqa: BLE001 - isolating every failure is the point
+        yield
+    finally:
+        os._exit = real
+
+
+def capture(fn: Callable[[Job], Outcome], job: Job) -> Outcome | JobFailure:
+    """Run one job; an exception, `sys.exit` or `os._exit` becomes a JobFailure (Ctrl-C still
+    stops the run)."""
+    try:
+        with exits_as_errors():
+            return fn(job)
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - isolating every failure is the point
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         # our own errors are written for users; others get their type, as a traceback would
         message = text if isinstance(exc, EgoTrajError) and text else f"{type(exc).__name__}: {text}".rstrip(": ")
-        return JobFailure(job, "error", message, traceback.format_exc())
+        if isinstance(exc, SystemExit):
+            call = "os._exit" if isinstance(exc, JobExit) else "sys.exit"
+            message = f"the job called {call}({exc.code!r}); a predictor must raise an exception instead"
+        return JobFailure(job, "error", message, traceback.format_exc() + getattr(exc, "details", ""))
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> None:
+    """End this worker process when the process that started it dies (even by SIGKILL), so
+    no job runs on for nobody: the kernel's parent-death signal on Linux, elsewhere a thread
+    that watches the parent."""
+    parent = os.getppid()
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:  # it died before the signal was armed
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+def kill_group(process: Any) -> None:
+    """Kill a job's worker and every process it started (its process group: `_child` leads
+    one), so a stopped job leaves nothing running."""
+    pid = process.pid
+    if pid is not None and pid != os.getpgrp():
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+    if process.is_alive():
+        process.kill()
 
 
 def limit_threads(threads: int) -> None:
@@ -114,6 +185,11 @@ def _child(fn: Callable[[Job], Outcome], job: Job, conn: Any, threads: int | Non
     # a forked child inherits the CLI's SIGTERM-as-Ctrl-C handler: a terminated worker just
     # dies (its parent ends the run; the job is rerun next time), it writes no failure
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        os.setpgid(0, 0)  # its own process group: a timeout kills the processes the job started too
+    except OSError:
+        pass
+    die_with_parent()
     prepare_worker(threads, job_bars)
     outcome = capture(fn, job)
     try:
@@ -171,6 +247,10 @@ class ProcessExecutor(Executor):
                     process = context.Process(target=_child, daemon=True,
                                               args=(fn, job, send, self.threads, self.workers == 1))
                     process.start()
+                    try:
+                        os.setpgid(process.pid, process.pid)  # as the child does: whichever runs first
+                    except OSError:
+                        pass
                     send.close()
                     running.append(_Running(process, receive, job, attempt, time.monotonic()))
                 if not running:
@@ -183,13 +263,15 @@ class ProcessExecutor(Executor):
                         continue
                     running.remove(item)
                     item.conn.close()
-                    if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries:
+                    kill_group(item.process)  # anything the job left running ends with it
+                    if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries \
+                            and (item.process.exitcode or 0) < 0:  # killed (out of memory?): worth one more try
                         retries.append((item.job, item.attempt + 1))
                         continue
                     yield item.job, outcome
         finally:
             for item in running:  # the caller stopped early: end what is still running
-                item.process.kill()
+                kill_group(item.process)
                 item.process.join()
                 item.conn.close()
 
@@ -214,7 +296,7 @@ class ProcessExecutor(Executor):
             item.process.join()
             return self._crash(item)
         if self.timeout is not None and time.monotonic() - item.started > self.timeout:
-            item.process.kill()
+            kill_group(item.process)
             item.process.join()
             return JobFailure(item.job, "timeout", f"timed out after {self.timeout:g} s (--timeout); "
                               "the job was stopped")
@@ -227,6 +309,10 @@ class ProcessExecutor(Executor):
             name = signal.Signals(-code).name if -code in signal.Signals._value2member_map_ else str(-code)
             cause = f" by signal {name}" + (" (killed, e.g. by the out-of-memory killer)" if -code == 9 else "")
         tries = item.attempt + 1
+        if code is not None and code >= 0:
+            return JobFailure(item.job, "crash", f"the worker process exited with code {code} before it sent a "
+                              "result (did the job call os._exit or end its process? a predictor must raise an "
+                              "exception instead)")
         return JobFailure(item.job, "crash", f"the worker process died{cause} (exit code {code}) "
                           f"after {tries} attempt{'s' if tries > 1 else ''}")
 

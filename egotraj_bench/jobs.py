@@ -25,7 +25,8 @@ import inspect
 import json
 import math
 import sys
-from collections.abc import Iterable, Sequence
+import traceback
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import ModuleType
@@ -56,6 +57,16 @@ class PlanError(EgoTrajError, ValueError):
     """A run that cannot be planned (bad seeds, K, options or config); nothing ran."""
 
 
+class PredictorBuildError(PlanError):
+    """A predictor's constructor raised while the run was planned; `details` holds its
+    traceback (`evaluate` writes it to the failure folder; the console gets one line)."""
+
+    def __init__(self, message: str, details: str = "", predictor: str | None = None):
+        super().__init__(message)
+        self.details = details
+        self.predictor = predictor
+
+
 @dataclass(frozen=True, eq=False)
 class Job:
     """One unit of work: one predictor on one benchmark split with one seed.
@@ -76,6 +87,7 @@ class Job:
     identity: dict[str, Any] = field(default_factory=dict)
     learned: bool = False
     save_predictions: bool = False
+    isolate: bool = False
 
     @property
     def key(self) -> str:
@@ -182,39 +194,68 @@ def _path_to_str(value: Any) -> str:
 
 
 # ----------------------------------------------------------------------------- planning
-def resolve(job: Job, memo: dict | None = None) -> Job:
-    """The job with its identity filled in (builds the predictor, reads data checksums)."""
+def build_for_plan(name: str, make: Callable[[], Any]) -> Any:
+    """`make()` (a predictor's constructor), its exceptions as planning errors: one line
+    for the console, the traceback kept in `PredictorBuildError.details`."""
     try:
-        predictor = make_predictor(job.predictor, **job.predictor_config)
+        return make()
     except TypeError as exc:
-        raise PlanError(f"predictor {job.predictor!r} does not take this config: {exc}") from exc
+        raise PlanError(f"predictor {name!r} does not take this config: {exc}") from exc
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a predictor's own bug, said in one line
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if isinstance(exc, SystemExit):
+            text = f"called sys.exit({exc.code!r})"
+        what = text if isinstance(exc, EgoTrajError) and text else f"{type(exc).__name__}: {text}".rstrip(": ")
+        raise PredictorBuildError(f"predictor {name!r} could not be built ({what})",
+                                  traceback.format_exc(), name) from exc
+
+
+def describe_built(predictor: Any, name: str) -> dict[str, Any]:
+    """What planning takes from a built predictor: its resolved config (runtime keys left out),
+    kind, batch invariance, precision and code fingerprint; JSON values only, so an isolated
+    worker can send them (`egotraj_bench.isolation`)."""
     config = {k: v for k, v in predictor.get_config().items() if k not in RUNTIME_CONFIG}
-    config = json.loads(_canonical(config, f"config of predictor {job.predictor!r}"))
+    return {"config": json.loads(_canonical(config, f"config of predictor {name!r}")),
+            "learned": bool(predictor.learned), "batch_invariant": bool(predictor.batch_invariant),
+            "precision": getattr(predictor, "precision", None), "code_sha256": code_fingerprint(predictor)}
+
+
+def describe_predictor(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    """`describe_built` of the predictor built here, in this process."""
+    return describe_built(build_for_plan(name, lambda: make_predictor(name, **config)), name)
+
+
+def resolve(job: Job, memo: dict | None = None, facts: dict[str, Any] | None = None) -> Job:
+    """The job with its identity filled in (builds the predictor, unless its `facts` from
+    `describe_predictor` are given, and reads data checksums)."""
+    facts = facts if facts is not None else describe_predictor(job.predictor, job.predictor_config)
+    config = facts["config"]
     bench = bench_mod.get(job.benchmark, **job.benchmark_options)
     semantic_options = {k: v for k, v in job.benchmark_options.items() if k not in LOCATION_OPTIONS}
     options = json.loads(_canonical({**semantic_options, **bench.options}, "benchmark options"))
-    splits = [job.split] + (["train", "val"] if predictor.learned else [])
+    learned = facts["learned"]
+    splits = [job.split] + (["train", "val"] if learned else [])
     data = {split: split_checksums(job.benchmark, job.benchmark_options, split, memo) for split in splits}
     from egotraj_bench import __version__
 
     identity = {
         "predictor": job.predictor, "config": config,
-        "budget": job.budget if predictor.learned else None,
-        "code_sha256": code_fingerprint(predictor),
+        "budget": job.budget if learned else None,
+        "code_sha256": facts["code_sha256"],
         "benchmark": job.benchmark, "benchmark_version": bench.version, "benchmark_options": options,
         "data_sha256": data, "split": job.split, "seed": job.seed, "k_list": list(job.k_list),
         "stratify": job.stratify, "package_version": __version__,
     }
-    if not predictor.batch_invariant:
+    if not facts["batch_invariant"]:
         identity["batch_size"] = job.batch_size
     predictor_config = dict(job.predictor_config)
-    precision = getattr(predictor, "precision", None)
+    precision = facts["precision"]
     if precision is not None and "precision" in predictor_config:
         predictor_config["precision"] = precision  # "auto" as resolved here, wherever the job runs
     if precision not in (None, "fp32"):
         identity["precision"] = precision
-    return replace(job, identity=identity, learned=bool(predictor.learned), predictor_config=predictor_config,
-                   budget=job.budget if predictor.learned else None)
+    return replace(job, identity=identity, learned=learned, predictor_config=predictor_config,
+                   budget=job.budget if learned else None)
 
 
 def _names(value: Any, kind: str) -> Any:
@@ -297,10 +338,13 @@ def plan_jobs(
     batch_size: int = 256,
     skip_unavailable: bool | None = None,
     shard: tuple[int, int] | str | None = None,
+    isolate: bool = False,
 ) -> list[Job]:
     """The resolved job list, checked before any work. With benchmarks="all", benchmarks
     whose data is absent are skipped with a warning; otherwise missing data is an error.
-    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key."""
+    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key.
+    `isolate`: each predictor is built in an isolated worker, never in this process, and its
+    jobs run isolated (`egotraj_bench.isolation`)."""
     import warnings
 
     shard = parse_shard(shard)
@@ -339,14 +383,24 @@ def plan_jobs(
                           stacklevel=2)
             continue
         runnable.append(bench.id)
+    facts = _described(names, config, isolate) if runnable else {}
     jobs = [
         resolve(Job(name, bench_id, seed, split, k_values, budget, dict(config.get(name, {})), dict(options),
-                    stratify, batch_size), memo)
+                    stratify, batch_size, isolate=isolate), memo, facts[name])
         for bench_id in runnable for name in names for seed in seeds
     ]
     if shard is not None:
         jobs = [job for job in jobs if shard_of(job, shard[1]) == shard[0]]
     return jobs
+
+
+def _described(names: Sequence[str], config: dict[str, dict[str, Any]], isolate: bool) -> dict[str, dict[str, Any]]:
+    """`describe_predictor` of each predictor once, here or (isolated) in one worker for all."""
+    if not isolate:
+        return {name: describe_predictor(name, config.get(name, {})) for name in names}
+    from egotraj_bench.isolation import describe_isolated
+
+    return dict(zip(names, describe_isolated([(name, config.get(name, {})) for name in names]), strict=True))
 
 
 def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None,

@@ -301,7 +301,7 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
         timeout: float | None = None, progress: bool = True, render: bool = True,
-        stop_by: float | None = None) -> dict[str, Any]:
+        stop_by: float | None = None, isolate: bool | None = None) -> dict[str, Any]:
     """Plan the run file; unless `dry_run`, run what is not done seed by seed (`run_order`), move the
     records it supersedes aside and regenerate the leaderboard. `stop_by` (a `time.time()`
     value) starts only jobs whose estimate ends by then (`evaluate`). Returns a summary."""
@@ -333,7 +333,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
                              benchmark_options=entry.benchmark_options or None, executor=executor,
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
                              shard=shard, workers=workers, threads_per_worker=threads_per_worker,
-                             on_record=replaced, stop_by=stop_by)
+                             on_record=replaced, stop_by=stop_by, isolate=isolate)
             summary["failures"].update(frame.attrs.get("failures") or {})
             summary["not_started"] += frame.attrs.get("not_started") or []
     finally:  # a record saved while a signal hit, or written by another shard: move its stale twin too

@@ -227,7 +227,10 @@ def test_noise_labels_reach_info_and_strata(tbd, tmp_path):
         eb.write_l2(folder / f"egotraj_tbd_{split}.npz", labelled)
     env = make(TBD, data_dir=str(folder))
     obs, info = env.reset()
+    assert "strata" not in info  # truth-derived (loc_error is the history's error): only after the step
+    obs, _, _, _, info = env.step(PredictorPolicy.for_env(env, "cv")(obs, info))
     np.testing.assert_array_equal(info["strata"]["occluded"], labels["occluded"][scenes.scene_rows(0)])
+    assert info["next_scene_index"] == 1 and "strata" not in env.scene_info(1, scored=False)
     run_episode(env, PredictorPolicy.for_env(env, "cv"), seed=None)
     strata = env.episode_strata()
     assert len(strata) >= 2 and all(name.startswith("occluded=") for name in strata)
