@@ -7,12 +7,13 @@ User errors (unknown ids, missing data, malformed files) print one line starting
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import re
 import signal
 import sys
 import threading
-import time
+import traceback
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -210,6 +211,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def folder(text: str) -> Path:
+    """A folder argument (an argparse type): an empty one would silently mean the current folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty folder name; name a folder (e.g. results), or '.' for the "
+                                         "current one")
+    return Path(text)
+
+
 DURATION = re.compile(r"(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?(?:(\d+(?:\.\d+)?)s)?")
 
 
@@ -236,8 +245,10 @@ def _say_not_started(jobs: Sequence[str]) -> None:
 
 
 def _stop_by(limit: float | None) -> float | None:
-    """The deadline of a `--time-limit`, counted from now."""
-    return None if limit is None else time.time() + limit
+    """The deadline of a `--time-limit`, counted from now (on evaluation's clock)."""
+    from egotraj_bench.evaluate import now
+
+    return None if limit is None else now() + limit
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -316,7 +327,7 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
     p.add_argument("a", metavar="A", help="predictor name or leaderboard row label, e.g. 'biflow (paper)'")
     p.add_argument("b", metavar="B")
     p.add_argument("-b", "--benchmark", default=None, help="one benchmark id (default: every one both have)")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--results-dir", type=folder, default=COMMITTED_RESULTS)
     p.add_argument("--k", type=int, default=20)
     p.set_defaults(func=cmd_compare)
 
@@ -417,6 +428,13 @@ def import_user_code(targets: Sequence[str]) -> None:
             raise
         except ImportError as exc:
             raise EgoTrajError(f"--import {target}: cannot import it ({exc})") from exc
+        except SyntaxError as exc:
+            raise EgoTrajError(f"--import {target}: {type(exc).__name__} in {exc.filename}, line {exc.lineno}: "
+                               f"{exc.msg}; fix the file and run again") from exc
+        except Exception as exc:  # noqa: BLE001 - user code that raises while it is imported
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            raise EgoTrajError(f"--import {target}: importing it raised {type(exc).__name__}: {exc} "
+                               f"({where.filename}, line {where.lineno})") from exc
 
 
 def parse_setting(text: str, flag: str) -> tuple[str, object]:
@@ -511,7 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
     p.add_argument("--split", default="test", choices=SPLITS)
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
-    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
+    p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS,
                    help=f"where result records go (default: ./{DEFAULT_RESULTS}; the committed records are "
                         f"in {COMMITTED_RESULTS})")
     p.add_argument("--leaderboard", type=Path, default=None, metavar="PATH",
@@ -569,7 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--results-dir", type=folder, default=COMMITTED_RESULTS)
     p.add_argument("--out", type=Path, default=None, help=f"where to write (default: {DEFAULT_LEADERBOARD}; "
                                                           "with --format: stdout)")
     p.add_argument("--readme", type=Path, default=None,
@@ -605,14 +623,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default=None, help="default: the split the file names")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20])
     p.add_argument("--data-dir", default=None)
-    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS)
+    p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS)
     p.add_argument("--stratify", action="store_true")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
                        description="Rewrite schema-1 records in the current schema and layout (numbers kept).")
-    p.add_argument("results_dir", type=Path)
+    p.add_argument("results_dir", type=folder)
     p.set_defaults(func=cmd_migrate)
 
     p = sub.add_parser("perf", help="speed of this machine for the learned predictors (fp32 and bf16)",
@@ -658,6 +676,24 @@ def _terminate(signum: int, frame: object) -> None:
     raise Terminated()
 
 
+def os_error_text(exc: OSError) -> str:
+    """An operating-system error as one line that says what to do."""
+    from egotraj_bench.settings import CACHE_ENV, cache_root
+
+    where = f" ({exc.filename})" if exc.filename else ""
+    text = f"{exc.strerror or exc}{where}"
+    if exc.errno == errno.ENOSPC:
+        return f"{text}: free some space and run again (finished records are saved; a rerun skips them)"
+    if exc.errno == errno.ENAMETOOLONG:
+        return f"{exc.strerror}: a name given is longer than a file name may be (255 bytes); use a shorter one"
+    if exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
+        under_cache = exc.filename is not None and str(exc.filename).startswith(str(cache_root()))
+        hint = (f"set {CACHE_ENV} to a writable folder" if under_cache
+                else "choose a writable folder (e.g. --results-dir)")
+        return f"{text}: cannot write there; {hint}"
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -674,6 +710,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the machine's fault, not a bug: a full disk, a read-only folder, a long name
+        print(f"error: {os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         how = "terminated" if isinstance(exc, Terminated) else "interrupted"

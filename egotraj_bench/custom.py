@@ -92,7 +92,12 @@ def register_l2_suite(suite_id: str, members: Sequence[str], description: str = 
 
 
 def looks_like_path(name: str) -> bool:
-    return "/" in name or os.sep in name or name.endswith(".npz") or Path(name).is_dir()
+    if "/" in name or os.sep in name or name.endswith(".npz"):
+        return True
+    try:
+        return Path(name).is_dir()
+    except OSError:  # e.g. a name too long for a file name: an id, not a path
+        return False
 
 
 def id_for_path(path: str | os.PathLike) -> str:

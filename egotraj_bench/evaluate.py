@@ -107,7 +107,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if job.isolate:  # built, trained and run in a worker that is sent observations only
         from egotraj_bench.isolation import RemotePredictor
 
-        predictor = RemotePredictor(job.predictor, job.predictor_config)
+        predictor = RemotePredictor(job.predictor, job.predictor_config, job.worker_target)
     else:
         predictor = make_predictor(job.predictor, **job.predictor_config)
     try:
@@ -476,7 +476,7 @@ def evaluate(
              "them, none is replaced", progress)
     todo = cost_order(todo, folder)
     failures: dict[str, JobFailure] = {}
-    finished = 0
+    finished = saved = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
     git_revision()  # cached before the workers fork: every record names the tree this run started from
     not_started: list[Job] = []
@@ -493,7 +493,13 @@ def evaluate(
                     break
                 continue
             if folder is not None:
-                outcome = save_record(outcome, job.record_path(folder), overwrite=force)
+                try:
+                    outcome = save_record(outcome, job.record_path(folder), overwrite=force)
+                except OSError as exc:  # a full disk, a folder made read-only meanwhile: say which, keep the rest
+                    raise EgoTrajError(f"could not save the record of {job} in {folder} ({exc.strerror or exc}); "
+                                       f"the {saved} record(s) this run saved before it are kept: fix that and "
+                                       "rerun to continue") from exc
+                saved += 1
                 job.failure_path(folder).unlink(missing_ok=True)
             if on_record is not None:
                 on_record(job, outcome)
@@ -529,10 +535,15 @@ def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_sta
     `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
     short jobs fill the last minutes that a long one no longer fits."""
     for job in jobs:
-        if not ends_in_time(time.time(), estimate_seconds(job, folder), stop_by):
+        if not ends_in_time(now(), estimate_seconds(job, folder), stop_by):
             not_started.append(job)
             continue
         yield job
+
+
+def now() -> float:
+    """The clock of time limits (`stop_by`, `--time-limit`): `time.time()`; tests replace it."""
+    return time.time()
 
 
 def ends_in_time(now: float, seconds: float | None, stop_by: float) -> bool:

@@ -42,7 +42,8 @@ RAY_MISSING = "ray is not installed; pip install 'egotraj-bench[ray]'"
 
 @dataclass
 class JobFailure:
-    """Why one job produced no record: `kind` is error, crash or timeout."""
+    """Why one job produced no record: `kind` is error, crash (killed: retried), exit (its process
+    ended itself: not retried) or timeout."""
 
     job: Job
     kind: str
@@ -89,7 +90,9 @@ def capture(fn: Callable[[Job], Outcome], job: Job) -> Outcome | JobFailure:
         if isinstance(exc, SystemExit):
             call = "os._exit" if isinstance(exc, JobExit) else "sys.exit"
             message = f"the job called {call}({exc.code!r}); a predictor must raise an exception instead"
-        return JobFailure(job, "error", message, traceback.format_exc() + getattr(exc, "details", ""))
+        # an isolated worker killed by a signal is a crash (retried, as a dead worker process is)
+        kind = getattr(exc, "kind", "error")
+        return JobFailure(job, kind, message, traceback.format_exc() + getattr(exc, "details", ""))
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -264,8 +267,7 @@ class ProcessExecutor(Executor):
                     running.remove(item)
                     item.conn.close()
                     kill_group(item.process)  # anything the job left running ends with it
-                    if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries \
-                            and (item.process.exitcode or 0) < 0:  # killed (out of memory?): worth one more try
+                    if isinstance(outcome, JobFailure) and outcome.kind == "crash" and item.attempt < self.retries:
                         retries.append((item.job, item.attempt + 1))
                         continue
                     yield item.job, outcome
@@ -309,8 +311,8 @@ class ProcessExecutor(Executor):
             name = signal.Signals(-code).name if -code in signal.Signals._value2member_map_ else str(-code)
             cause = f" by signal {name}" + (" (killed, e.g. by the out-of-memory killer)" if -code == 9 else "")
         tries = item.attempt + 1
-        if code is not None and code >= 0:
-            return JobFailure(item.job, "crash", f"the worker process exited with code {code} before it sent a "
+        if code is not None and code >= 0:  # it ended itself: no retry would do better
+            return JobFailure(item.job, "exit", f"the worker process exited with code {code} before it sent a "
                               "result (did the job call os._exit or end its process? a predictor must raise an "
                               "exception instead)")
         return JobFailure(item.job, "crash", f"the worker process died{cause} (exit code {code}) "

@@ -51,10 +51,11 @@ class IsolationError(EgoTrajError):
     """The isolated worker failed: the predictor raised there, or the worker ended early.
     `details` holds the worker's traceback (for the failure log; the console gets one line)."""
 
-    def __init__(self, message: str, details: str = "", predictor: str | None = None):
+    def __init__(self, message: str, details: str = "", predictor: str | None = None, kind: str = "error"):
         super().__init__(message)
         self.details = details
         self.predictor = predictor
+        self.kind = kind  # as `executors.JobFailure.kind`: crash when the worker was killed
 
 
 # ------------------------------------------------------------------ the wire, worker -> parent
@@ -89,7 +90,8 @@ def target_of(name: str) -> dict[str, Any]:
 
     spec = predictor_registry.spec(name)
     target = spec.target
-    described: dict[str, Any] = {"name": name, "kwargs": dict(spec.kwargs), "file": None}
+    described: dict[str, Any] = {"name": name, "kwargs": dict(spec.kwargs), "file": None,
+                                 "path": import_path()}
     if isinstance(target, str):
         return {**described, "target": target}
     module_name, qualname = getattr(target, "__module__", None), getattr(target, "__qualname__", "")
@@ -111,23 +113,28 @@ def target_of(name: str) -> dict[str, Any]:
     return {**described, "target": f"{module_name}:{qualname}", "file": None if by_name else file}
 
 
-def _worker_environment() -> dict[str, str]:
-    """This process's environment, with its import path, so the worker imports what it does."""
+def import_path() -> list[str]:
+    """This process's import path, the current folder spelled out."""
+    return list(dict.fromkeys(os.getcwd() if entry == "" else entry for entry in sys.path))
+
+
+def _worker_environment(path: list[str]) -> dict[str, str]:
+    """This process's environment with an import path (the planning process's first, then this
+    one's), so the worker imports what the process that registered the predictor did."""
     env = dict(os.environ)
-    paths = [os.getcwd() if entry == "" else entry for entry in sys.path]
-    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(p for p in paths if p))
+    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(p for p in [*path, *import_path()] if p))
     return env
 
 
 class Worker:
     """One isolated worker process and its connection; a context manager that ends it."""
 
-    def __init__(self) -> None:
+    def __init__(self, path: list[str] | None = None) -> None:
         parent_end, child_end = socket.socketpair()
         try:
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "egotraj_bench.isolation", str(child_end.fileno())],
-                pass_fds=(child_end.fileno(),), env=_worker_environment(), stdin=subprocess.DEVNULL)
+                pass_fds=(child_end.fileno(),), env=_worker_environment(path or []), stdin=subprocess.DEVNULL)
         except OSError as exc:
             parent_end.close()
             raise IsolationError(f"could not start the isolated worker ({exc})") from exc
@@ -141,23 +148,25 @@ class Worker:
             self.conn.send(message)
             data = self.conn.recv_bytes(MAX_REPLY_BYTES)
         except (EOFError, OSError) as exc:
-            raise IsolationError(self._ended(exc)) from None
+            message, kind = self._ended(exc)
+            raise IsolationError(message, kind=kind) from None
         meta, arrays = decode(data)
         if "error" in meta:
             raise IsolationError(str(meta["error"]), f"\nin the isolated worker:\n{meta.get('traceback', '')}",
                                  meta.get("predictor") if isinstance(meta.get("predictor"), str) else None)
         return meta, arrays
 
-    def _ended(self, exc: BaseException) -> str:
+    def _ended(self, exc: BaseException) -> tuple[str, str]:
+        """Why the worker stopped answering, and the failure kind that makes."""
         try:
             code = self.process.wait(timeout=5)
         except subprocess.TimeoutExpired:
-            return f"lost the connection to the isolated worker ({type(exc).__name__}: {exc})"
+            return f"lost the connection to the isolated worker ({type(exc).__name__}: {exc})", "error"
         if code < 0:
             name = signal.Signals(-code).name if -code in signal.Signals._value2member_map_ else str(-code)
-            return f"the isolated predictor's worker was killed by signal {name} before it answered"
+            return f"the isolated predictor's worker was killed by signal {name} before it answered", "crash"
         return (f"the isolated predictor's worker exited with code {code} before it answered "
-                "(did the predictor call sys.exit or os._exit? it must raise an exception instead)")
+                "(did the predictor call sys.exit or os._exit? it must raise an exception instead)"), "exit"
 
     def close(self) -> None:
         try:
@@ -185,7 +194,7 @@ def describe_isolated(names_and_configs: list[tuple[str, dict[str, Any]]]) -> li
     from egotraj_bench.jobs import PredictorBuildError
 
     items = [{"target": target_of(name), "config": config} for name, config in names_and_configs]
-    with Worker() as worker:
+    with Worker(import_path()) as worker:
         try:
             meta, _ = worker.ask({"op": "describe", "items": items})
         except IsolationError as exc:
@@ -195,13 +204,15 @@ def describe_isolated(names_and_configs: list[tuple[str, dict[str, Any]]]) -> li
 
 class RemotePredictor:
     """A predictor that lives in an isolated worker, with the `Predictor` methods `run_job`
-    calls (`fit`, `seed`, `predict`, `get_config`); built there when this is made."""
+    calls (`fit`, `seed`, `predict`, `get_config`); built there when this is made. `target`
+    is `target_of(name)` as the planning process found it (a Ray worker may not know the name)."""
 
-    def __init__(self, name: str, config: dict[str, Any]):
+    def __init__(self, name: str, config: dict[str, Any], target: dict[str, Any] | None = None):
         self.name = name
-        self.worker = Worker()
+        target = target or target_of(name)
+        self.worker = Worker(target.get("path"))
         try:
-            facts, _ = self.worker.ask({"op": "build", "target": target_of(name), "config": dict(config)})
+            facts, _ = self.worker.ask({"op": "build", "target": target, "config": dict(config)})
         except BaseException:
             self.worker.close()
             raise

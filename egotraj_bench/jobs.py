@@ -88,6 +88,7 @@ class Job:
     learned: bool = False
     save_predictions: bool = False
     isolate: bool = False
+    worker_target: dict[str, Any] | None = None  # isolated: where the worker finds the predictor
 
     @property
     def key(self) -> str:
@@ -384,9 +385,10 @@ def plan_jobs(
             continue
         runnable.append(bench.id)
     facts = _described(names, config, isolate) if runnable else {}
+    targets = _worker_targets(names) if isolate and runnable else {}
     jobs = [
         resolve(Job(name, bench_id, seed, split, k_values, budget, dict(config.get(name, {})), dict(options),
-                    stratify, batch_size, isolate=isolate), memo, facts[name])
+                    stratify, batch_size, isolate=isolate, worker_target=targets.get(name)), memo, facts[name])
         for bench_id in runnable for name in names for seed in seeds
     ]
     if shard is not None:
@@ -401,6 +403,12 @@ def _described(names: Sequence[str], config: dict[str, dict[str, Any]], isolate:
     from egotraj_bench.isolation import describe_isolated
 
     return dict(zip(names, describe_isolated([(name, config.get(name, {})) for name in names]), strict=True))
+
+
+def _worker_targets(names: Sequence[str]) -> dict[str, dict[str, Any]]:
+    from egotraj_bench.isolation import target_of
+
+    return {name: target_of(name) for name in names}
 
 
 def data_problem(benchmark_id: str, split: str = "test", options: dict[str, Any] | None = None,

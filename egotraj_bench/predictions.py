@@ -30,6 +30,7 @@ from egotraj_bench.data.l2 import sha256_of
 from egotraj_bench.data.scenes import PRED_LEN, Observation
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_open
+from egotraj_bench.metrics import rank_candidates
 from egotraj_bench.predictor import Prediction, Predictor
 
 
@@ -115,8 +116,12 @@ class FilePredictor(Predictor):
         if rows.stop > len(self.file.trajectories):
             raise PredictionsFileError(f"{self.config['path']}: has {len(self.file.trajectories)} rows, the split more")
         self.cursor = rows.stop
-        scores = None if self.file.scores is None else self.file.scores[rows]
-        return Prediction(self.file.trajectories[rows].astype(np.float64), scores)
+        trajectories = self.file.trajectories[rows].astype(np.float64)
+        scores = None if self.file.scores is None else self.file.scores[rows].astype(np.float64)
+        if k < trajectories.shape[1]:  # the K largest asked for fewer: its k best, ranked as the metrics do
+            trajectories = rank_candidates(trajectories, scores, k)
+            scores = None if scores is None else -np.sort(-scores, axis=1, kind="stable")[:, :k]
+        return Prediction(trajectories, scores)
 
 
 def check_against(file: PredictionsFile, path: str | os.PathLike, benchmark: str, split: str,
@@ -135,8 +140,10 @@ def check_against(file: PredictionsFile, path: str | os.PathLike, benchmark: str
 def score(benchmark: str, path: str | os.PathLike, name: str, *, split: str | None = None,
           results_dir: str | os.PathLike | None = None, benchmark_options: dict[str, Any] | None = None,
           k_list: tuple[int, ...] = (1, 3, 5, 20), stratify: bool = False, force: bool = False,
-          progress: bool = False):
-    """Score a predictions file into a normal result record under the predictor name `name`."""
+          progress: bool = False, batch_size: int = 256):
+    """Score a predictions file into a normal result record under the predictor name `name`.
+    Every K must be at most the file's candidates per agent; with fewer K than candidates, the
+    top-scored (or first) ones are scored. No model runs here, so there is nothing to isolate."""
     from egotraj_bench import benchmarks as bench_mod
     from egotraj_bench.custom import resolve_benchmark_ids
     from egotraj_bench.evaluate import evaluate
@@ -153,8 +160,11 @@ def score(benchmark: str, path: str | os.PathLike, name: str, *, split: str | No
     check_against(file, path, benchmark, split, checksums, scenes.num_agents)
     most = file.trajectories.shape[1]
     ks = tuple(k for k in k_list if k <= most)
-    if not ks:
-        raise PredictionsFileError(f"{path} has {most} candidates per agent, fewer than every K of {list(k_list)}")
+    if len(ks) < len(tuple(k_list)):
+        above = [k for k in k_list if k > most]
+        hint = f"score it with --k {' '.join(map(str, ks))}" if ks else f"score it with K values up to {most}"
+        raise PredictionsFileError(f"{path} has {most} candidates per agent, fewer than K = "
+                                   f"{', '.join(map(str, above))}; {hint}")
     if name in predictor_registry and predictor_registry.spec(name).target is not FilePredictor:
         raise PredictionsFileError(f"--name {name!r} is a registered predictor; choose another name for the file")
     added = name not in predictor_registry
@@ -163,7 +173,7 @@ def score(benchmark: str, path: str | os.PathLike, name: str, *, split: str | No
     try:
         return evaluate(benchmark, [name], split=split, k_list=ks, results_dir=results_dir,
                         benchmark_options=options, predictor_config={name: {"path": str(path), "sha256": sha256_of(path)}},
-                        stratify=stratify, force=force, progress=progress)
+                        stratify=stratify, force=force, progress=progress, batch_size=batch_size)
     finally:
         if added:
             predictor_registry.unregister(name)

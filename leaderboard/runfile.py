@@ -108,12 +108,20 @@ def load(path: str | os.PathLike) -> RunFile:
                            "[variants.NAME] and [[entry]]")
     defaults = data.get("defaults", {})
     _check_keys(defaults, DEFAULT_KEYS, f"{path} [defaults]")
+    _check_types(defaults, f"{path} [defaults]")
     variants = data.get("variants", {})
+    if not isinstance(variants, dict):
+        raise RunFileError(f"{path}: `variants` must be tables [variants.NAME], got {variants!r}")
     for name, variant in variants.items():
         _check_keys(variant, VARIANT_KEYS, f"{path} [variants.{name}]")
         if "base" not in variant:
             raise RunFileError(f"{path} [variants.{name}]: needs `base`, the predictor it changes")
+        if not isinstance(variant["base"], str) or not isinstance(variant.get("config", {}), dict):
+            raise RunFileError(f"{path} [variants.{name}]: `base` must name a predictor (a string) and `config` "
+                               f"be a table, got base = {variant['base']!r}, config = {variant.get('config')!r}")
     raw_entries = data.get("entry", [])
+    if not isinstance(raw_entries, list) or not all(isinstance(raw, dict) for raw in raw_entries):
+        raise RunFileError(f"{path}: `entry` must be [[entry]] tables, got {raw_entries!r}")
     if not raw_entries:
         raise RunFileError(f"{path}: no [[entry]] tables: nothing to run")
     root = path.parent
@@ -121,13 +129,15 @@ def load(path: str | os.PathLike) -> RunFile:
     for index, raw in enumerate(raw_entries):
         where = f"{path} entry {index + 1}" + (f" ({raw['name']!r})" if "name" in raw else "")
         _check_keys(raw, ENTRY_KEYS, where)
+        _check_types(raw, where)
         values = {**{k: v for k, v in defaults.items() if k not in ("leaderboard", "readme")}, **raw}
         for key in ("benchmarks", "predictors"):
             if not isinstance(values.get(key), list) or not values[key] \
                     or not all(isinstance(v, str) for v in values[key]):
                 raise RunFileError(f"{where}: `{key}` must be a non-empty list of ids")
         seeds = values.get("seeds", [0])
-        if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        if not isinstance(seeds, list) or not seeds \
+                or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
             raise RunFileError(f"{where}: `seeds` must be a non-empty list of integers >= 0")
         name = str(values.get("name", f"entry-{index + 1}"))
         if name in names:
@@ -144,6 +154,29 @@ def load(path: str | os.PathLike) -> RunFile:
     return RunFile(path=path, entries=entries, variants=dict(variants),
                    leaderboard=(root / board).resolve() if board else None,
                    readme=(root / readme).resolve() if readme else None)
+
+
+# What each setting must be (TOML types, strictly: `stratify = "no"` is not false)
+TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme")
+TABLE_KEYS = ("config", "benchmark_options")
+
+
+def _check_types(table: dict[str, Any], where: str) -> None:
+    """Refuse a value of the wrong type, naming the key and what it must be."""
+    for key, value in table.items():
+        if key in TEXT_KEYS and (not isinstance(value, str) or not value.strip()):
+            what = "a file or folder path" if key in ("results_dir", "leaderboard", "readme") else "a string"
+            raise RunFileError(f"{where}: `{key}` must be {what} (a non-empty string in quotes), got {value!r}")
+        if key == "stratify" and not isinstance(value, bool):
+            raise RunFileError(f"{where}: `stratify` must be true or false (unquoted), got {value!r}")
+        if key == "k_list" and (not isinstance(value, list) or not value or not all(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in value)):
+            raise RunFileError(f"{where}: `k_list` must be a non-empty list of integers >= 1, got {value!r}")
+        if key in TABLE_KEYS and not isinstance(value, dict):
+            raise RunFileError(f"{where}: `{key}` must be a table, got {value!r}")
+        if key == "config" and not all(isinstance(v, dict) for v in value.values()):
+            raise RunFileError(f"{where}: `config` must map each predictor to a table of its settings, "
+                               f"got {value!r}")
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -218,3 +220,103 @@ def test_executor_ray_starts_a_local_cluster_and_shuts_it_down(tmp_path, capsys,
     assert main(_tbd_args(tmp_path, "--executor", "ray", "--workers", "2")) == 0
     assert len(list((tmp_path / "r").rglob("*.json"))) == 6
     assert not ray.is_initialized()  # the cluster it started is gone
+
+
+# ------------------------------------------------- faults of the machine and of the input: one line
+def _one_error_line(err: str) -> str:
+    assert "Traceback" not in err, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith("error: "), line
+    return line
+
+
+def test_a_full_disk_is_one_error_line_and_the_records_before_it_are_kept(tmp_path, monkeypatch, capsys):
+    import errno
+    import importlib
+
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")
+    real, calls = evaluate_module.save_record, []
+
+    def full_after_one(record, path, overwrite=False):
+        calls.append(path)
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(record, path, overwrite)
+
+    monkeypatch.setattr(evaluate_module, "save_record", full_after_one)
+    data = write_tbd(tmp_path / "egotraj", num_scenes=6)
+    code = main(["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "kalman", "--data-dir", str(data),
+                 "--results-dir", str(tmp_path / "r"), "--quiet"])
+    line = _one_error_line(capsys.readouterr().err)
+    assert code == 2 and "No space left on device" in line and "the 1 record(s) this run saved" in line
+    assert len(list((tmp_path / "r").rglob("*.json"))) == 1
+
+
+def test_an_unwritable_cache_is_one_error_line_before_any_simulation(tmp_path, monkeypatch, capsys):
+    import os
+
+    if os.geteuid() == 0:  # root writes anywhere chmod forbids; sysfs refuses even root
+        cache = Path("/sys/egotraj-bench-test-cache")
+        if not Path("/sys").is_dir() or os.access("/sys", os.W_OK) and _mkdir_works(cache):
+            pytest.skip("no folder here that refuses writes to root")
+    else:
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o555)
+        cache = locked / "cache"
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(cache))
+    import egotraj_bench.egosim.benchmarks as egosim_benchmarks
+
+    monkeypatch.setattr(egosim_benchmarks, "simulate_with_index",
+                        lambda *a, **k: pytest.fail("simulated before finding the cache unwritable"))
+    code = main(["evaluate", "-b", "EgoSim-Crowd-v0", "-p", "cv", "--results-dir", str(tmp_path / "r"), "--quiet"])
+    line = _one_error_line(capsys.readouterr().err)
+    assert code == 2 and "set EGOTRAJ_BENCH_CACHE to a writable folder" in line and str(cache) in line
+
+
+def _mkdir_works(path: Path) -> bool:
+    try:
+        path.mkdir()
+    except OSError:
+        return False
+    path.rmdir()
+    return True
+
+
+def test_a_syntax_error_in_an_import_file_is_one_error_line(tmp_path, capsys):
+    bad = tmp_path / "broken.py"
+    bad.write_text("import egotraj_bench\n\ndef oops(:\n    pass\n")
+    assert main(["list", "predictors", "--import", str(bad)]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert "SyntaxError" in line and "line 3" in line and str(bad) in line
+    raises = tmp_path / "raises.py"
+    raises.write_text("raise RuntimeError('no GPU here')\n")
+    assert main(["list", "predictors", "--import", str(raises)]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert "RuntimeError: no GPU here" in line and "line 1" in line
+
+
+def test_an_id_longer_than_a_file_name_is_one_error_line(capsys):
+    assert main(["evaluate", "-b", "A" * 300 + "-v0", "--dry-run"]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert "unknown" in line and "File name too long" not in line
+
+
+@pytest.mark.parametrize("command", [["evaluate", "--dry-run"], ["leaderboard"], ["migrate-records"]])
+def test_an_empty_results_folder_is_refused_not_read_as_the_current_one(command, capsys):
+    argv = [*command, ""] if command == ["migrate-records"] else [*command, "--results-dir", ""]
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert "an empty folder name" in capsys.readouterr().err
+
+
+def test_evaluate_refuses_an_empty_results_folder(tmp_path, monkeypatch):
+    import egotraj_bench as eb
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=4)
+    (tmp_path / "here").mkdir()
+    monkeypatch.chdir(tmp_path / "here")
+    with pytest.raises(eb.EgoTrajError, match="empty path"):
+        eb.evaluate("EgoTraj-TBD-v0", ["cv"], results_dir="", progress=False,
+                    benchmark_options={"data_dir": str(data)})
+    assert list((tmp_path / "here").iterdir()) == []

@@ -181,6 +181,7 @@ def test_bad_predictions_files_are_one_line_errors(tmp_path, capsys):
     cases = {
         "shape": (good[:, :, :8], sums, "trajectories must be float"),
         "rows": (good[:-1], sums, "rows; EgoTraj-TBD-v0/test has"),
+        "more rows": (np.concatenate([good, good[:1]]), sums, "rows; EgoTraj-TBD-v0/test has"),
         "nan": (np.where(np.arange(len(good))[:, None, None, None] == 0, np.nan, good), sums, "NaN/inf"),
         "data": (good, split_checksums("EgoTraj-TBD-v0", {"data_dir": str(other)}, "test"), "made for other data"),
     }
@@ -195,6 +196,62 @@ def test_bad_predictions_files_are_one_line_errors(tmp_path, capsys):
     write_predictions(fine, good, None, benchmark="EgoTraj-TBD-v0", split="test", data_sha256=sums)
     assert main(["score", str(fine), "-b", "EgoTraj-TBD-v0", "--data-dir", str(data), "--name", "cv"]) == 2
     assert "'cv' is a registered predictor" in capsys.readouterr().err
+
+
+def _scored_file(tmp_path, k: int, with_scores: bool, num_scenes: int = 10):
+    """A file of k candidates per row: candidate j is the truth shifted by (j + 1) x the
+    row's own offset (rows differ, so a row read in another row's place shows)."""
+    from egotraj_bench.jobs import split_checksums
+    from egotraj_bench.predictions import write_predictions
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=num_scenes)
+    options = {"data_dir": str(data)}
+    scenes = eb.load("EgoTraj-TBD-v0", "test", **options)
+    offset = 0.1 + 0.01 * np.arange(scenes.num_agents)  # metres, per row
+    steps = np.arange(1, k + 1)[::-1] if with_scores else np.arange(1, k + 1)  # scored: the best is last
+    shifts = offset[:, None] * steps[None, :]
+    trajectories = scenes.future.astype(np.float64)[:, None] + np.stack([shifts, 0 * shifts], axis=-1)[:, :, None]
+    scores = -shifts if with_scores else None  # higher score = nearer the truth
+    path = tmp_path / f"k{k}.npz"
+    write_predictions(path, trajectories, scores, benchmark="EgoTraj-TBD-v0", split="test",
+                      data_sha256=split_checksums("EgoTraj-TBD-v0", options, "test"))
+    return path, options, offset
+
+
+def test_a_k_above_the_files_candidates_is_one_error_line(tmp_path, capsys):
+    path, options, _ = _scored_file(tmp_path, 5, with_scores=False)
+    for ks, hint in ((["1", "5", "20"], "--k 1 5"), (["20"], "K values up to 5")):
+        code = main(["score", str(path), "-b", "EgoTraj-TBD-v0", "--data-dir", options["data_dir"], "--name", "five",
+                     "--results-dir", str(tmp_path / "r"), "--k", *ks])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert "has 5 candidates per agent, fewer than K = 20" in err and hint in err
+    assert not list((tmp_path / "r").rglob("*.json"))  # nothing scored at fewer K than asked
+
+
+@pytest.mark.parametrize("with_scores", [False, True])
+def test_a_file_with_more_candidates_than_the_largest_k_scores_its_best(tmp_path, with_scores):
+    from egotraj_bench.predictions import score
+
+    path, options, offset = _scored_file(tmp_path, 5, with_scores)
+    record = score("EgoTraj-TBD-v0", path, "five", k_list=(1, 3), results_dir=tmp_path / "r",
+                   benchmark_options=options).attrs["records"][0]
+    # the best candidate is the truth shifted by the row's offset (it is the first, or the top-scored)
+    assert record["metrics"]["minADE@1"] == pytest.approx(offset.mean(), abs=1e-5)
+    assert record["metrics"]["minADE@3"] == pytest.approx(offset.mean(), abs=1e-5)
+
+
+def test_a_predictions_file_is_scored_row_for_row_across_batches(tmp_path):
+    from egotraj_bench.predictions import score
+
+    path, options, offset = _scored_file(tmp_path, 1, with_scores=False, num_scenes=12)
+    one = score("EgoTraj-TBD-v0", path, "one", k_list=(1,), results_dir=tmp_path / "a",
+                benchmark_options=options).attrs["records"][0]
+    many = score("EgoTraj-TBD-v0", path, "many", k_list=(1,), results_dir=tmp_path / "b",
+                 benchmark_options=options, batch_size=5).attrs["records"][0]
+    for record in (one, many):  # each row is its own offset away from the truth, in any batching
+        assert record["metrics"]["minADE@1"] == pytest.approx(offset.mean(), abs=1e-5)
+        assert record["metrics"]["minFDE@1"] == pytest.approx(offset.mean(), abs=1e-5)
 
 
 def test_show_draws_a_records_saved_predictions(tmp_path, cleanup_ids):

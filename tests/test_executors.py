@@ -234,15 +234,17 @@ def test_ray_failures_are_isolated_and_reruns_skip(ray_cluster, tbd_options, tmp
     assert len(frame) == 2 and {p: p.stat().st_mtime_ns for p in results.rglob("*.json")} == before
 
 
-def test_a_lost_ray_worker_is_retried_once_then_a_crash(ray_cluster, tbd_options, tmp_path, test_predictors):
+@pytest.mark.parametrize("isolate", [False, True])
+def test_a_lost_ray_worker_is_retried_once_then_a_crash(isolate, ray_cluster, tbd_options, tmp_path, test_predictors):
+    """Without isolation the predictor kills the Ray worker; isolated (Ray's default), its own worker."""
     marker = tmp_path / "attempts"
     frame = eb.evaluate(TBD, ["killed", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
                         predictor_config={"killed": {"marker": str(marker)}}, executor="ray",
-                        on_error="skip", progress=False)
+                        on_error="skip", progress=False, isolate=isolate)
     assert frame["predictor"].tolist() == ["cv"]
     assert marker.read_text() == "xx"  # tried twice
     message = frame.attrs["failures"][f"killed on {TBD}/test seed 0"]
-    assert "lost after 2 attempts" in message
+    assert ("killed by signal SIGKILL" if isolate else "lost after 2 attempts") in message
     assert "kind: crash" in next((tmp_path / "r" / "failed").rglob("*.log")).read_text()
 
 
@@ -251,7 +253,7 @@ def test_a_hanging_ray_task_is_cancelled_by_the_timeout(ray_cluster, tbd_options
     marker = tmp_path / "pid"
     frame = eb.evaluate(TBD, ["hangs", "cv"], benchmark_options=tbd_options, results_dir=tmp_path / "r",
                         predictor_config={"hangs": {"marker": str(marker)}}, executor="ray", timeout=5,
-                        on_error="skip", progress=False)
+                        on_error="skip", progress=False, isolate=False)  # a worker start per job would eat the 5 s
     assert frame["predictor"].tolist() == ["cv"]
     assert "timed out after 5 s" in frame.attrs["failures"][f"hangs on {TBD}/test seed 0"]
     pid = int(marker.read_text())
@@ -353,3 +355,85 @@ def test_a_time_limit_with_ray_is_refused_before_any_work(monkeypatch, tbd_optio
         eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, executor="ray", results_dir=tmp_path / "r",
                     progress=False, stop_by=time.time() + 60)
     assert not (tmp_path / "r").exists()
+
+
+# ---------------------------------------------------------- processes a job leaves behind
+def _running(pid: int) -> bool:
+    """Whether a process runs (a zombie waiting for its reaper does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+def _gone_within(pid: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if not _running(pid):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _starts_a_grandchild_and_hangs(marker) -> None:
+    import subprocess
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    marker.write_text(str(child.pid))
+    time.sleep(600)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_timeout_ends_the_processes_the_job_started_too(tmp_path):
+    marker = tmp_path / "grandchild.pid"
+    ((_, outcome),) = list(eb.executors.ProcessExecutor(workers=1, timeout=3).map(
+        lambda job: _starts_a_grandchild_and_hangs(marker), ["job"]))
+    assert outcome.kind == "timeout"
+    grandchild = int(marker.read_text())
+    try:
+        assert _gone_within(grandchild, 5), "the job's own child outlived its timeout"
+    finally:
+        if _running(grandchild):
+            os.kill(grandchild, signal.SIGKILL)
+
+
+DRIVER = """
+import sys, time
+sys.path.insert(0, {root!r})
+import egotraj_bench as eb
+from tests.test_executors import register_test_predictors
+register_test_predictors()
+eb.evaluate("EgoTraj-TBD-v0", ["hangs"], benchmark_options={{"data_dir": {data!r}}}, progress=False,
+            predictor_config={{"hangs": {{"marker": {marker!r}}}}}, **{how})
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", [{"executor": "process", "workers": 1}, {"isolate": True}],
+                         ids=["process-worker", "isolated-worker"])
+def test_a_worker_ends_when_its_parent_is_killed(how, tbd_options, tmp_path):
+    import subprocess
+    from pathlib import Path
+
+    marker = tmp_path / "worker.pid"
+    root = str(Path(__file__).resolve().parents[1])
+    script = DRIVER.format(root=root, data=tbd_options["data_dir"], marker=str(marker), how=how)
+    driver = subprocess.Popen([sys.executable, "-c", script])
+    try:
+        deadline = time.monotonic() + 120
+        while not (marker.exists() and marker.read_text()) and time.monotonic() < deadline:
+            assert driver.poll() is None, "the driver ended before the job started"
+            time.sleep(0.2)
+        worker = int(marker.read_text())
+        assert worker != driver.pid and _running(worker)
+        driver.kill()  # SIGKILL: no cleanup runs in the parent
+        driver.wait()
+        try:
+            assert _gone_within(worker, 5), "the worker ran on for nobody after its parent was killed"
+        finally:
+            if _running(worker):
+                os.kill(worker, signal.SIGKILL)
+    finally:
+        if driver.poll() is None:
+            driver.kill()

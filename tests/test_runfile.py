@@ -19,6 +19,7 @@ from tests.fixtures import write_t2fpv, write_tbd
 from tests.test_leaderboard import parse_tables
 
 REPO = Path(__file__).resolve().parents[1]
+evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # the module, not the function
 TBD = "EgoTraj-TBD-v0"
 SOURCE = (
     "import numpy as np\nimport egotraj_bench as eb\n\n"
@@ -275,7 +276,11 @@ def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_
     assert runfile.job_estimate(item) == (None, None)  # without the run file: no base, no main folder
 
 
-def test_a_time_limit_leaves_the_jobs_that_would_not_end_in_time_for_a_rerun(run_toml, tmp_path, capsys):
+def test_a_time_limit_leaves_the_jobs_that_would_not_end_in_time_for_a_rerun(run_toml, tmp_path, capsys,
+                                                                              monkeypatch):
+    # evaluation's clock, faked: one second passes between any two readings, whatever the load
+    ticks = iter(range(10**6))
+    monkeypatch.setattr(evaluate_module, "now", lambda: 1e9 + next(ticks))
     # a limit over by the time the first job could start: nothing starts, the run says so
     assert main(["run", str(run_toml), "--time-limit", "0.01", "--quiet"]) == 0
     out = capsys.readouterr().out
@@ -444,6 +449,18 @@ def test_sigterm_during_a_run_still_moves_the_superseded_records_aside(run_toml,
     ("this is = not toml ]", "not a readable TOML run file"),
     ("[[entry]]\nname = 'a'\nbenchmarks = ['X-v0']\npredictors = ['cv']\n"
      "[[entry]]\nname = 'a'\nbenchmarks = ['X-v0']\npredictors = ['cv']\n", "two entries are named 'a'"),
+    # strict types: a quoted "no" is not false, a number names no folder, an entry is a table
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nstratify = 'no'\n", "`stratify` must be true or false"),
+    ("[defaults]\nstratify = 1\n[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\n", "`stratify` must be"),
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nresults_dir = 3\n", "`results_dir` must be a file"),
+    ("[defaults]\nleaderboard = ''\n[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\n", "`leaderboard` must"),
+    ("entry = 3\n", "`entry` must be [[entry]] tables"),
+    ("variants = 'x'\n[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\n", "`variants` must be tables"),
+    ("[variants.x]\nbase = 3\n[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\n", "`base` must name"),
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nk_list = [1, true]\n", "`k_list` must be"),
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nseeds = [true]\n", "`seeds` must be"),
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nconfig = {cv = 1}\n", "`config` must map"),
+    ("[[entry]]\nbenchmarks = ['X-v0']\npredictors = ['cv']\nbudget = 5\n", "`budget` must be a string"),
 ])
 def test_a_bad_run_file_is_one_error_naming_the_place(tmp_path, text, words):
     path = write(tmp_path / "bad.toml", text)

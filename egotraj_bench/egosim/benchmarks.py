@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import warnings
 from collections.abc import Callable, Mapping
 from functools import lru_cache
@@ -88,6 +89,7 @@ def load_cached(folder: Path, split: str, generate: Callable[[], None], provenan
     if problem is not None:
         if path.exists() or sidecar.exists():
             warnings.warn(f"regenerating the cached {path}: {problem}", stacklevel=2)
+        _check_writable(folder)  # before minutes of simulation, not after
         generate()
         recorded = _read_sidecar(sidecar)
     sha = sha256_of(path)
@@ -108,6 +110,13 @@ def load_cached(folder: Path, split: str, generate: Callable[[], None], provenan
     info["cache_file"] = str(path)
     scenes.provenance.update(info)  # type: ignore[attr-defined]
     return scenes
+
+
+def _check_writable(folder: Path) -> None:
+    """Raise the OSError (its file name in the cache) that writing a split into `folder` would."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=folder):
+        pass
 
 
 def _read_sidecar(sidecar: Path) -> dict[str, Any] | None:
