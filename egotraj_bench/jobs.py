@@ -46,6 +46,8 @@ NON_SEMANTIC: dict[str, str] = {
     "executor / workers / threads / ray address / timeout / progress": "how jobs run, not what they compute",
     "shard": "which machine runs a job, not what it computes",
     "save_predictions": "whether the predictions are also written to a file",
+    "isolate": "whether the predictor runs in an isolated worker (an honest one gives the same numbers); "
+               "named in the record as provenance.isolated",
     "device": "where a learned predictor runs (cpu/cuda); stripped from the config, named in the record",
 }
 # predictor config keys left out of the identity's config (precision enters it resolved, below)

@@ -131,6 +131,21 @@ def test_ego_rule_on_clean_scenes_prefers_last_then_first():
     assert not find_ego_rows(obs, pred, sse, rule="none").any()
 
 
+def test_a_row_with_invalid_steps_is_no_ego_even_if_its_filled_history_is_the_clean_past():
+    """The rule asks for all 8 steps valid *and* the history equal to the clean past: a row
+    whose invalid steps were filled with exactly the clean values is not a candidate."""
+    arrays = official_arrays(num_scenes=2, max_agents=3, ego="last", seed=0)
+    obs, pred, sse = arrays["all_obs"], arrays["all_pred"], arrays["seq_start_end"]
+    obs[:, :, 5] = 1
+    for start, end in sse:  # in each scene, the first and the last rows are clean
+        obs[[start, end - 1], :, :2] = pred[[start, end - 1], :8, :2]
+    first0, last0, last1 = sse[0, 0], sse[0, 1] - 1, sse[1, 1] - 1
+    obs[last0, 2, 5] = 0  # scene 0: the last row has an invalid step, its fill equal to the clean past
+    np.testing.assert_array_equal(np.flatnonzero(find_ego_rows(obs, pred, sse)), [first0, last1])
+    obs[first0, [0, 7], 5] = 0  # scene 0's first row too (its ends invalid): no row there qualifies
+    np.testing.assert_array_equal(np.flatnonzero(find_ego_rows(obs, pred, sse)), [last1])
+
+
 # ----------------------------------------------------------------- unreadable and unsafe files
 def _deflated_npz_without_end(path):
     """An npz whose deflate stream stops early and whose size field points past the file's end."""

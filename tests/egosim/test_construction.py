@@ -103,3 +103,55 @@ def test_locations_of_the_social_gan_files():
     assert location_of("crowds_zara02_train") == "zara"
     assert location_of("students001") == "univ" and location_of("uni_examples_val") == "univ"
     assert location_of("biwi_eth") == "eth" and location_of("biwi_hotel_train") == "hotel"
+
+
+def _fake_run(visible_steps: dict[int, list[int]], first: int = 0, steps: int = 40, absent: dict | None = None):
+    """An observer run stand-in: person p in view with 500 px exactly at `visible_steps[p]`
+    (recording steps), present throughout unless `absent` names a step it is missing."""
+    from types import SimpleNamespace
+
+    people = len(visible_steps)
+    positions = np.zeros((steps, people, 2))
+    for person, step in (absent or {}).items():
+        positions[step - first, person] = np.nan
+    in_view = np.zeros((steps, people), dtype=bool)
+    for person, seen in visible_steps.items():
+        in_view[[s - first for s in seen], person] = True
+    return SimpleNamespace(first=first, people=positions, in_view=in_view, visible_px=np.where(in_view, 500.0, 0.0))
+
+
+def test_only_the_history_frames_of_the_window_count_as_seen():
+    start = 12  # a window that does not start the run: the frames counted are 12..19, no others
+    history = list(range(start, start + OBS_LEN))
+    future = list(range(start + OBS_LEN, start + SEQ_LEN))
+    run = _fake_run({
+        0: future,                      # seen all through the future, never in the history: dropped
+        1: history[-3:],                # the last 3 history frames: kept
+        2: history[:2] + future,        # 2 history frames (and the whole future): dropped
+        3: list(range(start - 8, start)) + history[:2],  # 8 frames before the window, 2 inside: dropped
+        4: history,                     # seen throughout, but missing at the window's last step: dropped
+    }, first=4, absent={4: start + SEQ_LEN - 1})
+    assert seen_agents(run, start).tolist() == [1]
+
+
+def test_each_fold_and_split_draws_its_own_windows_the_same_in_every_process():
+    import os
+    import subprocess
+    import sys
+
+    from egotraj_bench.egosim.construction import split_rng
+
+    draws = {(seed, fold, split): split_rng(seed, fold, split).random(6).tolist()
+             for seed in (0, 1) for fold in ("eth", "hotel") for split in ("train", "val")}
+    assert len({tuple(v) for v in draws.values()}) == len(draws)  # no two folds/splits/seeds share a draw
+    assert split_rng(0, "eth", "train").random(6).tolist() == draws[(0, "eth", "train")]  # reproducible
+    code = ("from egotraj_bench.egosim.construction import split_rng;"
+            "print(split_rng(1, 'hotel', 'val').random(6).tolist())")
+    for hash_seed in ("1", "2"):  # not Python's per-process str hash
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                             env={**os.environ, "PYTHONHASHSEED": hash_seed}).stdout
+        assert out.strip() == str(draws[(1, "hotel", "val")])
+    windows = [("eth", s, 1) for s in range(40)] + [("hotel", s, 1) for s in range(40)]
+    kept = {(fold, split): balance(windows, 0.15, split_rng(0, fold, split)).tolist()
+            for fold in ("eth", "hotel") for split in ("train", "val")}
+    assert len({tuple(v) for v in kept.values()}) == len(kept)  # so each keeps its own windows

@@ -241,3 +241,30 @@ def test_tutr_best_of_k_regression_is_the_min_over_the_top_scored_modes():
     closest = reg("closest", 5)
     assert top1 >= top5 >= every and top1 > every + 1e-6
     assert every <= closest + 1e-9
+
+
+def test_tutr_soft_mode_labels_favour_the_modes_nearest_the_truth():
+    """The classification target is softmax(-distance) over the modes: scores confident in the
+    modes nearest the true future cost less cross-entropy than scores confident in the
+    farthest (a softmax(+distance) target would reverse it)."""
+    scenes = synthetic_scenes(4, seed=8)
+    model = make_predictor("tutr")
+    model.fit(scenes, None, seed=0, budget="test", progress=False)
+    model.setup(scenes, "test")
+    net = model.model.eval()
+    net.config["scale_std"] = 0.0  # no scale augmentation: the loss sees the batch as given
+    batch = next(iter(model.train_batches(4, np.random.default_rng(0))))
+    x = net.inputs(batch)
+    n = x["future"].shape[0]
+    dist = (x["future"].reshape(n, 1, -1) - net.modes.reshape(1, net.modes.shape[0], -1)).norm(dim=-1)
+    encode = net.encode
+
+    def cls(scores: torch.Tensor) -> float:
+        net.encode = lambda obs: (encode(obs)[0], scores)
+        with torch.no_grad():
+            return net.loss(batch)[1]["cls"]
+
+    near, far = cls(-10.0 * dist), cls(10.0 * dist)
+    soft = torch.softmax(-dist, dim=-1)  # hand-computed: the cross-entropy of the nearest-first target
+    expected = float(-(soft * torch.log_softmax(-10.0 * dist, dim=-1)).sum(-1).mean())
+    assert near == pytest.approx(expected, rel=1e-5) and near < far
