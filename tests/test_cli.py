@@ -264,9 +264,9 @@ def test_an_unwritable_cache_is_one_error_line_before_any_simulation(tmp_path, m
         locked.mkdir(mode=0o555)
         cache = locked / "cache"
     monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(cache))
-    import egotraj_bench.egosim.benchmarks as egosim_benchmarks
+    import egotraj_bench.egosim.pipeline as pipeline
 
-    monkeypatch.setattr(egosim_benchmarks, "simulate_with_index",
+    monkeypatch.setattr(pipeline, "simulate_with_index",
                         lambda *a, **k: pytest.fail("simulated before finding the cache unwritable"))
     code = main(["evaluate", "-b", "EgoSim-Crowd-v0", "-p", "cv", "--results-dir", str(tmp_path / "r"), "--quiet"])
     line = _one_error_line(capsys.readouterr().err)
