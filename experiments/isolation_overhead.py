@@ -11,7 +11,8 @@ learned job, on the real ETH-UCY Hotel fold (the data root of $EGOTRAJ_BENCH_DAT
   sent to it, and the batches and answers passed both ways.
 
 Each job runs with no results folder (nothing reused), planning included, as `evaluate`
-runs it from the command line. The median over the rounds is printed.
+runs it from the command line. The median over the rounds is printed, then where the
+isolated learned job's time goes.
 """
 
 from __future__ import annotations
@@ -51,5 +52,36 @@ def main(rounds: int = 3) -> None:
               f"{[round(t, 2) for t in times[True]]}")
 
 
+def phases(predictor: str = "tutr", benchmark: str = "ETH-UCY-Hotel-v0", budget: str = "test") -> None:
+    """Where an isolated job's time goes: the planning worker, the job worker's start (its
+    imports: egotraj_bench, torch) and build, sending train/val and fitting, predicting."""
+    import pickle
+
+    import egotraj_bench as eb
+    from egotraj_bench.isolation import RemotePredictor, describe_isolated
+
+    bench = eb.get(benchmark)
+    train, val, test = bench.load("train"), bench.load("val"), bench.load("test")
+    times = {}
+    started = time.perf_counter()
+    describe_isolated([(predictor, {})])
+    times["planning worker"] = time.perf_counter() - started
+    started = time.perf_counter()
+    remote = RemotePredictor(predictor, {})
+    times["job worker start + build"] = time.perf_counter() - started
+    started = time.perf_counter()
+    size = len(pickle.dumps((train, val)))
+    remote.fit(train, val, seed=0, budget=budget, progress=False)
+    times[f"send train/val ({size / 1e6:.0f} MB) + fit"] = time.perf_counter() - started
+    started = time.perf_counter()
+    remote.seed(0)
+    for _, obs in test.batches(256):
+        remote.predict(obs, 20)
+    times[f"predict {test.num_agents} rows"] = time.perf_counter() - started
+    remote.close()
+    print(f"{predictor} isolated, by phase: " + ", ".join(f"{name} {seconds:.2f} s" for name, seconds in times.items()))
+
+
 if __name__ == "__main__":
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)
+    phases()
