@@ -15,6 +15,10 @@ would copy this process's memory, the loaded splits included). The worker is sen
 It answers with plain arrays and JSON, read here with `allow_pickle=False`: nothing it sends
 is unpickled, so it cannot run code in the scoring process, which checks and scores.
 
+While a worker runs, the scoring process is made non-dumpable (Linux PR_SET_DUMPABLE), so
+the worker, a process of the same user, cannot read its memory through `/proc/PID/mem` or
+ptrace; a worker running as root could.
+
 Not protected: the file system. The worker runs as the same user with the same environment,
 so a predictor that opens the benchmark's data files itself reads the truth; keep the data
 out of its reach by the operating system (another user, a container) when that matters.
@@ -174,8 +178,8 @@ class Worker:
         except OSError:
             pass
         self.conn.close()
-        try:
-            self.process.wait(timeout=10)
+        try:  # an idle worker ends at once; one still busy (the parent was interrupted) is killed
+            self.process.wait(timeout=2)
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
@@ -202,6 +206,27 @@ def describe_isolated(names_and_configs: list[tuple[str, dict[str, Any]]]) -> li
     return meta["facts"]
 
 
+PR_GET_DUMPABLE, PR_SET_DUMPABLE = 3, 4  # linux/prctl.h
+
+
+def set_dumpable(dumpable: bool) -> bool | None:
+    """Set whether other processes of this user may read this one's memory (`/proc/PID/mem`,
+    ptrace; Linux's PR_SET_DUMPABLE; root may anyway); returns the previous setting, None
+    where it cannot be set. Off while a job holding a test split has a worker running."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        previous = libc.prctl(PR_GET_DUMPABLE, 0, 0, 0, 0)
+        if previous < 0 or libc.prctl(PR_SET_DUMPABLE, int(dumpable), 0, 0, 0) != 0:
+            return None
+    except (OSError, AttributeError):
+        return None
+    return bool(previous)
+
+
 class RemotePredictor:
     """A predictor that lives in an isolated worker, with the `Predictor` methods `run_job`
     calls (`fit`, `seed`, `predict`, `get_config`); built there when this is made. `target`
@@ -210,11 +235,12 @@ class RemotePredictor:
     def __init__(self, name: str, config: dict[str, Any], target: dict[str, Any] | None = None):
         self.name = name
         target = target or target_of(name)
+        self._dumpable = set_dumpable(False)  # the worker is a process of this user: keep it out of our memory
         self.worker = Worker(target.get("path"))
         try:
             facts, _ = self.worker.ask({"op": "build", "target": target, "config": dict(config)})
         except BaseException:
-            self.worker.close()
+            self.close()
             raise
         self._take(facts)
 
@@ -249,6 +275,8 @@ class RemotePredictor:
 
     def close(self) -> None:
         self.worker.close()
+        if self._dumpable is not None:
+            set_dumpable(self._dumpable)
 
 
 # ------------------------------------------------------------------------- the worker's side

@@ -172,6 +172,25 @@ class Boom:
 RAN: list[str] = []
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_DUMPABLE is Linux's")
+def test_the_scoring_process_is_not_readable_by_the_worker_while_it_runs(tbd_options, monkeypatch):
+    """Another process of this user could read our memory (/proc/PID/mem) unless we are
+    non-dumpable: so we are, while a worker runs, and dumpable again after."""
+    seen = []
+    ask = isolation.Worker.ask
+
+    def spy(self, message):
+        if message["op"] == "predict":
+            seen.append(isolation.set_dumpable(False))  # reads the setting (and keeps it off)
+        return ask(self, message)
+
+    monkeypatch.setattr(isolation.Worker, "ask", spy)
+    before = isolation.set_dumpable(True)
+    eb.evaluate(TBD, ["cv"], benchmark_options=tbd_options, progress=False, isolate=True)
+    assert seen and not any(seen)
+    assert isolation.set_dumpable(bool(before)) is True  # restored when the job ended
+
+
 def test_a_worker_reply_is_never_unpickled():
     import io
     import pickle
