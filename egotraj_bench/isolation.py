@@ -105,16 +105,28 @@ def target_of(name: str) -> dict[str, Any]:
                              "import a class defined at the top of a module: move it into a module")
     module = sys.modules.get(module_name)
     file = getattr(module, "__file__", None)
-    try:
-        found = importlib.util.find_spec(module_name)
-    except (ImportError, ValueError):
-        found = None
-    by_name = found is not None and found.origin is not None and file is not None \
-        and os.path.realpath(found.origin) == os.path.realpath(file)
+    found = _found_on_path(module_name)
+    by_name = found is not None and file is not None and os.path.realpath(found) == os.path.realpath(file)
     if not by_name and file is None:
         raise IsolationError(f"predictor {name!r} comes from module {module_name}, which has no file an "
                              "isolated worker could import")
     return {**described, "target": f"{module_name}:{qualname}", "file": None if by_name else file}
+
+
+def _found_on_path(module_name: str) -> str | None:
+    """The file a fresh interpreter would import `module_name` from (not `sys.modules`: a
+    module loaded from a file path, as `--import FILE.py` does, is found there but nowhere else)."""
+    from importlib.machinery import PathFinder
+
+    parent, _, last = module_name.rpartition(".")
+    try:
+        path = getattr(sys.modules.get(parent), "__path__", None) if parent else None
+        if parent and path is None:
+            return None
+        spec = PathFinder.find_spec(last if parent else module_name, path)
+    except (ImportError, ValueError):
+        return None
+    return spec.origin if spec is not None else None
 
 
 def import_path() -> list[str]:
@@ -271,6 +283,9 @@ class RemotePredictor:
         return Prediction(arrays["trajectories"], arrays.get("scores"), arrays.get("history"))
 
     def get_config(self) -> dict[str, Any]:
+        """The predictor's config as it is now (as `run_job` asks after predicting)."""
+        facts, _ = self.worker.ask({"op": "facts"})
+        self._take(facts)
         return dict(self.config)
 
     def close(self) -> None:
@@ -343,6 +358,8 @@ def _handle(message: dict[str, Any], state: dict[str, Any]) -> tuple[dict[str, A
         state["predictor"] = predictor.fit(message["train"], message["val"], seed=message["seed"],
                                            budget=message["budget"], **options) or predictor
         return _facts(state["predictor"]), {}
+    if op == "facts":
+        return _facts(predictor), {}
     if op == "seed":
         predictor.seed(message["seed"])
         return {}, {}

@@ -4,7 +4,7 @@ learned job, on the real ETH-UCY Hotel fold (the data root of $EGOTRAJ_BENCH_DAT
 
     python experiments/isolation_overhead.py            # 3 rounds; prints one line per job and mode
 
-- classical: `cv` on ETH-UCY-Hotel-v0 (test split, 1,075 agent rows).
+- classical: `cv` on ETH-UCY-Hotel-v0 (test split, 1,053 agent rows).
 - learned: `tutr` at the `test` budget (2 epochs of 2 steps) on ETH-UCY-Hotel-v0; its
   checkpoint is trained once first (into a fresh cache), so both modes then load it and
   predict: the difference is the worker's start, its imports (torch), the train/val splits

@@ -267,3 +267,23 @@ def test_a_predictor_defined_in_a_function_is_refused_with_a_reason(tbd_options)
             eb.evaluate(TBD, ["local-cv"], benchmark_options=tbd_options, progress=False, isolate=True)
     finally:
         predictor_registry.unregister("local-cv")
+
+
+def test_the_cli_runs_an_import_files_predictor_isolated(tbd_options, tmp_path, capsys):
+    user = tmp_path / "mine.py"
+    user.write_text("import os\nfrom egotraj_bench.predictors.classical import ConstantVelocity\n"
+                    "from egotraj_bench.registry import register_predictor\n\n"
+                    "@register_predictor('file-cv', replace=True)\n"
+                    "class FileCV(ConstantVelocity):\n"
+                    "    def predict(self, obs, k):\n"
+                    "        self.config['pid'] = os.getpid()\n"
+                    "        return super().predict(obs, k)\n")
+    try:
+        code = cli.main(["evaluate", "-b", TBD, "-p", "file-cv", "--data-dir", tbd_options["data_dir"], "--import",
+                         str(user), "--results-dir", str(tmp_path / "r"), "--isolate", "--quiet"])
+        assert code == 0, capsys.readouterr().err
+        record = eb.leaderboard.load_results(tmp_path / "r").iloc[0]
+        assert record["provenance"]["isolated"] is True
+        assert record["predictor_config"]["pid"] != os.getpid()  # predicted in another process
+    finally:
+        predictor_registry.unregister("file-cv")
