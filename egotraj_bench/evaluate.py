@@ -13,6 +13,7 @@ import inspect
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -33,9 +34,10 @@ from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
-from egotraj_bench.jobs import Job, PlanError, plan_jobs, resolve
+from egotraj_bench.jobs import Job, PlanError, PredictorBuildError, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
 from egotraj_bench.records import (
+    FAILED_DIR,
     RECORD_SCHEMA,
     RecordError,
     RecordExistsError,
@@ -99,7 +101,6 @@ def environment() -> dict[str, str]:
 # ------------------------------------------------------------------------------- a job
 def run_job(job: Job) -> dict[str, Any]:
     """Fit (if learned), predict the split batch by batch, and return the result record."""
-    from egotraj_bench.predictor import check_prediction
 
     if not job.identity:
         job = resolve(job)
@@ -109,8 +110,27 @@ def run_job(job: Job) -> dict[str, Any]:
     test = benchmark.load(job.split)
     if test.num_scenes == 0:
         raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
-    predictor = make_predictor(job.predictor, **job.predictor_config)
+    if job.isolate:  # built, trained and run in a worker that is sent observations only
+        from egotraj_bench.isolation import RemotePredictor
+
+        predictor = RemotePredictor(job.predictor, job.predictor_config, job.worker_target)
+    else:
+        predictor = make_predictor(job.predictor, **job.predictor_config)
+    try:
+        return _run_predictor(job, predictor, benchmark, test, revision, started)
+    finally:
+        if job.isolate:
+            predictor.close()
+
+
+def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision: str | None,
+                   started: float) -> dict[str, Any]:
+    from egotraj_bench.predictor import check_prediction
+
     used = {job.split: dict(test.provenance.get("sha256", {}))}
+    if predictor.learned != job.learned:
+        raise EgoTrajError(f"predictor {job.predictor!r} says it is {'' if predictor.learned else 'not '}learned, "
+                           f"but it was planned as {'' if job.learned else 'not '}learned; rerun to plan again")
     if predictor.learned:
         train, val = benchmark.load("train"), benchmark.load("val")
         used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
@@ -170,6 +190,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "device": str(getattr(predictor, "device", "cpu")),  # NON_SEMANTIC: not in the job key
             "precision": getattr(predictor, "precision", None),  # resolved; in the job key unless fp32
             "environment": environment(),
+            "isolated": job.isolate,  # NON_SEMANTIC: where the predictor ran, not what it computes
         },
         "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "elapsed_s": round(time.perf_counter() - started, 3),
@@ -376,6 +397,21 @@ def _write_failure(failure: JobFailure, folder: Path) -> Path:
     return atomic_write_text(job.failure_path(folder), text)
 
 
+def _with_log(exc: PredictorBuildError, results_dir: str | os.PathLike | None) -> EgoTrajError:
+    """A predictor that could not be built: its traceback to `<results_dir>/failed/`, the
+    console one line naming that file."""
+    if results_dir is None or not exc.details:
+        return exc
+    name = re.sub(r"[^A-Za-z0-9_.+-]", "_", exc.predictor or "predictor")
+    try:
+        path = atomic_write_text(Path(results_dir) / FAILED_DIR / f"{name[:100]}.build.txt",
+                                 f"{exc}\nwhen: {datetime.now(timezone.utc).strftime('%Y-%m-%dT%H:%M:%SZ')}\n\n"
+                                 f"{exc.details}")
+    except OSError:
+        return exc
+    return PredictorBuildError(f"{exc} (traceback in {path})", exc.details)
+
+
 def _say(message: str, verbose: bool) -> None:
     if verbose:
         tqdm.write(message, file=sys.stderr)
@@ -408,6 +444,7 @@ def evaluate(
     stop_by: float | None = None,
     dry_run: bool = False,
     max_training_jobs: int | None = MAX_TRAINING_JOBS,
+    isolate: bool | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -440,6 +477,12 @@ def evaluate(
     and one that trains more than `max_training_jobs` (default 20) is refused with its size and
     estimate until you pass a larger number or None (CLI: `--yes`): `evaluate(all)` is hundreds
     of jobs, days of CPU.
+
+    `isolate=True` builds, trains and runs each predictor in a worker process that is sent
+    observations only, never the test future or clean past, and scores here
+    (`egotraj_bench.isolation`; docs/protocol.md#isolated-mode). Default (None): on for the
+    Ray executor, off for the others. It is not part of the job key: an honest predictor
+    gives the same numbers either way; the record says where it ran (`provenance.isolated`).
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -450,10 +493,18 @@ def evaluate(
     if stop_by is not None and isinstance(runner, RayExecutor):
         raise EgoTrajError("a time limit needs the sequential or process executor: Ray is handed every job "
                            "at once; drop --time-limit or use --executor process")
-    jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
-                     predictor_config=predictor_config, benchmark_options=benchmark_options,
-                     stratify=stratify, batch_size=batch_size, shard=shard, generate=not dry_run,
-                     progress=progress)
+    if isolate is None:
+        isolate = isinstance(runner, RayExecutor)
+    if results_dir is not None and str(results_dir) == "":
+        raise EgoTrajError("the results folder is an empty path; name a folder (e.g. results), or '.' for "
+                           "the current one")
+    try:
+        jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
+                         predictor_config=predictor_config, benchmark_options=benchmark_options,
+                         stratify=stratify, batch_size=batch_size, shard=shard, generate=not dry_run,
+                         progress=progress, isolate=bool(isolate))
+    except PredictorBuildError as exc:
+        raise _with_log(exc, results_dir) from None
     if dry_run:
         committed = committed_results()
         return plan_frame(jobs, results_dir, force, estimate_from=[committed] if committed else [])
@@ -482,13 +533,17 @@ def evaluate(
         bare = sum("predictions_file" not in r for r in records)
         if save_predictions and bare:
             _say(f"{bare} skipped job(s) have no predictions file; --force reruns them to write one", progress)
+        shared = sum(not (r.get("provenance") or {}).get("isolated") for r in records)
+        if isolate and shared:
+            _say(f"{shared} skipped job(s) have records made without isolation; --force reruns them isolated",
+                 progress)
     if beside:
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
     check_training(todo, folder, max_training_jobs)
     todo = cost_order(todo, folder)
     failures: dict[str, JobFailure] = {}
-    finished = 0
+    finished = saved = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
     git_revision()  # cached before the workers fork: every record names the tree this run started from
     not_started: list[Job] = []
@@ -507,9 +562,14 @@ def evaluate(
             if folder is not None:
                 try:
                     outcome = save_record(outcome, job.record_path(folder), overwrite=force)
+                    saved += 1
                 except RecordExistsError:  # another run of this job finished first: keep its record
                     outcome = existing_record(job, folder)
                     _say(f"{job}: another run saved this job's record meanwhile; kept it", progress)
+                except OSError as exc:  # a full disk, a folder made read-only meanwhile: say which, keep the rest
+                    raise EgoTrajError(f"could not save the record of {job} in {folder} ({exc.strerror or exc}); "
+                                       f"the {saved} record(s) this run saved before it are kept: fix that and "
+                                       "rerun to continue") from exc
                 job.failure_path(folder).unlink(missing_ok=True)
             if on_record is not None:
                 on_record(job, outcome)
@@ -569,10 +629,15 @@ def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_sta
     `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
     short jobs fill the last minutes that a long one no longer fits."""
     for job in jobs:
-        if not ends_in_time(time.time(), estimate_seconds(job, folder), stop_by):
+        if not ends_in_time(now(), estimate_seconds(job, folder), stop_by):
             not_started.append(job)
             continue
         yield job
+
+
+def now() -> float:
+    """The clock of time limits (`stop_by`, `--time-limit`): `time.time()`; tests replace it."""
+    return time.time()
 
 
 def ends_in_time(now: float, seconds: float | None, stop_by: float) -> bool:
