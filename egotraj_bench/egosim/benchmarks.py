@@ -123,7 +123,8 @@ def load_cached(folder: Path, split: str, generate: Callable[[], None], provenan
     if problem is not None:
         if path.exists() or sidecar.exists():
             warnings.warn(f"regenerating the cached {path}: {problem}", stacklevel=2)
-        _check_writable(folder)  # before minutes of simulation, not after
+        if _GENERATE.get():  # a dry run generates nothing and writes nothing
+            _check_writable(folder)  # before minutes of simulation, not after
         _generate_saying(folder, generate)
         recorded = _read_sidecar(sidecar)
     sha = sha256_of(path)
