@@ -465,7 +465,10 @@ def evaluate(
                 try:
                     outcome = save_record(outcome, job.record_path(folder), overwrite=force)
                 except RecordExistsError:  # another run of this job finished first: keep its record
-                    outcome = existing_record(job, folder)
+                    kept = existing_record(job, folder)
+                    if kept is None:  # pragma: no cover - removed again in between
+                        raise
+                    outcome = kept
                     _say(f"{job}: another run saved this job's record meanwhile; kept it", progress)
                 job.failure_path(folder).unlink(missing_ok=True)
             if on_record is not None:
