@@ -564,7 +564,10 @@ def evaluate(
                     outcome = save_record(outcome, job.record_path(folder), overwrite=force)
                     saved += 1
                 except RecordExistsError:  # another run of this job finished first: keep its record
-                    outcome = existing_record(job, folder)
+                    kept = existing_record(job, folder)
+                    if kept is None:  # pragma: no cover - removed again in between
+                        raise
+                    outcome = kept
                     _say(f"{job}: another run saved this job's record meanwhile; kept it", progress)
                 except OSError as exc:  # a full disk, a folder made read-only meanwhile: say which, keep the rest
                     raise EgoTrajError(f"could not save the record of {job} in {folder} ({exc.strerror or exc}); "
