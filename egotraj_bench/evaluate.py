@@ -94,8 +94,8 @@ def environment() -> dict[str, str]:
 
 # ------------------------------------------------------------------------------- a job
 def run_job(job: Job) -> dict[str, Any]:
-    """Fit (if learned), predict the split batch by batch, and return the result record."""
-
+    """Fit (if learned), predict the split batch by batch, and return the result record; with
+    `job.isolate`, the predictor lives in an isolated worker (`egotraj_bench.isolation`)."""
     if not job.identity:
         job = resolve(job)
     revision = git_revision()  # the tree the job starts from, not the one it ends in (a run outlives edits)
@@ -344,7 +344,7 @@ def _write_failure(failure: JobFailure, folder: Path) -> Path:
     return atomic_write_text(job.failure_path(folder), text)
 
 
-def _with_log(exc: PredictorBuildError, results_dir: str | os.PathLike | None) -> EgoTrajError:
+def log_build_failure(exc: PredictorBuildError, results_dir: str | os.PathLike | None) -> EgoTrajError:
     """A predictor that could not be built: its traceback to `<results_dir>/failed/`, the
     console one line naming that file."""
     if results_dir is None or not exc.details:
@@ -441,7 +441,7 @@ def evaluate(
                          predictor_config=predictor_config, benchmark_options=benchmark_options,
                          stratify=stratify, batch_size=batch_size, shard=shard, isolate=bool(isolate))
     except PredictorBuildError as exc:
-        raise _with_log(exc, results_dir) from None
+        raise log_build_failure(exc, results_dir) from None
     if save_predictions:
         if results_dir is None:
             raise EgoTrajError("save_predictions needs a results_dir to write the files to")

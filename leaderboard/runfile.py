@@ -36,8 +36,8 @@ from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.benchmarks import expand
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate
-from egotraj_bench.jobs import Job, plan_jobs
+from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate, log_build_failure
+from egotraj_bench.jobs import Job, PredictorBuildError, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
 
@@ -210,7 +210,7 @@ class PlannedJob:
     other_data: list[Path] = field(default_factory=list)  # the stale ones made on other data files
 
 
-def plan(run: RunFile, shard: tuple[int, int] | str | None = None) -> list[PlannedJob]:
+def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool = False) -> list[PlannedJob]:
     """Every job of every entry (the first entry wins a duplicate), with its status."""
     register_variants(run)
     planned: list[PlannedJob] = []
@@ -219,7 +219,10 @@ def plan(run: RunFile, shard: tuple[int, int] | str | None = None) -> list[Plann
         try:
             jobs = plan_jobs(entry.benchmarks, entry.predictors, entry.seeds, split=entry.split,
                              k_list=entry.k_list, budget=entry.budget, predictor_config=entry.predictor_config(),
-                             stratify=entry.stratify, shard=shard, benchmark_options=entry.benchmark_options or None)
+                             stratify=entry.stratify, shard=shard, benchmark_options=entry.benchmark_options or None,
+                             isolate=isolate)
+        except PredictorBuildError as exc:  # its traceback to the entry's failed/, one line here
+            raise RunFileError(f"{run.path} entry {entry.name!r}: {log_build_failure(exc, entry.results_dir)}") from exc
         except EgoTrajError as exc:
             raise RunFileError(f"{run.path} entry {entry.name!r}: {exc}") from exc
         for job in jobs:
@@ -338,7 +341,8 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     """Plan the run file; unless `dry_run`, run what is not done seed by seed (`run_order`), move the
     records it supersedes aside and regenerate the leaderboard. `stop_by` (a `time.time()`
     value) starts only jobs whose estimate ends by then (`evaluate`). Returns a summary."""
-    planned = plan(run_file, shard)
+    isolate = executor == "ray" if isolate is None else isolate  # as evaluate's default
+    planned = plan(run_file, shard, isolate)  # isolated: the predictors are built in a worker here too
     table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": []}
     if dry_run:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from egotraj_bench.leaderboard import runfile
 
+import egotraj_bench as eb
 from egotraj_bench.cli import main
 from egotraj_bench.records import SUPERSEDED_DIR, read_record
 from egotraj_bench.registry import predictor_registry
@@ -532,3 +533,25 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
     assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
     assert json.dumps(run.variants["biflow-si"]["config"], sort_keys=True) == \
         '{"ego_anchor": false, "shared_encoder": false}'
+
+
+class BuildFails(eb.Predictor):
+    def __init__(self, **config):
+        raise RuntimeError("no weights found")
+
+
+@pytest.mark.parametrize("isolate", [[], ["--isolate"]])
+def test_a_predictor_that_cannot_be_built_is_one_error_line_and_a_log(isolate, tmp_path, capsys):
+    data = write_tbd(tmp_path / "egotraj", num_scenes=4)
+    path = write(tmp_path / "r.toml", f"[[entry]]\nname = 'e'\nbenchmarks = ['{TBD}']\npredictors = ['build-fails']\n"
+                                      f"benchmark_options = {{ data_dir = '{data}' }}\n")
+    predictor_registry.register("build-fails", BuildFails, replace=True)
+    try:
+        assert main(["run", str(path), "--quiet", *isolate]) == 2
+    finally:
+        predictor_registry.unregister("build-fails")
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "entry 'e': predictor 'build-fails' could not be built (RuntimeError: no weights found)" in err
+    log = tmp_path / "results" / "failed" / "build-fails.build.txt"
+    assert log.is_file() and "Traceback" in log.read_text() and str(log) in err
