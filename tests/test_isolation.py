@@ -128,6 +128,13 @@ def test_a_predictor_that_hunts_for_the_truth_finds_it_in_process_and_nothing_is
     assert not any(r["provenance"]["isolated"] for r in shared.attrs["records"])
 
 
+def test_the_process_executors_child_holds_the_truth_and_its_isolated_worker_does_not(tbd_options):
+    common = dict(benchmark_options=tbd_options, progress=False, executor="process", workers=1)
+    assert metrics_of(eb.evaluate(TBD, ["gc-cheat"], **common), "gc-cheat")["minADE@1"] == 0.0
+    isolated = eb.evaluate(TBD, ["gc-cheat", "cv"], isolate=True, **common)
+    assert metrics_of(isolated, "gc-cheat") == metrics_of(isolated, "cv")
+
+
 def test_isolated_records_have_the_keys_and_numbers_of_in_process_ones(tbd_options, tmp_path):
     common = dict(benchmark_options=tbd_options, progress=False, k_list=(1, 5))
     shared = eb.evaluate(TBD, ["kalman", "learns-rows"], results_dir=tmp_path / "a", **common)
