@@ -97,7 +97,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
         benchmark_options=options, stratify=args.stratify,
-        predictor_config=with_runtime(predictor_settings(args.set), args.predictors, args.device, args.precision),
+        predictor_config=with_runtime(predictor_settings(args.set), args.predictors, args.device, args.precision,
+                                      isolate=bool(args.isolate) or (args.isolate is None and args.executor == "ray")),
         shard=args.shard,
     )
     if args.dry_run:
@@ -463,9 +464,11 @@ def predictor_settings(items: Sequence[str] | None) -> dict[str, dict[str, objec
 
 
 def with_runtime(config: dict[str, dict[str, object]] | None, names: Sequence[str],
-                 device: str | None, precision: str | None = None) -> dict[str, dict[str, object]] | None:
+                 device: str | None, precision: str | None = None,
+                 isolate: bool = False) -> dict[str, dict[str, object]] | None:
     """`--device` / `--precision` as the `device` / `precision` config of the learned
-    predictors among `names` (others have none)."""
+    predictors among `names` (others have none); `isolate`: which are learned is asked of an
+    isolated worker, so no predictor's module is imported here."""
     settings = {key: value for key, value in (("device", device), ("precision", precision)) if value is not None}
     if not settings:
         return config
@@ -475,8 +478,15 @@ def with_runtime(config: dict[str, dict[str, object]] | None, names: Sequence[st
     if device is not None:
         resolve_device(device)  # `cuda` without CUDA: one clear error line, before any planning
     config = dict(config or {})
-    for name in list_predictors() if list(names) == ["all"] else names:
-        if getattr(predictor_registry.spec(name).load(), "learned", False):
+    names = list_predictors() if list(names) == ["all"] else list(names)
+    if isolate:
+        from egotraj_bench.isolation import learned_isolated
+
+        learned = learned_isolated(names)
+    else:
+        learned = {name: bool(getattr(predictor_registry.spec(name).load(), "learned", False)) for name in names}
+    for name in names:
+        if learned[name]:
             config[name] = {**config.get(name, {}), **settings}
     return config or None
 

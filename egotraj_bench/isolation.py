@@ -239,6 +239,15 @@ def set_dumpable(dumpable: bool) -> bool | None:
     return bool(previous)
 
 
+def learned_isolated(names: list[str]) -> dict[str, bool]:
+    """Whether each predictor class is a learned one, read in an isolated worker (no build)."""
+    if not names:
+        return {}
+    with Worker(import_path()) as worker:
+        meta, _ = worker.ask({"op": "learned", "targets": [target_of(name) for name in names]})
+    return dict(zip(names, (bool(flag) for flag in meta["learned"]), strict=True))
+
+
 class RemotePredictor:
     """A predictor that lives in an isolated worker, with the `Predictor` methods `run_job`
     calls (`fit`, `seed`, `predict`, `get_config`); built there when this is made. `target`
@@ -347,6 +356,8 @@ def _handle(message: dict[str, Any], state: dict[str, Any]) -> tuple[dict[str, A
             built = build_for_plan(name, lambda item=item: _build(item["target"], item["config"]))
             facts.append(describe_built(built, name))
         return {"facts": facts}, {}
+    if op == "learned":
+        return {"learned": [bool(getattr(_load_target(target), "learned", False)) for target in message["targets"]]}, {}
     if op == "build":
         state["predictor"] = _build(message["target"], message["config"])
         return _facts(state["predictor"]), {}

@@ -294,3 +294,21 @@ def test_the_cli_runs_an_import_files_predictor_isolated(tbd_options, tmp_path, 
         assert record["predictor_config"]["pid"] != os.getpid()  # predicted in another process
     finally:
         predictor_registry.unregister("file-cv")
+
+
+def test_a_lazily_registered_predictor_is_never_imported_by_the_scoring_process(tbd_options, tmp_path, monkeypatch):
+    """Its module-level code could patch the scorer: isolated, only workers import it, at
+    planning (config, fingerprint, kind), for --device/--precision, and for the job."""
+    (tmp_path / "untrusted_model.py").write_text(
+        "from egotraj_bench.predictors.classical import ConstantVelocity\n\n"
+        "class Model(ConstantVelocity):\n    learned = False\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "untrusted_model", raising=False)
+    predictor_registry.register("untrusted", "untrusted_model:Model", replace=True)
+    try:
+        assert cli.with_runtime(None, ["untrusted", "tutr"], None, "fp32", isolate=True) == {"tutr": {"precision": "fp32"}}
+        frame = eb.evaluate(TBD, ["untrusted", "cv"], benchmark_options=tbd_options, progress=False, isolate=True)
+        assert metrics_of(frame, "untrusted") == metrics_of(frame, "cv")
+        assert "untrusted_model" not in sys.modules
+    finally:
+        predictor_registry.unregister("untrusted")
