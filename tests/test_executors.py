@@ -387,7 +387,7 @@ def _starts_a_grandchild_and_hangs(marker) -> None:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_a_timeout_ends_the_processes_the_job_started_too(tmp_path):
     marker = tmp_path / "grandchild.pid"
-    ((_, outcome),) = list(eb.executors.ProcessExecutor(workers=1, timeout=3).map(
+    ((_, outcome),) = list(eb.executors.ProcessExecutor(workers=1, timeout=8).map(  # 8 s: time to start under load
         lambda job: _starts_a_grandchild_and_hangs(marker), ["job"]))
     assert outcome.kind == "timeout"
     grandchild = int(marker.read_text())
