@@ -71,13 +71,13 @@ class Entry:
     split: str = "test"
     benchmark_options: dict[str, Any] = field(default_factory=dict)
 
-    def predictor_config(self) -> dict[str, dict[str, Any]]:
+    def predictor_config(self, isolate: bool = False) -> dict[str, dict[str, Any]]:
         """Per-predictor config, with the entry's precision given to every learned one (as
-        `--precision` does)."""
+        `--precision` does; `isolate`: which are learned is asked of an isolated worker)."""
         from egotraj_bench.cli import with_runtime
 
         config = {name: dict(values) for name, values in self.config.items()}
-        return with_runtime(config, self.predictors, None, self.precision) or {}
+        return with_runtime(config, self.predictors, None, self.precision, isolate=isolate) or {}
 
 
 @dataclass
@@ -218,7 +218,7 @@ def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool
     for entry in run.entries:
         try:
             jobs = plan_jobs(entry.benchmarks, entry.predictors, entry.seeds, split=entry.split,
-                             k_list=entry.k_list, budget=entry.budget, predictor_config=entry.predictor_config(),
+                             k_list=entry.k_list, budget=entry.budget, predictor_config=entry.predictor_config(isolate),
                              stratify=entry.stratify, shard=shard, benchmark_options=entry.benchmark_options or None,
                              isolate=isolate)
         except PredictorBuildError as exc:  # its traceback to the entry's failed/, one line here
@@ -366,7 +366,7 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
             _say(f"entry {entry.name!r}, seed {seed}: {len(todo)} job(s) to run", progress)
             frame = evaluate(entry.benchmarks, entry.predictors, [seed], k_list=entry.k_list,
                              results_dir=entry.results_dir, split=entry.split, budget=entry.budget,
-                             predictor_config=entry.predictor_config(), stratify=entry.stratify,
+                             predictor_config=entry.predictor_config(isolate), stratify=entry.stratify,
                              benchmark_options=entry.benchmark_options or None, executor=executor,
                              on_error="skip" if keep_going else "raise", timeout=timeout, progress=progress,
                              shard=shard, workers=workers, threads_per_worker=threads_per_worker,
