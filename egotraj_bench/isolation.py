@@ -215,7 +215,12 @@ def describe_isolated(names_and_configs: list[tuple[str, dict[str, Any]]]) -> li
             meta, _ = worker.ask({"op": "describe", "items": items})
         except IsolationError as exc:
             raise PredictorBuildError(str(exc), exc.details, exc.predictor) from None
-    return meta["facts"]
+    facts = meta.get("facts")
+    kinds = {"config": dict, "learned": bool, "batch_invariant": bool, "code_sha256": str}
+    if not isinstance(facts, list) or len(facts) != len(items) or not all(
+            isinstance(f, dict) and all(isinstance(f.get(k), t) for k, t in kinds.items()) for f in facts):
+        raise IsolationError("the isolated worker described the predictors in a malformed reply")
+    return facts
 
 
 PR_GET_DUMPABLE, PR_SET_DUMPABLE = 3, 4  # linux/prctl.h
