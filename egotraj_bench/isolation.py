@@ -215,7 +215,12 @@ def describe_isolated(names_and_configs: list[tuple[str, dict[str, Any]]]) -> li
             meta, _ = worker.ask({"op": "describe", "items": items})
         except IsolationError as exc:
             raise PredictorBuildError(str(exc), exc.details, exc.predictor) from None
-    return meta["facts"]
+    facts = meta.get("facts")
+    kinds = {"config": dict, "learned": bool, "batch_invariant": bool, "code_sha256": str}
+    if not isinstance(facts, list) or len(facts) != len(items) or not all(
+            isinstance(f, dict) and all(isinstance(f.get(k), t) for k, t in kinds.items()) for f in facts):
+        raise IsolationError("the isolated worker described the predictors in a malformed reply")
+    return facts
 
 
 PR_GET_DUMPABLE, PR_SET_DUMPABLE = 3, 4  # linux/prctl.h
@@ -237,6 +242,15 @@ def set_dumpable(dumpable: bool) -> bool | None:
     except (OSError, AttributeError):
         return None
     return bool(previous)
+
+
+def learned_isolated(names: list[str]) -> dict[str, bool]:
+    """Whether each predictor class is a learned one, read in an isolated worker (no build)."""
+    if not names:
+        return {}
+    with Worker(import_path()) as worker:
+        meta, _ = worker.ask({"op": "learned", "targets": [target_of(name) for name in names]})
+    return dict(zip(names, (bool(flag) for flag in meta["learned"]), strict=True))
 
 
 class RemotePredictor:
@@ -347,6 +361,8 @@ def _handle(message: dict[str, Any], state: dict[str, Any]) -> tuple[dict[str, A
             built = build_for_plan(name, lambda item=item: _build(item["target"], item["config"]))
             facts.append(describe_built(built, name))
         return {"facts": facts}, {}
+    if op == "learned":
+        return {"learned": [bool(getattr(_load_target(target), "learned", False)) for target in message["targets"]]}, {}
     if op == "build":
         state["predictor"] = _build(message["target"], message["config"])
         return _facts(state["predictor"]), {}

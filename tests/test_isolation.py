@@ -128,6 +128,13 @@ def test_a_predictor_that_hunts_for_the_truth_finds_it_in_process_and_nothing_is
     assert not any(r["provenance"]["isolated"] for r in shared.attrs["records"])
 
 
+def test_the_process_executors_child_holds_the_truth_and_its_isolated_worker_does_not(tbd_options):
+    common = dict(benchmark_options=tbd_options, progress=False, executor="process", workers=1)
+    assert metrics_of(eb.evaluate(TBD, ["gc-cheat"], **common), "gc-cheat")["minADE@1"] == 0.0
+    isolated = eb.evaluate(TBD, ["gc-cheat", "cv"], isolate=True, **common)
+    assert metrics_of(isolated, "gc-cheat") == metrics_of(isolated, "cv")
+
+
 def test_isolated_records_have_the_keys_and_numbers_of_in_process_ones(tbd_options, tmp_path):
     common = dict(benchmark_options=tbd_options, progress=False, k_list=(1, 5))
     shared = eb.evaluate(TBD, ["kalman", "learns-rows"], results_dir=tmp_path / "a", **common)
@@ -287,3 +294,21 @@ def test_the_cli_runs_an_import_files_predictor_isolated(tbd_options, tmp_path, 
         assert record["predictor_config"]["pid"] != os.getpid()  # predicted in another process
     finally:
         predictor_registry.unregister("file-cv")
+
+
+def test_a_lazily_registered_predictor_is_never_imported_by_the_scoring_process(tbd_options, tmp_path, monkeypatch):
+    """Its module-level code could patch the scorer: isolated, only workers import it, at
+    planning (config, fingerprint, kind), for --device/--precision, and for the job."""
+    (tmp_path / "untrusted_model.py").write_text(
+        "from egotraj_bench.predictors.classical import ConstantVelocity\n\n"
+        "class Model(ConstantVelocity):\n    learned = False\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "untrusted_model", raising=False)
+    predictor_registry.register("untrusted", "untrusted_model:Model", replace=True)
+    try:
+        assert cli.with_runtime(None, ["untrusted", "tutr"], None, "fp32", isolate=True) == {"tutr": {"precision": "fp32"}}
+        frame = eb.evaluate(TBD, ["untrusted", "cv"], benchmark_options=tbd_options, progress=False, isolate=True)
+        assert metrics_of(frame, "untrusted") == metrics_of(frame, "cv")
+        assert "untrusted_model" not in sys.modules
+    finally:
+        predictor_registry.unregister("untrusted")
