@@ -127,7 +127,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             return 0
         print("no results: no benchmark had data here (see `egotraj-bench list` and `download`)")
         return 1
-    print(leaderboard.main_table(results, k=max(args.k)))
+    print(leaderboard.main_table(results, k=max(args.k), k_in_headings=True))
     if args.leaderboard:
         path = leaderboard.write(results, args.leaderboard)
         print(f"\nleaderboard written to {path}")
@@ -247,7 +247,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     results = score(args.benchmark, args.predictions, args.name, split=args.split, results_dir=args.results_dir,
                     benchmark_options=benchmark_options(args), k_list=tuple(args.k), stratify=args.stratify,
                     force=args.force)
-    print(leaderboard.main_table(results, k=int(results.attrs["records"][0]["k_list"][-1])))
+    print(leaderboard.main_table(results, k=int(results.attrs["records"][0]["k_list"][-1]), k_in_headings=True))
     print(f"result record in {args.results_dir}")
     return 0
 

@@ -1,7 +1,9 @@
 """The main tables as CSV, LaTeX (the paper's style) or JSON, from the same grids as the markdown.
 
-CSV and JSON are tidy: one row per (table, predictor row, column) with the seed-mean
-numbers at full precision, so a script can re-check every cell. LaTeX is one booktabs
+CSV and JSON are tidy: one row per (table, predictor row, column) with the K, the seed-mean
+numbers at full precision, their std over seeds and standard error (std / sqrt(seeds); empty
+with one seed; for a suite AVG, over the per-seed AVGs) and the seed count, so a script can
+re-check every cell. LaTeX is one booktabs
 `tabular` per table, `\\textbf` for the best and `\\underline` for the second best per metric
 column, a `\\midrule` between predictor groups.
 """
@@ -9,12 +11,22 @@ column, a `\\midrule` between predictor groups.
 from __future__ import annotations
 
 import json
+import math
 
 import pandas as pd
 from egotraj_bench.leaderboard.tables import BEST, SECOND, Grid, grid_marks, number
 
 FORMATS = ("md", "csv", "latex", "json")
-TIDY_COLUMNS = ["table", "row", "group", "column", "header", "minADE", "minFDE", "seeds"]
+TIDY_COLUMNS = ["table", "row", "group", "column", "header", "K", "minADE", "minADE_std", "minADE_stderr",
+                "minFDE", "minFDE_std", "minFDE_stderr", "seeds"]
+
+
+def _spread(std: pd.DataFrame | None, row: str, column: str, seeds: int | None) -> tuple[float, float]:
+    """(std, standard error) of one cell; NaN where it rests on one seed."""
+    value = math.nan if std is None else float(std.loc[row, column])
+    if pd.isna(value) or not seeds or seeds < 2:
+        return math.nan, math.nan
+    return value, value / math.sqrt(seeds)
 
 
 def tidy(grids: list[Grid]) -> pd.DataFrame:
@@ -26,8 +38,10 @@ def tidy(grids: list[Grid]) -> pd.DataFrame:
                 if pd.isna(ade) and pd.isna(fde):
                     continue
                 seeds = grid.seeds.loc[row, column]
-                rows.append([grid.title, row, grid.groups.get(row, ""), column, grid.headers[column],
-                             ade, fde, None if pd.isna(seeds) else int(seeds)])
+                seeds = None if pd.isna(seeds) else int(seeds)
+                rows.append([grid.title, row, grid.groups.get(row, ""), column, grid.headers[column], grid.k,
+                             ade, *_spread(grid.ade_std, row, column, seeds),
+                             fde, *_spread(grid.fde_std, row, column, seeds), seeds])
     return pd.DataFrame(rows, columns=TIDY_COLUMNS)
 
 
@@ -81,7 +95,8 @@ def grid_latex(grid: Grid) -> str:
                 out.append(r"\midrule")
             previous = group
         out.append(line)
-    caption = (f"% {grid.title}: minADE@20/minFDE@20 (m); best \\textbf{{bold}}, second \\underline{{underlined}}"
+    k = "K" if grid.k is None else grid.k
+    caption = (f"% {grid.title}: minADE@{k}/minFDE@{k} (m); best \\textbf{{bold}}, second \\underline{{underlined}}"
                + ("; AVG = mean of the fold means" if grid.suite else ""))
     return caption + "\n" + "\n".join(out)
 

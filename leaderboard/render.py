@@ -16,6 +16,7 @@ import pandas as pd
 from egotraj_bench.leaderboard import export, figures, findings, paper, significance, tables
 from egotraj_bench.leaderboard.aggregate import Results, long_frame, older_code
 
+from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.records import load_records, records_to_frame
 
@@ -59,16 +60,20 @@ def _only(long: pd.DataFrame, predictors: Sequence[str] | None) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------------ tables
-def main_table(results: Results, k: int = 20, predictors: Sequence[str] | None = None) -> str:
+def main_table(results: Results, k: int = 20, predictors: Sequence[str] | None = None,
+               k_in_headings: bool = False) -> str:
     """One table per suite (and one for the suite-less benchmarks): predictors as rows, folds
-    and the suite AVG as columns, `minADE@k/minFDE@k`."""
+    and the suite AVG as columns, `minADE@k/minFDE@k`. `k_in_headings` names the metric in
+    each table's heading (a table read on its own: exports, the CLI); the leaderboard
+    document names it once in its section heading."""
     long = _only(_long(results), predictors)
     if long.empty:
         return "No results."
     parts = []
     for grid in tables.grids(long, f"minADE@{k}", f"minFDE@{k}"):
         notes = tables.grid_notes(grid, long)
-        parts.append(f"### {grid.title}\n\n{tables.grid_markdown(grid)}" + ("\n\n" + "\n".join(notes) if notes else ""))
+        title = f"{grid.title} (minADE@{k} / minFDE@{k}, m)" if k_in_headings else grid.title
+        parts.append(f"### {title}\n\n{tables.grid_markdown(grid)}" + ("\n\n" + "\n".join(notes) if notes else ""))
         if grid.suite:
             pooled = tables.pooled_table(long, grid.suite, f"minADE@{k}", f"minFDE@{k}")
             if pooled:
@@ -84,13 +89,31 @@ def strata_table(results: Results, k: int = 20) -> str:
     return tables.strata_tables(_long(results), k)
 
 
+class ExportError(EgoTrajError, ValueError):
+    """An export of a K no record was evaluated at."""
+
+
+def evaluated_ks(long: pd.DataFrame) -> list[int]:
+    """The K values with at least one minADE@K number, ascending."""
+    ks = {int(name.rpartition("@")[2]) for name in long.columns
+          if name.startswith("minADE@") and name.rpartition("@")[2].isdigit() and long[name].notna().any()}
+    return sorted(ks)
+
+
 def export_main(results: Results, fmt: str, k: int = 20) -> str:
     """The main tables as md, csv, latex or json."""
     if fmt not in export.FORMATS:
         raise ValueError(f"unknown format {fmt!r}; formats are {', '.join(export.FORMATS)}")
     long = _long(results)
+    evaluated = evaluated_ks(long)
+    if long.empty:
+        raise ExportError("no result records to export; run `egotraj-bench evaluate` first")
+    if k not in evaluated:
+        raise ExportError(f"no record has minADE@{k}: the records here have K = "
+                          f"{', '.join(map(str, evaluated)) or 'none'}; pick one with --k, or evaluate "
+                          f"with `--k {k}`")
     if fmt == "md":
-        return main_table(long, k) + "\n"
+        return main_table(long, k, k_in_headings=True) + "\n"
     grids = tables.grids(long, f"minADE@{k}", f"minFDE@{k}")
     return {"csv": export.to_csv, "latex": export.to_latex, "json": export.to_json}[fmt](grids)
 

@@ -25,6 +25,7 @@ from egotraj_bench.leaderboard.aggregate import (
     fold_name,
     group_name,
     strata_frame,
+    suite_avg_per_seed,
     units,
 )
 
@@ -50,6 +51,9 @@ class Grid:
     headers: dict[str, str]
     groups: dict[str, str] = field(default_factory=dict)
     members: tuple[str, ...] = ()
+    k: int | None = None  # the K of minADE@K / minFDE@K
+    ade_std: pd.DataFrame | None = None  # std over seeds (NaN with one seed); the AVG's is over per-seed AVGs
+    fde_std: pd.DataFrame | None = None
 
 
 def _sorted_rows(cells: pd.DataFrame) -> list[str]:
@@ -87,9 +91,23 @@ def grids(long: pd.DataFrame, ade: str, fde: str) -> list[Grid]:
             headers[column] = fold_name(column, suite) + count
         groups = {row: group_name(chosen.loc[chosen["row"] == row, "predictor"].iloc[0]) for row in keep_rows}
         members = tuple(c for c in columns) if suite else ()
+        a_std, f_std = (chosen.pivot_table(index="row", columns="column", values=f"{value}_std", aggfunc="first",
+                                           dropna=False).reindex(index=keep_rows, columns=keep_cols)
+                        for value in (ade, fde))
+        if suite in keep_cols:
+            for row in keep_rows:
+                per_seed = suite_avg_per_seed(part[part["row"] == row], members, [ade, fde])
+                if len(per_seed) > 1:
+                    a_std.loc[row, suite], f_std.loc[row, suite] = per_seed[ade].std(), per_seed[fde].std()
         out.append(Grid(title, suite, a.loc[keep_rows, keep_cols], f.loc[keep_rows, keep_cols],
-                        seeds.loc[keep_rows, keep_cols], headers, groups, members))
+                        seeds.loc[keep_rows, keep_cols], headers, groups, members, _k_of(ade), a_std, f_std))
     return out
+
+
+def _k_of(metric: str) -> int | None:
+    """5 of `minADE@5`."""
+    _, _, k = metric.rpartition("@")
+    return int(k) if k.isdigit() else None
 
 
 def marks(values: Sequence[float]) -> list[str]:

@@ -327,6 +327,37 @@ def test_csv_and_latex_exports_round_trip_the_main_table():
     assert from_latex == shown
 
 
+def test_exports_at_k5_label_k5_and_give_k_std_stderr_and_seeds():
+    """K = 5 numbers are labelled @5 everywhere; CSV/JSON carry K, std and stderr over seeds
+    (hand-computed: seeds 0.5/0.6/0.7 -> std 0.1, stderr 0.1/sqrt(3)); a K no record has is refused."""
+    records = [make_record("cv", "EgoTraj-TBD-v0", 9.0, seed=seed, **{"minADE@5": ade, "minFDE@5": 2 * ade})
+               for seed, ade in enumerate([0.5, 0.6, 0.7])]
+    records.append(make_record("kalman", "EgoTraj-TBD-v0", 9.0, **{"minADE@5": 0.4, "minFDE@5": 0.8}))
+    latex = export_main(records, "latex", k=5)
+    assert "minADE@5/minFDE@5" in latex and "@20" not in latex
+    md = export_main(records, "md", k=5)
+    assert [line for line in md.splitlines() if line.startswith("###")] == [
+        "### EgoTraj-TBD-v0 (minADE@5 / minFDE@5, m)"]
+    csv = pd.read_csv(io.StringIO(export_main(records, "csv", k=5))).set_index("row")
+    assert list(csv["K"]) == [5, 5]
+    assert csv.loc["cv", "minADE"] == pytest.approx(0.6) and csv.loc["cv", "seeds"] == 3
+    assert csv.loc["cv", "minADE_std"] == pytest.approx(0.1) and csv.loc["cv", "minFDE_std"] == pytest.approx(0.2)
+    assert csv.loc["cv", "minADE_stderr"] == pytest.approx(0.1 / np.sqrt(3))
+    assert pd.isna(csv.loc["kalman", "minADE_std"])  # one seed: no spread claimed
+    rows = {r["row"]: r for r in json.loads(export_main(records, "json", k=5))}
+    assert rows["cv"]["K"] == 5 and rows["cv"]["minFDE_stderr"] == pytest.approx(0.2 / np.sqrt(3))
+    with pytest.raises(ValueError, match=r"no record has minADE@7: the records here have K = 5, 20"):
+        export_main(records, "csv", k=7)
+
+
+def test_the_suite_avg_export_spread_is_over_per_seed_avgs():
+    records = [make_record("cv", fold, 0.5 + 0.1 * seed + 0.01 * j, seed=seed)
+               for seed in (0, 1) for j, fold in enumerate(FOLDS)]
+    csv = pd.read_csv(io.StringIO(export_main(records, "csv"))).set_index("header")
+    assert csv.loc["AVG", "minADE"] == pytest.approx(0.57) and csv.loc["AVG", "seeds"] == 2
+    assert csv.loc["AVG", "minADE_std"] == pytest.approx(np.std([0.52, 0.62], ddof=1))
+
+
 def test_write_makes_the_document_runs_and_pictures(tmp_path):
     records = _board_records()[:20]
     path = write(records, tmp_path / "board" / "LEADERBOARD.md")
