@@ -3,8 +3,6 @@ errors are one line naming the option, `list` says what is ready, every option h
 
 from __future__ import annotations
 
-import pytest
-
 from egotraj_bench.cli import main
 from egotraj_bench.records import write_record
 from tests.test_leaderboard import make_record
