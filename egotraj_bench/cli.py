@@ -16,6 +16,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from egotraj_bench.data.scenes import SPLITS
 from egotraj_bench.errors import EgoTrajError
@@ -96,7 +97,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
         benchmark_options=options, stratify=args.stratify,
-        predictor_config=with_runtime(predictor_settings(args.set), args.predictors, args.device, args.precision),
+        predictor_config=with_runtime(checked_settings(args.set, args.predictors), args.predictors, args.device,
+                                      args.precision),
         shard=args.shard,
     )
     if args.dry_run:
@@ -423,6 +425,54 @@ def parse_setting(text: str, flag: str) -> tuple[str, object]:
         return key, value
 
 
+def checked_settings(items: Sequence[str] | None, predictors: Sequence[str]) -> dict[str, dict[str, object]] | None:
+    """`--set` values checked before any planning, each error naming the `--set` item: the
+    predictor must be among `-p`, and each value must build it (a number where the default
+    is one; the predictor's own checks after that)."""
+    from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
+
+    config = predictor_settings(items)
+    names = list_predictors() if list(predictors) == ["all"] else list(predictors)
+    for name, fields in (config or {}).items():
+        given = " ".join(f"--set {name}.{key}={value}" for key, value in fields.items())
+        if name not in names:
+            raise EgoTrajError(f"{given}: {name!r} is not among the predictors run (-p {' '.join(predictors)}); "
+                               f"add it to -p or drop the --set")
+        defaults = config_defaults(predictor_registry.spec(name).load())
+        for key, value in fields.items():
+            default = defaults.get(key)
+            numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+            if numeric and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise EgoTrajError(f"--set {name}.{key}={value}: {key} takes a number (default {default}), "
+                                   f"e.g. --set {name}.{key}={default}")
+            if isinstance(default, bool) and not isinstance(value, bool):
+                raise EgoTrajError(f"--set {name}.{key}={value}: {key} takes true or false (default "
+                                   f"{str(default).lower()})")
+        try:
+            make_predictor(name, **fields)
+        except (TypeError, ValueError) as exc:
+            raise EgoTrajError(f"{given}: {exc}") from exc
+    return config
+
+
+def config_defaults(cls: type) -> dict[str, object]:
+    """A predictor class's config keys with their defaults: `default_config` (learned ones)
+    and the keyword defaults of every `__init__` up its class tree (classical ones)."""
+    import inspect
+
+    defaults: dict[str, object] = {}
+    for klass in reversed(cls.__mro__):
+        init = klass.__dict__.get("__init__")
+        if init is not None:
+            try:
+                parameters = inspect.signature(init).parameters.values()
+            except (TypeError, ValueError):
+                continue
+            defaults.update({p.name: p.default for p in parameters if p.default is not p.empty})
+    defaults.update(getattr(cls, "default_config", None) or {})
+    return defaults
+
+
 def predictor_settings(items: Sequence[str] | None) -> dict[str, dict[str, object]] | None:
     """`--set kalman.q=1.0` -> {"kalman": {"q": 1.0}}."""
     out: dict[str, dict[str, object]] = {}
@@ -462,8 +512,16 @@ def benchmark_options(args: argparse.Namespace) -> dict[str, object] | None:
 
 
 # -------------------------------------------------------------------------------- parser
+class Parser(argparse.ArgumentParser):
+    """argparse with one `error:` line for a bad option (not its multi-line usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"error: {message} (`{self.prog} --help` lists the options)\n")
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="egotraj-bench",
         description="Evaluate pedestrian trajectory predictors under ego-view observation noise.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -24,6 +24,7 @@ import hashlib
 import inspect
 import json
 import math
+import numbers
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -258,6 +259,22 @@ def check_options(benchmark_id: str, options: dict[str, Any]) -> None:
     if unknown:
         raise PlanError(f"{benchmark_id} takes no option {', '.join(unknown)} "
                         f"(its options: {', '.join(known) or 'none'})")
+    for name, value in options.items():
+        kinds = _number_kinds(parameters[name].annotation)
+        if kinds and value is not None and (isinstance(value, bool) or not isinstance(value, kinds)):
+            default = parameters[name].default
+            example = f" (default {default})" if default is not parameters[name].empty else ""
+            what = "a whole number" if kinds == (numbers.Integral,) else "a number"
+            raise PlanError(f"benchmark option {name}={value!r} of {benchmark_id} must be {what}{example}, "
+                            f"e.g. {name}={1 if default in (None, parameters[name].empty) else default}")
+
+
+def _number_kinds(annotation: Any) -> tuple[type, ...]:
+    """(Integral,) for an `int` / `int | None` parameter, (Real,) for a `float` one, else ()
+    (annotations are strings here: the factories use `from __future__ import annotations`)."""
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    parts = {part.strip() for part in text.split("|")} - {"None"}
+    return {frozenset({"int"}): (numbers.Integral,), frozenset({"float"}): (numbers.Real,)}.get(frozenset(parts), ())
 
 
 def parse_shard(value: Any) -> tuple[int, int] | None:

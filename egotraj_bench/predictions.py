@@ -26,11 +26,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from egotraj_bench.data.l2 import sha256_of
+from egotraj_bench.data.l2 import read_npz_arrays, sha256_of
 from egotraj_bench.data.scenes import PRED_LEN, Observation
-from egotraj_bench.errors import EgoTrajError
+from egotraj_bench.errors import DataFormatError, EgoTrajError
 from egotraj_bench.fileio import atomic_open
 from egotraj_bench.predictor import Prediction, Predictor
+
+READ_HINT = ("Give the npz file that `evaluate --save-predictions` or `egotraj_bench.predictions.write_predictions` wrote "
+             "(keys: trajectories, scores, benchmark, split, data_sha256)")
 
 
 class PredictionsFileError(EgoTrajError, ValueError):
@@ -65,11 +68,11 @@ def read_predictions(path: str | os.PathLike) -> PredictionsFile:
     path = Path(path)
     if not path.is_file():
         raise PredictionsFileError(f"{path}: no such predictions file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {key: npz[key] for key in npz.files}
-    except Exception as exc:  # noqa: BLE001 - every unreadable file gets the same clear message
-        raise PredictionsFileError(f"{path}: not a readable npz predictions file ({type(exc).__name__}: {exc})") from exc
+    try:  # the L2 reader's checks: a text, pickle or truncated file is named as such, never unpickled
+        arrays = read_npz_arrays(path, hint=READ_HINT)
+    except DataFormatError as exc:
+        raise PredictionsFileError(str(exc).replace("not a readable npz file", "not a readable npz predictions "
+                                                    "file", 1)) from exc
     missing = [k for k in ("trajectories", "benchmark", "split", "data_sha256") if k not in arrays]
     if missing:
         raise PredictionsFileError(f"{path}: missing key(s) {missing}; the file has {sorted(arrays)}")

@@ -195,10 +195,18 @@ def load_records(results_dir: str | os.PathLike) -> list[Record]:
     """Every record under `results_dir` (recursively, in path order; `failed/` logs are not
     records). A malformed file raises, rather than being skipped: a missing run must never
     look like a finished one."""
-    root = Path(results_dir)
-    if not root.is_dir():
-        raise RecordError(f"results folder {root} does not exist")
+    root = require_results_folder(results_dir)
     return [read_record(path) for path in record_files(root)]
+
+
+def require_results_folder(results_dir: str | os.PathLike) -> Path:
+    """The folder as a Path, or a RecordError that says what is there instead and what to give."""
+    root = Path(results_dir)
+    if root.is_dir():
+        return root
+    what = "is a file, not a folder" if root.exists() else "does not exist"
+    raise RecordError(f"results folder {root} {what}; give the folder of result records that `evaluate` "
+                      "wrote (--results-dir)")
 
 
 def record_files(results_dir: str | os.PathLike) -> list[Path]:

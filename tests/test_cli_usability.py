@@ -3,6 +3,8 @@ errors are one line naming the option, `list` says what is ready, every option h
 
 from __future__ import annotations
 
+import pytest
+
 from egotraj_bench.cli import main
 from egotraj_bench.records import write_record
 from tests.test_leaderboard import make_record
@@ -21,3 +23,47 @@ def test_leaderboard_export_of_an_unevaluated_k_names_the_ks_there(tmp_path, cap
     assert "the records here have K = 20" in one_error_line(capsys)
     assert main(["leaderboard", "--results-dir", str(tmp_path / "r"), "--format", "latex", "--k", "20"]) == 0
     assert "minADE@20/minFDE@20" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["evaluate", "-p", "kalman", "--set", "kalman.q=abc", "--dry-run"],
+     "error: --set kalman.q=abc: q takes a number (default 0.5), e.g. --set kalman.q=0.5"),
+    (["evaluate", "-p", "cv", "--set", "kalman.q=1", "--dry-run"],
+     "error: --set kalman.q=1: 'kalman' is not among the predictors run (-p cv); add it to -p or drop the --set"),
+    (["evaluate", "-p", "kalman", "--set", "kalman.nosuch=1", "--dry-run"],
+     "error: --set kalman.nosuch=1: KalmanCV got unknown config ['nosuch']; known: ['init_velocity_std', "
+     "'max_heading_deg', 'min_speed', 'num_headings', 'q', 'r', 'speed_factors']"),
+    (["evaluate", "-p", "cv", "--benchmark-option", "seed=abc", "--dry-run"],
+     "error: benchmark option seed='abc' of EgoSim-Crowd-v0 must be a whole number (default 0), e.g. seed=0"),
+    (["simulate", "nothere.txt"], "error: nothere.txt: no such file or folder; simulate takes a Social-GAN .txt "
+     "file or a folder of them, an L2 .npz, or a benchmark id (`egotraj-bench list benchmarks`)"),
+    (["simulate", "EgoSim-Crowd-v0", "--set", "detector.nosuch=2"],
+     "error: --set detector.nosuch=2: unknown preset key 'detector.nosuch'; detector has amodal,"),
+])
+def test_bad_options_are_one_error_line_naming_the_option(argv, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    line = one_error_line(capsys)
+    assert line.startswith(expected), line
+    assert "own_keys" not in line and "predictor_config" not in line
+
+
+def test_a_bad_duration_is_one_line_not_the_usage(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["evaluate", "--time-limit", "2x"])
+    assert stop.value.code == 2
+    assert one_error_line(capsys) == ("error: argument --time-limit: '2x' is not a duration; write e.g. 90m, 2h, "
+                                      "1h30m or 3600 (seconds) (`egotraj-bench evaluate --help` lists the options)")
+
+
+def test_a_text_file_to_score_and_a_file_as_results_folder_say_what_they_are(tmp_path, capsys):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("hello\n")
+    assert main(["score", str(notes), "-b", "EgoSim-Crowd-v0", "--name", "x",
+                 "--results-dir", str(tmp_path / "r")]) == 2
+    line = one_error_line(capsys)
+    assert "it is a text file, not a zip archive" in line and "allow_pickle" not in line
+    assert "--save-predictions" in line
+    assert main(["leaderboard", "--results-dir", str(notes)]) == 2
+    assert one_error_line(capsys) == (f"error: results folder {notes} is a file, not a folder; give the folder "
+                                      "of result records that `evaluate` wrote (--results-dir)")

@@ -220,7 +220,7 @@ def test_read_record_messages(tmp_path):
     with pytest.raises(RecordError, match=r"latin\.json: not UTF-8 text \(invalid continuation byte\); delete it "
                                           r"or restore it from git$"):
         read_record(bad)
-    with pytest.raises(RecordError, match=r"^results folder .*nothing does not exist$"):
+    with pytest.raises(RecordError, match=r"^results folder .*nothing does not exist; give the folder"):
         load_records(tmp_path / "nothing")
 
 

@@ -69,15 +69,29 @@ def parse_overrides(pairs: list[str]) -> dict[str, str]:
 def simulate_command(args: argparse.Namespace) -> int:
     try:
         overrides = parse_overrides(args.overrides)
+        try:  # every preset has the same sections and fields: check --set before any work
+            get_preset(args.preset or "tbd-like", **overrides)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"--set {' '.join(args.overrides)}: {message_of(exc)}") from exc
         written = run_simulation(args.source, args.preset, args.seed, overrides, args.out)
     except (KeyError, TypeError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {message_of(exc)}", file=sys.stderr)
         return 2
     for path, scenes in written:
         print(f"wrote {path} ({scenes.num_scenes} scenes, {scenes.num_agents} rows)")
         if args.stats:
             print(format_statistics(noise_statistics(scenes), title=f"-- {path.name}"))
     return 0
+
+
+def message_of(exc: BaseException) -> str:
+    """The text of an error; a KeyError's without the quotes its str() adds."""
+    if type(exc) is KeyError and exc.args:
+        return str(exc.args[0])
+    return str(exc)
+
+
+FILE_SUFFIXES = (".txt", ".npz")
 
 
 def run_simulation(source: str, preset_name: str | None, seed: int, overrides: dict[str, str],
@@ -91,6 +105,9 @@ def run_simulation(source: str, preset_name: str | None, seed: int, overrides: d
         target = folder / f"{path.stem}.npz"
         write_l2(target, scenes)
         return [(target, scenes)]
+    if path.suffix in FILE_SUFFIXES or len(path.parts) > 1:
+        raise ValueError(f"{source}: no such file or folder; simulate takes a Social-GAN .txt file or a folder "
+                         "of them, an L2 .npz, or a benchmark id (`egotraj-bench list benchmarks`)")
     from egotraj_bench.benchmarks import get
 
     bench = get(source)
@@ -175,7 +192,7 @@ def show_command(args: argparse.Namespace) -> int:
         candidates = load_candidates(args.result) if args.result is not None else None
         render_scene(scenes, args.scene, candidates=candidates, out=args.out, size=tuple(args.size))
     except (IndexError, ValueError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {message_of(exc)}", file=sys.stderr)
         return 2
     print(f"wrote {args.out}")
     return 0
