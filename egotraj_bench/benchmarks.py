@@ -36,6 +36,12 @@ class Benchmark:
     max_agents: int | None = None
     options: dict[str, Any] = field(default_factory=dict)
     sizes: Callable[[], dict[str, dict[str, int]] | None] | None = field(default=None, repr=False)
+    # What `availability` says without reading any data: which files a split is read from
+    # (present: ready; absent: a download), and for a generated benchmark its cache folder
+    # and the measured time to generate it (egosim.benchmarks.GENERATION_TIMES).
+    data_files: Callable[[str], list[Path]] | None = field(default=None, repr=False)
+    cache_dir: Path | None = field(default=None, repr=False)
+    generation: str | None = None
 
     @property
     def is_suite(self) -> bool:
@@ -61,6 +67,23 @@ class Benchmark:
             scenes.provenance["sha256"] = {str(scenes.provenance.get("file", f"{split}.npz")): sha}  # type: ignore[index]
         scenes.provenance.update({"benchmark": self.id, "split": split})  # type: ignore[attr-defined]
         return scenes
+
+    def availability(self) -> str:
+        """`ready`, `needs a download (...)` or `generated on first use (~N s)`, from the files
+        on disk alone (nothing is read or generated); a suite says it of its members."""
+        if self.is_suite:
+            states = list(dict.fromkeys(member.availability() for member in self.folds()))
+            return states[0] if len(states) == 1 else "partly ready: " + "; ".join(states)
+        if self.cache_dir is not None and all((self.cache_dir / f"{split}.npz").is_file() for split in SPLITS):
+            return "ready"
+        present = self.data_files is None or all(path.is_file() for split in SPLITS for path in self.data_files(split))
+        if not present:
+            needed = "ETH-UCY-v0" if self.source == "eth_ucy" else self.id  # EgoSim-ETH is made from ETH-UCY
+            then = ", then generated on first use" if self.cache_dir is not None else ""
+            return f"needs a download (`egotraj-bench download {needed}`){then}"
+        if self.cache_dir is not None:
+            return "generated on first use" + (f" ({self.generation})" if self.generation else "")
+        return "ready"
 
     def folds(self) -> list[Benchmark]:
         """The benchmarks to run: its members for a suite, itself otherwise."""
@@ -140,7 +163,14 @@ def eth_ucy_fold(fold: str, data_dir: str | os.PathLike | None = None) -> Benchm
         id=f"ETH-UCY-{name}-v0",
         description=f"clean ETH-UCY, leave-one-out fold {name} (history = clean past, all valid)",
         source="eth_ucy", loader=loader, suite="ETH-UCY-v0",
+        data_files=lambda split: eth_ucy_split_files(data_dir, fold, split),
     )
+
+
+def eth_ucy_split_files(data_dir: str | os.PathLike | None, fold: str, split: str) -> list[Path]:
+    """The Social-GAN files of one fold's split, or the folder that should hold them (absent)."""
+    folder = eth_ucy.data_root(data_dir) / "splits" / fold / split
+    return sorted(folder.glob("*.txt")) or [folder / "*.txt"]
 
 
 def l2_benchmark(benchmark_id: str, source: str, pattern: str, max_agents: int, description: str,
@@ -162,8 +192,11 @@ def l2_benchmark(benchmark_id: str, source: str, pattern: str, max_agents: int, 
         scenes.provenance["sha256"] = {path.name: scenes.provenance.pop("sha256")}  # type: ignore[attr-defined]
         return scenes
 
+    def data_files(split: str) -> list[Path]:
+        return [(Path(data_dir) if data_dir else settings.source_dir(source)) / pattern.format(split=split)]
+
     return Benchmark(id=benchmark_id, description=description, source=source, loader=loader,
-                     suite=suite, max_agents=max_agents)
+                     suite=suite, max_agents=max_agents, data_files=data_files)
 
 
 def suite(benchmark_id: str, members: Sequence[str], description: str, source: str, **options: Any) -> Benchmark:

@@ -60,14 +60,30 @@ def cmd_list(args: argparse.Namespace) -> int:
             bench = benchmarks.get(bench_id)
             kind = f"suite of {len(bench.members)}" if bench.is_suite else bench.source
             print(f"  {bench_id:<24} {kind:<12} {bench.description}{_size_text(bench)}")
+            print(f"  {'':<24} {'':<12} data: {bench.availability()}")
     if args.what in ("all", "predictors"):
         print("predictors:")
         for name in sorted(predictor_registry.ids()):
-            entry = predictor_registry.spec(name)
-            plugin = entry.metadata.get("plugin")
-            summary = entry.metadata.get("summary") or (f"plugin from {plugin}" if plugin else str(entry.target))
-            print(f"  {name:<24} {summary}")
+            print(f"  {name:<24} {_predictor_summary(predictor_registry.spec(name))}")
     return 0
+
+
+def _predictor_summary(entry) -> str:
+    """The registered summary, else the first line of the class's docstring (a user's
+    `--import`ed predictor), else where it comes from; never a class repr."""
+    import inspect
+
+    plugin = entry.metadata.get("plugin")
+    if entry.metadata.get("summary"):
+        return str(entry.metadata["summary"])
+    if plugin:
+        return f"plugin from {plugin}"
+    target = entry.target
+    doc = inspect.getdoc(target) if not isinstance(target, str) else None
+    if doc:
+        return doc.strip().splitlines()[0]
+    where = target if isinstance(target, str) else f"{target.__module__}:{target.__qualname__}"
+    return f"{where} (no docstring)"
 
 
 def _size_text(bench) -> str:
@@ -404,7 +420,9 @@ def import_user_code(targets: Sequence[str]) -> None:
                 module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
                 sys.modules[name] = module
                 spec.loader.exec_module(module)  # type: ignore[union-attr]
-            else:
+            else:  # `--import my_model` finds my_model.py in the current folder, as `python -c` would
+                if "" not in sys.path and os.getcwd() not in sys.path:
+                    sys.path.insert(0, os.getcwd())
                 importlib.import_module(target)
         except EgoTrajError:
             raise

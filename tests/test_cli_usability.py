@@ -7,6 +7,7 @@ import pytest
 
 from egotraj_bench.cli import main
 from egotraj_bench.records import write_record
+from tests.fixtures import write_tbd
 from tests.test_leaderboard import make_record
 
 
@@ -67,3 +68,57 @@ def test_a_text_file_to_score_and_a_file_as_results_folder_say_what_they_are(tmp
     assert main(["leaderboard", "--results-dir", str(notes)]) == 2
     assert one_error_line(capsys) == (f"error: results folder {notes} is a file, not a folder; give the folder "
                                       "of result records that `evaluate` wrote (--results-dir)")
+
+
+def listed(capsys) -> dict[str, str]:
+    """`list benchmarks` output as {id: its data line}."""
+    lines = capsys.readouterr().out.splitlines()[1:]
+    return {first.split()[0]: second.split("data: ", 1)[1] for first, second in zip(lines[::2], lines[1::2],
+                                                                                   strict=True)}
+
+
+def test_list_says_which_benchmarks_are_ready_need_a_download_or_are_generated(tmp_path, monkeypatch, capsys):
+    from egotraj_bench import benchmarks
+    from egotraj_bench.data.scenes import SPLITS
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    assert main(["list", "benchmarks"]) == 0
+    status = listed(capsys)
+    assert status["EgoTraj-TBD-v0"] == "needs a download (`egotraj-bench download EgoTraj-TBD-v0`)"
+    assert status["ETH-UCY-Hotel-v0"] == "needs a download (`egotraj-bench download ETH-UCY-v0`)"
+    assert status["EgoSim-ETH-Hotel-v1"] == ("needs a download (`egotraj-bench download ETH-UCY-v0`), then "
+                                             "generated on first use")
+    assert status["EgoSim-Crowd-v0"] == "generated on first use (~18 s)"
+    assert status["EgoSim-Crowd-v1"] == "generated on first use (~152 s)"
+    write_tbd(tmp_path / "data" / "egotraj", num_scenes=4)
+    folder = benchmarks.get("EgoSim-Crowd-v0").cache_dir
+    folder.mkdir(parents=True)
+    for split in SPLITS:
+        (folder / f"{split}.npz").write_bytes(b"")
+    assert main(["list", "benchmarks"]) == 0
+    status = listed(capsys)
+    assert status["EgoTraj-TBD-v0"] == "ready" and status["EgoSim-Crowd-v0"] == "ready"
+
+
+def test_list_shows_an_imported_module_from_the_current_folder_by_its_docstring(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from egotraj_bench.registry import predictor_registry
+
+    (tmp_path / "my_model_for_list.py").write_text(
+        'import egotraj_bench as eb\n'
+        'from egotraj_bench.predictors.classical import ConstantVelocity\n\n\n'
+        '@eb.register_predictor("my-model-for-list")\n'
+        'class Mine(ConstantVelocity):\n'
+        '    """Constant velocity, slowed down.\n\n    More words.\n    """\n')
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    try:
+        assert main(["list", "predictors", "--import", "my_model_for_list"]) == 0
+        lines = [line.split(None, 1) for line in capsys.readouterr().out.splitlines()[1:]]
+        assert dict(lines)["my-model-for-list"] == "Constant velocity, slowed down."
+        assert not [summary for _, summary in lines if "<class" in summary]
+    finally:
+        predictor_registry.unregister("my-model-for-list")
+        sys.modules.pop("my_model_for_list", None)

@@ -55,6 +55,18 @@ CROWD_SPLIT = (0.7, 0.1, 0.2)
 CROWD_DENSITY = {"target_population": 28, "max_population": 44, "arrival_rate": 2.3}
 
 
+# Measured time to generate each benchmark from an empty cache on 2 cores (wall), for
+# `egotraj-bench list`: v0 from README's EgoSim section (`python tests/perf/egosim_speed.py`),
+# v1 from docs/egosim.md#generation-time (`--version v1`, idle machine). A fold's entry is
+# its suite's: the folds were timed together.
+GENERATION_TIMES = {
+    "EgoSim-Crowd-v0": "~18 s",
+    "EgoSim-ETH-v0": "~186 s for all 5 folds",
+    "EgoSim-Crowd-v1": "~152 s",
+    "EgoSim-ETH-v1": "~144 s for all 5 folds",
+}
+
+
 def eth_id(fold: str) -> str:
     return f"EgoSim-ETH-{FOLD_NAMES[fold]}-v0"
 
@@ -195,7 +207,7 @@ def egosim_eth_fold(fold: str, data_dir: str | os.PathLike | None = None, seed: 
                     preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
                     train_fraction: float = DEFAULT_FRACTION, val_fraction: float = DEFAULT_FRACTION):
     """Benchmark factory of one EgoSim-ETH fold (see the module docstring)."""
-    from egotraj_bench.benchmarks import Benchmark
+    from egotraj_bench.benchmarks import Benchmark, eth_ucy_split_files
 
     chosen = resolve_preset(preset, ETH_PRESET, overrides)
     benchmark_id = eth_id(fold)
@@ -220,6 +232,8 @@ def egosim_eth_fold(fold: str, data_dir: str | os.PathLike | None = None, seed: 
         description=f"ETH-UCY fold {FOLD_NAMES[fold]} through EgoSim ({chosen.tag}): every pedestrian an observer",
         source="eth_ucy", loader=loader, suite=ETH_SUITE, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
+        data_files=lambda split: eth_ucy_split_files(data_dir, fold, split), cache_dir=folder,
+        generation=GENERATION_TIMES[ETH_SUITE],
     )
 
 
@@ -284,6 +298,7 @@ def egosim_crowd(seed: int = 0, preset: str | Preset | None = None, overrides: M
         description=f"synthetic crowd seen by one robot through EgoSim ({chosen.tag}); no download",
         source="egosim", loader=loader, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
+        cache_dir=folder, generation=GENERATION_TIMES[CROWD_ID],
     )
 
 

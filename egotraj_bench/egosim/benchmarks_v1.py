@@ -33,6 +33,7 @@ from egotraj_bench.data.scenes import SceneSet, concatenate
 from egotraj_bench.egosim.benchmarks import (
     CROWD_PRESET,
     ETH_PRESET,
+    GENERATION_TIMES,
     SPLITS,
     _provenance,
     cache_folder,
@@ -134,7 +135,7 @@ def egosim_eth_fold_v1(fold: str, data_dir: str | os.PathLike | None = None, see
                        preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
                        train_fraction: float = 0.15, val_fraction: float = 0.15, workers: int | None = None):
     """Benchmark factory of one EgoSim-ETH v1 fold (see the module docstring)."""
-    from egotraj_bench.benchmarks import Benchmark
+    from egotraj_bench.benchmarks import Benchmark, eth_ucy_split_files
 
     chosen = resolve_preset(preset, ETH_PRESET, overrides)
     benchmark_id = eth_id_v1(fold)
@@ -165,6 +166,8 @@ def egosim_eth_fold_v1(fold: str, data_dir: str | os.PathLike | None = None, see
         source="eth_ucy", loader=loader, suite=ETH_SUITE_V1, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
         sizes=lambda: read_sizes(folder),
+        data_files=lambda split: eth_ucy_split_files(data_dir, fold, split), cache_dir=folder,
+        generation=GENERATION_TIMES[ETH_SUITE_V1],
     )
 
 
@@ -310,4 +313,5 @@ def egosim_crowd_v1(seed: int = 0, preset: str | Preset | None = None, overrides
         source="egosim", loader=loader, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
         sizes=lambda: read_sizes(folder),
+        cache_dir=folder, generation=GENERATION_TIMES[CROWD_ID_V1],
     )
