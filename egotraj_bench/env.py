@@ -1,6 +1,7 @@
 """The gymnasium environment: a benchmark split as an episode, one scene per step.
 
     env = make("EgoTraj-TBD-v0", split="test")          # or gymnasium.make("egotraj_bench/EgoTraj-TBD-v0")
+    # without `import egotraj_bench` first: gymnasium.make("egotraj_bench:egotraj_bench/EgoTraj-TBD-v0")
     obs, info = env.reset(seed=0)
     while True:
         obs, reward, terminated, truncated, info = env.step(policy(obs, info))
@@ -23,6 +24,11 @@ Why it looks like this (see docs/protocol.md#the-gymnasium-environment):
   (a float32 prediction fits into it without loss).
 - Per-scene metrics go through `MetricAccumulator`, and `episode_metrics()` merges the
   scenes in split order, the order `evaluate` uses: the pooled numbers are identical.
+- Ids are registered when `egotraj_bench` is imported. gymnasium 1.x no longer loads plugin
+  environments from entry points, so `gymnasium.make("egotraj_bench/...")` alone raises
+  NamespaceNotFound; the `egotraj_bench:` prefix makes gymnasium import the package first.
+- A benchmark's `-vN` is a data set, not a revision: gymnasium's "out of date" warning for an
+  older N is switched off for this namespace (`VERSION_WARNING`).
 """
 
 from __future__ import annotations
@@ -122,21 +128,37 @@ def _xy_bounds(layout: Layout, margin: float, shape: tuple[int, ...], dtype: typ
 def observation_space(layout: Layout) -> spaces.Dict:
     """Noisy histories [A, 8, 2] (metres, world frame), validity, agent mask, ego flag."""
     agents = layout.max_agents
-    return spaces.Dict({
+    return compact(spaces.Dict({
         "history": _xy_bounds(layout, OBS_MARGIN, (agents, OBS_LEN, 2), np.float32),
         "valid": spaces.MultiBinary((agents, OBS_LEN)),
         "agent_mask": spaces.MultiBinary(agents),
         "is_ego": spaces.MultiBinary(agents),
-    })
+    }))
 
 
 def action_space(layout: Layout, k: int) -> spaces.Dict:
     """K candidate futures [A, K, 12, 2] per agent (metres) and scores [A, K] in [0, 1]."""
     agents = layout.max_agents
-    return spaces.Dict({
+    return compact(spaces.Dict({
         "trajectories": _xy_bounds(layout, ACTION_MARGIN, (agents, k, PRED_LEN, 2), np.float64),
         "scores": spaces.Box(low=0.0, high=1.0, shape=(agents, k), dtype=np.float64),
-    })
+    }))
+
+
+def compact(space: spaces.Space) -> spaces.Space:
+    """The space with a one-line repr: a Box whose bounds are one value per x and y (the
+    data box) prints as `Box(x -14.0 y -20.0, x 25.0 y 23.0, (16, 8, 2), float32)` instead
+    of every element (gymnasium shortens only bounds that are one value throughout).
+    Only the repr changes: bounds, sampling and checks are the Box's own."""
+    if isinstance(space, spaces.Dict):
+        for part in space.spaces.values():
+            compact(part)
+    elif isinstance(space, spaces.Box) and space.shape and space.shape[-1] == 2:
+        for name, bound in (("low_repr", space.low), ("high_repr", space.high)):
+            x, y = bound[..., 0], bound[..., 1]
+            if x.size and (x == x.flat[0]).all() and (y == y.flat[0]).all() and x.flat[0] != y.flat[0]:
+                setattr(space, name, f"x {x.flat[0]:g} y {y.flat[0]:g}")
+    return space
 
 
 # ---------------------------------------------------------------------------- the env
@@ -363,8 +385,8 @@ class EgoTrajVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.single_observation_space = self.env.observation_space
         self.single_action_space = self.env.action_space
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = compact(batch_space(self.single_observation_space, self.num_envs))
+        self.action_space = compact(batch_space(self.single_action_space, self.num_envs))
         self._cursor = 0
         self._batch: list[int] = []
 
@@ -497,4 +519,19 @@ def register_gym_envs() -> list[str]:
         gymnasium.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
                            kwargs={"benchmark": benchmark_id}, nondeterministic=False)
         added.append(env_id)
+    quiet_version_warning()
     return added
+
+
+# gymnasium reads `Name-vN` as revision N of one environment and warns at every make of an
+# older N ("out of date, consider upgrading to v1"). A benchmark's -vN names another data set
+# (EgoSim-Crowd-v0 and -v1 are both current, with their own records), so that one warning,
+# for this namespace only, is switched off; every other gymnasium warning is left alone.
+VERSION_WARNING = rf"(?s).*The environment {NAMESPACE}/[^ ]+ is out of date"
+
+
+def quiet_version_warning() -> None:
+    """Ignore gymnasium's "out of date" warning for `egotraj_bench/` ids (see VERSION_WARNING)."""
+    import warnings
+
+    warnings.filterwarnings("ignore", message=VERSION_WARNING, category=DeprecationWarning)
