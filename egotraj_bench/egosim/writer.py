@@ -59,16 +59,36 @@ class SceneRows:
     labels: Mapping[str, np.ndarray]  # name -> [A]
 
 
-def heading_of(path: np.ndarray) -> np.ndarray:
-    """Heading [..., T] of paths [..., T, 2] from their displacements (0 where standing)."""
+STANDING = 1e-9  # metres per step below which a path has no direction of its own
+
+
+def heading_of(path: np.ndarray, hold: bool = False) -> np.ndarray:
+    """Heading [..., T] of paths [..., T, 2] from their displacements.
+
+    Where a path stands still its displacement has no direction: `hold=False` (the EgoSim
+    v0/v1 data, whose bytes their records checksum) writes 0 there, i.e. facing +x, whatever
+    the way it came; `hold=True` (for new data versions) keeps the last heading it moved
+    with, and steps before its first move take that first heading (0 if it never moves)."""
     if path.shape[-2] < 2:
         return np.zeros(path.shape[:-1])
     velocity = np.gradient(path, axis=-2)
-    return np.arctan2(velocity[..., 1], velocity[..., 0])
+    heading = np.arctan2(velocity[..., 1], velocity[..., 0])
+    if not hold:
+        return heading
+    moving = np.hypot(velocity[..., 0], velocity[..., 1]) > STANDING
+    steps = np.arange(path.shape[-2])
+    last = np.maximum.accumulate(np.where(moving, steps, -1), axis=-1)  # latest moving step so far
+    first = np.where(moving.any(axis=-1), moving.argmax(axis=-1), 0)[..., None]
+    source = np.where(last >= 0, last, first)
+    held = np.take_along_axis(heading, source, axis=-1)
+    return np.where(moving.any(axis=-1, keepdims=True), held, 0.0)
 
 
-def build_scene_set(scenes: Sequence[SceneRows], provenance: Mapping[str, Any] | None = None) -> SceneSet:
-    """Concatenate scenes into one SceneSet (rows scene by scene)."""
+def build_scene_set(scenes: Sequence[SceneRows], provenance: Mapping[str, Any] | None = None,
+                    hold_heading: bool = False) -> SceneSet:
+    """Concatenate scenes into one SceneSet (rows scene by scene). `hold_heading` is
+    `heading_of`'s `hold` for the yaw column: False for EgoSim v0/v1, whose files must stay
+    byte for byte what their records checksum; a new data version should pass True."""
     if not scenes:
         return empty_scene_set(provenance)
     clean = np.concatenate([s.clean for s in scenes]).astype(np.float64)
@@ -76,13 +96,13 @@ def build_scene_set(scenes: Sequence[SceneRows], provenance: Mapping[str, Any] |
     n = clean.shape[0]
     all_pred = np.zeros((n, SEQ_LEN, NUM_COLUMNS), dtype=np.float32)
     all_pred[:, :, :2] = clean
-    all_pred[:, :, COL_YAW] = heading_of(clean)
+    all_pred[:, :, COL_YAW] = heading_of(clean, hold_heading)
     all_pred[:, :, COL_VALID] = 1.0
     agent_id = np.concatenate([s.agent_id for s in scenes]).astype(np.float32)
     all_pred[:, :, COL_ID] = agent_id[:, None]
     all_obs = np.zeros((n, OBS_LEN, NUM_COLUMNS), dtype=np.float32)
     all_obs[:, :, :2] = history
-    all_obs[:, :, COL_YAW] = heading_of(history)
+    all_obs[:, :, COL_YAW] = heading_of(history, hold_heading)
     pixels = np.concatenate([s.pixels for s in scenes])
     all_obs[:, :, COL_IMG_X] = pixels[..., 0]
     all_obs[:, :, COL_IMG_Y] = pixels[..., 1]

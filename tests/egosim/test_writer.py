@@ -49,3 +49,19 @@ def test_scene_set_layout_and_round_trip(tmp_path):
 def test_an_empty_scene_set_is_writable(tmp_path):
     back = read_l2(write_l2(tmp_path / "e.npz", empty_scene_set(), allow_empty=True), allow_empty=True)
     assert back.num_scenes == 0 and back.all_obs.shape == (0, 8, 7)
+
+
+def test_a_standing_path_keeps_its_heading_only_in_new_data_versions():
+    """v0/v1 (the default) write 0 where a path stands, so their files stay byte-identical;
+    `hold_heading=True` keeps the heading it last moved with (and its first one before)."""
+    from egotraj_bench.egosim.writer import heading_of
+
+    path = np.array([[0, 0], [0, 0], [0, 1], [0, 2], [1, 2], [1, 2], [1, 2], [1, 2]], float)
+    np.testing.assert_allclose(np.degrees(heading_of(path)), [0, 90, 90, 45, 0, 0, 0, 0])
+    up = np.array([[0, 0], [0, 1], [0, 2], [0, 2], [0, 2]], float)
+    np.testing.assert_allclose(np.degrees(heading_of(up)), [90, 90, 90, 0, 0])
+    np.testing.assert_allclose(np.degrees(heading_of(up, hold=True)), [90, 90, 90, 90, 90])
+    np.testing.assert_allclose(np.degrees(heading_of(path, hold=True)), [90, 90, 90, 45, 0, 0, 0, 0])
+    assert (heading_of(np.zeros((3, 8, 2)), hold=True) == 0).all()  # never moved: no heading to keep
+    rows = scene(2, 0)
+    assert build_scene_set([rows]).all_obs.tobytes() == build_scene_set([rows], hold_heading=False).all_obs.tobytes()
