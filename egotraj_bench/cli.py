@@ -43,6 +43,7 @@ examples:
   egotraj-bench check --predictor my-model        run the predictor checks
   egotraj-bench simulate EgoSim-Crowd-v0 --stats  generate a simulated benchmark, print its noise
   egotraj-bench show EgoSim-Crowd-v0 --scene 3 --out scene.png
+  egotraj-bench completion bash > ~/.local/share/bash-completion/completions/egotraj-bench
 
 data: ETH-UCY and downloaded files live under $EGOTRAJ_BENCH_DATA (default
 ~/.cache/egotraj-bench/data); generated data and checkpoints under $EGOTRAJ_BENCH_CACHE.
@@ -115,8 +116,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         benchmark_options=options, stratify=args.stratify,
         predictor_config=with_runtime(checked_settings(args.set, args.predictors), args.predictors, args.device,
                                       args.precision),
-        shard=args.shard,
+        shard=args.shard, scene_limit=args.limit,
     )
+    if args.limit is not None and args.leaderboard:
+        raise EgoTrajError("--leaderboard with --limit: a smoke run's numbers (the first scenes only) never go "
+                           "into a leaderboard; drop one of the two")
     if args.dry_run:
         print(_plan_text(plan_frame(plan_jobs(**selection), args.results_dir, args.force)))
         return 0
@@ -145,6 +149,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             return 0
         print("no results: no benchmark had data here (see `egotraj-bench list` and `download`)")
         return 1
+    if args.limit is not None:
+        print(f"smoke run: the first {args.limit} scene(s) of each split (--limit); these records have their own "
+              "job keys and `leaderboard` refuses them\n")
+        results = leaderboard.long_frame(results, smoke_runs=True)
     print(leaderboard.main_table(results, k=max(args.k), k_in_headings=True))
     if args.leaderboard:
         path = leaderboard.write(results, args.leaderboard)
@@ -332,10 +340,10 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
                        description="Paired difference of per-agent minADE/minFDE (A - B) with a 95%% bootstrap "
                                    "interval; needs records with per-agent files on the same test data.")
     p.add_argument("a", metavar="A", help="predictor name or leaderboard row label, e.g. 'biflow (paper)'")
-    p.add_argument("b", metavar="B")
+    p.add_argument("b", metavar="B", help="the predictor compared with A")
     p.add_argument("-b", "--benchmark", default=None, help="one benchmark id (default: every one both have)")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
-    p.add_argument("--k", type=int, default=20)
+    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS, help="folder of result records")
+    p.add_argument("--k", type=int, default=20, help="K of the per-agent minADE/minFDE compared (default: 20)")
     p.set_defaults(func=cmd_compare)
 
 
@@ -557,7 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="benchmark option, e.g. seed=1 for EgoSim (repeatable; part of the job identity)")
 
     p = sub.add_parser("list", help="list benchmarks and predictors", parents=[user])
-    p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all")
+    p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all",
+                   help="what to list (default: all)")
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("download", help="download benchmark data (checksummed)",
@@ -576,7 +585,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
-    p.add_argument("--split", default="test", choices=SPLITS)
+    p.add_argument("--split", default="test", choices=SPLITS, help="the split scored (default: test)")
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
     p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
                    help=f"where result records go (default: ./{DEFAULT_RESULTS}; the committed records are "
@@ -614,6 +623,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list the planned jobs (run or skip, estimated time) and exit")
     p.add_argument("--save-predictions", action="store_true",
                    help="also write each job's predictions beside its record (<record>.predictions.npz)")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="smoke run: only the first N scenes of each split (train and val too); part of the "
+                        "job key, and `leaderboard` refuses these records")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
@@ -623,7 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("predictor", help="a learned predictor, e.g. biflow, moflow, vrnn")
     p.add_argument("benchmark", help="benchmark id whose train/val splits are used")
     p.add_argument("--budget", default="cpu", help="cpu (minutes on 2 cores) or paper (published schedule)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
     p.add_argument("--data-dir", default=None, help="folder of this benchmark's data")
     p.add_argument("--out", type=Path, default=None, help="checkpoint folder (default: the shared cache)")
     p.add_argument("--device", default=None, choices=DEVICES,
@@ -635,7 +647,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("leaderboard", help="rewrite the markdown leaderboard from result records")
-    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS)
+    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS, help="folder of result records")
     p.add_argument("--out", type=Path, default=None, help=f"where to write (default: {DEFAULT_LEADERBOARD}; "
                                                           "with --format: stdout)")
     p.add_argument("--readme", type=Path, default=None,
@@ -645,15 +657,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="plan, run and render a leaderboard run file (leaderboard/runs.toml)",
                        parents=[user])
-    p.add_argument("file", type=Path, metavar="FILE.toml")
+    p.add_argument("file", type=Path, metavar="FILE.toml", help="the run file, e.g. leaderboard/runs.toml")
     p.add_argument("--dry-run", action="store_true", help="print the plan per entry with a time estimate; run nothing")
     p.add_argument("--list", action="store_true",
                    help="with the plan, one row per job left in run order: why it runs, its estimate (implies --dry-run)")
     p.add_argument("--render-only", action="store_true",
                    help="rewrite the leaderboard (and README section) from the records there; run nothing")
-    p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"))
-    p.add_argument("--workers", type=int, default=None, metavar="N")
-    p.add_argument("--threads-per-worker", type=int, default=None, metavar="T")
+    p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"),
+                   help="how jobs run (as for evaluate)")
+    p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes or Ray tasks at a time")
+    p.add_argument("--threads-per-worker", type=int, default=None, metavar="T", help="torch/BLAS threads per worker")
     p.add_argument("--shard", default=None, metavar="I/N", help="run only slice I of N of every entry")
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")
@@ -664,20 +677,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("score", help="score a predictions file into a result record (no model imported)",
                        parents=[options],
                        description="Score an npz of trajectories [N, K, 12, 2] (+ scores [N, K]) made for one split.")
-    p.add_argument("predictions", type=Path, metavar="PREDS.npz")
+    p.add_argument("predictions", type=Path, metavar="PREDS.npz", help="the predictions file to score")
     p.add_argument("-b", "--benchmark", required=True, help="benchmark id, an L2 file or a folder")
     p.add_argument("--name", required=True, help="the predictor name the record is filed under")
     p.add_argument("--split", default=None, help="default: the split the file names")
-    p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20])
-    p.add_argument("--data-dir", default=None)
-    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS)
-    p.add_argument("--stratify", action="store_true")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
+    p.add_argument("--data-dir", default=None, help="folder of this benchmark's data (overrides the data root)")
+    p.add_argument("--results-dir", type=Path, default=DEFAULT_RESULTS,
+                   help=f"where the record goes (default: ./{DEFAULT_RESULTS})")
+    p.add_argument("--stratify", action="store_true", help="also report metrics per noise label")
+    p.add_argument("--force", action="store_true", help="replace an existing record of the same job key")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
                        description="Rewrite schema-1 records in the current schema and layout (numbers kept).")
-    p.add_argument("results_dir", type=Path)
+    p.add_argument("results_dir", type=Path, help="the folder of records to upgrade")
     p.set_defaults(func=cmd_migrate)
 
     p = sub.add_parser("perf", help="speed of this machine for the learned predictors (fp32 and bf16)",
@@ -686,7 +700,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "learned predictor at paper size (a few minutes on 2 cores).")
     p.add_argument("--models", nargs="+", default=None, metavar="NAME",
                    help="learned predictors to measure (default: biflow moflow vrnn ac-vrnn sgnet tutr)")
-    p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
+                   help="arithmetic to measure (default: fp32 bf16)")
     p.add_argument("--seconds", type=float, default=3.0, help="time per figure, after one warm-up run (default 3)")
     p.add_argument("--real", default="EgoSim-ETH-Hotel-v0", metavar="BENCHMARK",
                    help="benchmark whose train split gives the real training batches ('none' to skip)")
@@ -697,7 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_perf)
 
     p = sub.add_parser("check", help="validate an L2 npz file or a predictor", parents=[user])
-    p.add_argument("files", nargs="*", metavar="FILE.npz")
+    p.add_argument("files", nargs="*", metavar="FILE.npz", help="L2 files to validate")
     p.add_argument("--predictor", metavar="NAME", help="run the shared checks on a registered predictor")
     p.set_defaults(func=cmd_check)
 
@@ -705,7 +720,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_simulate_parser(sub)
     add_show_parser(sub)
+
+    p = sub.add_parser("completion", help="print a shell completion script (bash or zsh)",
+                       description="Print a tab-completion script for egotraj-bench's commands and options.",
+                       epilog="bash: egotraj-bench completion bash > ~/.local/share/bash-completion/completions/"
+                              "egotraj-bench\nzsh:  egotraj-bench completion zsh > \"${fpath[1]}/_egotraj-bench\"",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("shell", choices=("bash", "zsh"), help="the shell to complete in")
+    p.set_defaults(func=cmd_completion)
     return parser
+
+
+def cmd_completion(args: argparse.Namespace) -> int:
+    """Print the shell's completion script for every command and option (shtab reads the
+    parser, so the script never lags behind it)."""
+    import shtab
+
+    sys.stdout.write(shtab.complete(build_parser(), shell=args.shell))
+    return 0
 
 
 def _version() -> str:

@@ -30,6 +30,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
+from egotraj_bench.data.scenes import SceneSet
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
@@ -100,13 +101,19 @@ def run_job(job: Job) -> dict[str, Any]:
     revision = git_revision()  # the tree the job starts from, not the one it ends in (a run outlives edits)
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
-    test = benchmark.load(job.split)
+    limit = job.identity.get("scene_limit")
+
+    def load(split: str) -> SceneSet:
+        scenes = benchmark.load(split)
+        return scenes if limit is None else scenes.subset(slice(0, int(limit)))  # provenance (sha256) kept
+
+    test = load(job.split)
     if test.num_scenes == 0:
         raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
     predictor = make_predictor(job.predictor, **job.predictor_config)
     used = {job.split: dict(test.provenance.get("sha256", {}))}
     if predictor.learned:
-        train, val = benchmark.load("train"), benchmark.load("val")
+        train, val = load("train"), load("val")
         used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
     if used != job.identity["data_sha256"]:
         raise EgoTrajError(f"the data of {job.benchmark} changed since the run was planned "
@@ -143,6 +150,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "stratify": job.stratify,
         "num_scenes": test.num_scenes,
         "num_agents": test.num_agents,
+        **({} if limit is None else {"scene_limit": int(limit)}),
         "metrics": accumulator.compute(),
         "predictor_config": predictor.get_config(),
         "provenance": {
@@ -353,6 +361,7 @@ def evaluate(
     ray_address: str | None = None,
     on_record: Callable[[Job, dict[str, Any]], None] | None = None,
     stop_by: float | None = None,
+    scene_limit: int | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -378,6 +387,10 @@ def evaluate(
     half-trained; a job without an estimate starts while time is left. The jobs not started are
     said and listed in `frame.attrs["not_started"]`; a rerun runs them. Sequential and process
     executors only (Ray is handed every job at once).
+
+    `scene_limit=N` is a smoke run: every split is cut to its first N scenes (train and val
+    too, for learned predictors). The limit is part of the job key (such a record is never
+    taken for, nor skips, a full run) and named in the record; the leaderboard refuses it.
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -390,7 +403,7 @@ def evaluate(
                            "at once; drop --time-limit or use --executor process")
     jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                      predictor_config=predictor_config, benchmark_options=benchmark_options,
-                     stratify=stratify, batch_size=batch_size, shard=shard)
+                     stratify=stratify, batch_size=batch_size, shard=shard, scene_limit=scene_limit)
     if save_predictions:
         if results_dir is None:
             raise EgoTrajError("save_predictions needs a results_dir to write the files to")

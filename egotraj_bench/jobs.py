@@ -77,6 +77,7 @@ class Job:
     identity: dict[str, Any] = field(default_factory=dict)
     learned: bool = False
     save_predictions: bool = False
+    scene_limit: int | None = None  # a smoke run: the first N scenes of every split (in the identity)
 
     @property
     def key(self) -> str:
@@ -208,6 +209,8 @@ def resolve(job: Job, memo: dict | None = None) -> Job:
     }
     if not predictor.batch_invariant:
         identity["batch_size"] = job.batch_size
+    if job.scene_limit is not None:  # other numbers than the full split's: never the same record
+        identity["scene_limit"] = int(job.scene_limit)
     predictor_config = dict(job.predictor_config)
     precision = getattr(predictor, "precision", None)
     if precision is not None and "precision" in predictor_config:
@@ -314,10 +317,13 @@ def plan_jobs(
     batch_size: int = 256,
     skip_unavailable: bool | None = None,
     shard: tuple[int, int] | str | None = None,
+    scene_limit: int | None = None,
 ) -> list[Job]:
     """The resolved job list, checked before any work. With benchmarks="all", benchmarks
     whose data is absent are skipped with a warning; otherwise missing data is an error.
-    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key."""
+    `shard=(i, n)` keeps the i-th (0-based) of n disjoint slices, assigned by job key.
+    `scene_limit=N` plans smoke runs on the first N scenes of each split: the limit is part
+    of the job key, and the leaderboard refuses such records."""
     import warnings
 
     shard = parse_shard(shard)
@@ -331,6 +337,8 @@ def plan_jobs(
     if skip_unavailable is None:
         skip_unavailable = bench_names == "all"
     seeds = _checked_ints(seeds, "seeds", 0)
+    if scene_limit is not None:
+        scene_limit = _checked_ints([scene_limit], "the scene limit", 1)[0]
     k_values = tuple(sorted(_checked_ints(k_list, "K values", 1)))
     if split not in bench_mod.SPLITS:
         raise PlanError(f"unknown split {split!r}; splits are {', '.join(bench_mod.SPLITS)}")
@@ -358,7 +366,7 @@ def plan_jobs(
         runnable.append(bench.id)
     jobs = [
         resolve(Job(name, bench_id, seed, split, k_values, budget, dict(config.get(name, {})), dict(options),
-                    stratify, batch_size), memo)
+                    stratify, batch_size, scene_limit=scene_limit), memo)
         for bench_id in runnable for name in names for seed in seeds
     ]
     if shard is not None:

@@ -122,3 +122,26 @@ def test_list_shows_an_imported_module_from_the_current_folder_by_its_docstring(
     finally:
         predictor_registry.unregister("my-model-for-list")
         sys.modules.pop("my_model_for_list", None)
+
+
+def test_a_limited_smoke_run_has_its_own_key_and_never_reaches_a_leaderboard(tmp_path, capsys):
+    import json
+
+    data = write_tbd(tmp_path / "egotraj", num_scenes=12)
+    results = tmp_path / "r"
+    base = ["evaluate", "-b", "EgoTraj-TBD-v0", "-p", "cv", "--data-dir", str(data), "--results-dir", str(results),
+            "--quiet"]
+    assert main([*base, "--limit", "3"]) == 0
+    assert "smoke run: the first 3 scene(s)" in capsys.readouterr().out
+    (smoke,) = [json.loads(p.read_text()) for p in results.rglob("*.json")]
+    assert smoke["num_scenes"] == 3 and smoke["scene_limit"] == 3 and smoke["job"]["scene_limit"] == 3
+    assert main([*base, "--limit", "3"]) == 0
+    assert len(list(results.rglob("*.json"))) == 1  # the same smoke run resumes
+    assert main(base) == 0  # a full run is not taken for done by the smoke record
+    capsys.readouterr()
+    records = sorted((json.loads(p.read_text()) for p in results.rglob("*.json")), key=lambda r: r["num_scenes"])
+    assert [r["num_scenes"] for r in records] == [3, 12] and "scene_limit" not in records[1]["job"]
+    assert main(["leaderboard", "--results-dir", str(results), "--out", str(tmp_path / "B.md")]) == 2
+    assert "1 record(s) of smoke runs (evaluate --limit" in one_error_line(capsys)
+    assert main([*base, "--limit", "3", "--leaderboard", str(tmp_path / "B.md")]) == 2
+    assert "--leaderboard with --limit" in one_error_line(capsys)

@@ -34,7 +34,7 @@ def add_simulate_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("source", help="an EgoSim/other benchmark id, a Social-GAN .txt file or folder, or an L2 .npz")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help="parameter set (default: the benchmark's own; tbd-like for files)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="simulation seed (default: 0)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override one preset value, e.g. detector.pixel_noise=2.0 (repeatable)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: ./egosim-<name>)")
@@ -46,12 +46,13 @@ def add_simulate_parser(subparsers: Any) -> argparse.ArgumentParser:
 def add_show_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("show", help="draw one scene of a benchmark split as a PNG")
     parser.add_argument("benchmark", help="benchmark id, or an L2 .npz file")
-    parser.add_argument("--split", default="test", choices=SPLITS)
-    parser.add_argument("--scene", type=int, default=0)
+    parser.add_argument("--split", default="test", choices=SPLITS, help="the split drawn from (default: test)")
+    parser.add_argument("--scene", type=int, default=0, help="index of the scene in the split (default: 0)")
     parser.add_argument("--result", type=Path, default=None,
                         help="predictions: .npz with `trajectories` [N, K, 12, 2], or .json with that key")
-    parser.add_argument("--out", type=Path, default=Path("scene.png"))
-    parser.add_argument("--size", type=int, nargs=2, default=(800, 800), metavar=("WIDTH", "HEIGHT"))
+    parser.add_argument("--out", type=Path, default=Path("scene.png"), help="PNG to write (default: scene.png)")
+    parser.add_argument("--size", type=int, nargs=2, default=(800, 800), metavar=("WIDTH", "HEIGHT"),
+                        help="picture size in pixels (default: 800 800)")
     parser.set_defaults(func=show_command)
     return parser
 
