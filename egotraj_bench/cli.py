@@ -356,6 +356,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     unknown = sorted(set(config) - {args.predictor})
     if unknown:
         raise EgoTrajError(f"--set names {', '.join(unknown)}, but this command trains {args.predictor}")
+    config = checked_settings(args.set, [args.predictor]) or {}
     benchmark = resolve_benchmark_ids([args.benchmark])[0]
     config = with_runtime(config, [args.predictor], args.device, args.precision) or {}
     model = make_predictor(args.predictor, **config.get(args.predictor, {}))

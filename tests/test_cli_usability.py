@@ -34,6 +34,8 @@ def test_leaderboard_export_of_an_unevaluated_k_names_the_ks_there(tmp_path, cap
     (["evaluate", "-p", "kalman", "--set", "kalman.nosuch=1", "--dry-run"],
      "error: --set kalman.nosuch=1: KalmanCV got unknown config ['nosuch']; known: ['init_velocity_std', "
      "'max_heading_deg', 'min_speed', 'num_headings', 'q', 'r', 'speed_factors']"),
+    (["train", "kalman", "EgoSim-Crowd-v0", "--set", "kalman.r=x"],
+     "error: --set kalman.r=x: r takes a number (default 0.1), e.g. --set kalman.r=0.1"),
     (["evaluate", "-p", "cv", "--benchmark-option", "seed=abc", "--dry-run"],
      "error: benchmark option seed='abc' of EgoSim-Crowd-v0 must be a whole number (default 0), e.g. seed=0"),
     (["simulate", "nothere.txt"], "error: nothere.txt: no such file or folder; simulate takes a Social-GAN .txt "
