@@ -41,7 +41,7 @@ from typing import Any
 
 import pandas as pd
 
-from egotraj_bench.records import RecordError, read_record, record_files
+from egotraj_bench.records import RecordError, read_record, record_files, require_results_folder
 
 NOT_A_SETTING = ("seed", "code_sha256", "package_version", "stratify")
 DATA_FIELDS = ("benchmark", "benchmark_version", "benchmark_options", "data_sha256")
@@ -71,9 +71,7 @@ class AggregationError(RecordError):
 def read_folder(results_dir: str | os.PathLike) -> list[dict[str, Any]]:
     """Every record under a folder, each with its file in `_path` (for errors and per-agent
     files); `failed/` logs are skipped, a malformed record raises."""
-    root = Path(results_dir)
-    if not root.is_dir():
-        raise RecordError(f"results folder {root} does not exist")
+    root = require_results_folder(results_dir)
     records = []
     for path in record_files(root):
         records.append({**read_record(path), "_path": str(path)})
@@ -166,19 +164,35 @@ def test_checksum(record: dict[str, Any]) -> str:
     split = record.get("split") or "test"
     if isinstance(data.get(split), dict):
         files = data[split]
-    else:  # migrated records: one flat {file: sha256}
-        files = {k: v for k, v in data.items() if split in Path(k).name} or data
+    else:  # migrated records: one flat {file: sha256}, the split named by a folder or the file
+        files = {k: v for k, v in data.items() if _of_split(k, split)} or data
     return _digest(files) if files else ""
 
 
+def _of_split(file: str, split: str) -> bool:
+    """Whether a data file belongs to `split`: `test.npz`, `splits/hotel/test/biwi_hotel.txt`,
+    `biwi_eth_test.txt` do for "test"; `students001_train.txt` does not."""
+    path = Path(file)
+    return split in path.parts[:-1] or path.stem == split or path.stem.endswith(f"_{split}")
+
+
 # ------------------------------------------------------------------------- long frame
-def long_frame(results: Results) -> pd.DataFrame:
+def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
     """One row per record: identity columns, the row label, and one column per metric.
 
     Refuses duplicates (two records of one setting and seed) and two data versions under one
-    row and benchmark, naming the files (or job keys) involved.
+    row and benchmark, naming the files (or job keys) involved; and smoke runs (`evaluate
+    --limit N`: the first N scenes only), whose numbers are not the benchmark's, unless
+    `smoke_runs` (the table `evaluate --limit` prints of its own records).
     """
     records = as_records(results)
+    smoke = [r for r in records if (r.get("job") or {}).get("scene_limit") is not None]
+    if smoke and not smoke_runs:
+        where = ", ".join(str(r.get("_path") or r.get("job_key")) for r in smoke[:3])
+        raise AggregationError(
+            f"{len(smoke)} record(s) of smoke runs (evaluate --limit: the first N scenes only), which are not "
+            f"leaderboard numbers: {where}{', ...' if len(smoke) > 3 else ''}; delete them or keep smoke runs "
+            "in a results folder of their own")
     rows = []
     metric_names: dict[str, None] = {}
     for record in records:

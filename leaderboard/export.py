@@ -5,7 +5,7 @@ numbers at full precision, their std over seeds and standard error (std / sqrt(s
 with one seed; for a suite AVG, over the per-seed AVGs) and the seed count, so a script can
 re-check every cell. LaTeX is one booktabs
 `tabular` per table, `\\textbf` for the best and `\\underline` for the second best per metric
-column, a `\\midrule` between predictor groups.
+column (a tie for best leaves no second: `tables.marks`), a `\\midrule` between predictor groups.
 """
 
 from __future__ import annotations

@@ -26,7 +26,8 @@ INTRO = (
     "Metrics are in metres; lower is better. minADE@K / minFDE@K are pooled over agent rows (every "
     "evaluated agent counts once); where a predictor outputs more than K candidates the K it scores "
     "highest are used (never chosen by the ground truth). Best per metric column **bold**, second best "
-    "*italic* (the LaTeX export underlines it). Column headers give the test agents (n). "
+    "*italic* (the LaTeX export underlines it); values tied for best are all bold, and then none is "
+    "second. Column headers give the test agents (n). "
     "Which records each number rests on: [RUNS.md](RUNS.md)."
 )
 EGOSIM_NOTE = (

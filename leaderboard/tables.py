@@ -6,8 +6,9 @@ tables (spread, K, joint metrics, degradation, strata, paper reference) are smal
 returning markdown.
 
 Marks: per metric column (ADE and FDE separately) the best value is bold and the second best
-marked, compared at the two decimals shown (ties share a mark), where a column has two
-values. Markdown has no underline syntax (`<u>` would push a suite table past 140
+marked, compared at the two decimals shown, where a column has two values. Ties rank as in
+the paper's tables (competition ranking, 1-1-3): all values tied for best are bold and then
+there is no second; values tied for second share its mark. Markdown has no underline syntax (`<u>` would push a suite table past 140
 characters), so the second best is in italics there; the LaTeX export underlines it.
 """
 
@@ -111,12 +112,17 @@ def _k_of(metric: str) -> int | None:
 
 
 def marks(values: Sequence[float]) -> list[str]:
-    """'best' / 'second' / '' per value (lower is better), on the values as shown."""
+    """'best' / 'second' / '' per value (lower is better), on the values as shown.
+
+    Ranked as in competition ranking (1, 1, 3): every value tied for best is bold, and when
+    two or more share the best there is no second place, so the next value is unmarked; a
+    unique best leaves the next distinct value (all tied there) marked second."""
     shown = [None if value is None or pd.isna(value) else round(float(value), 2) for value in values]
     present = sorted({v for v in shown if v is not None})
     if sum(v is not None for v in shown) < 2:
         return [""] * len(shown)
-    best, second = present[0], present[1] if len(present) > 1 else None
+    best = present[0]
+    second = present[1] if len(present) > 1 and shown.count(best) == 1 else None
     return [BEST if v == best else SECOND if v is not None and v == second else "" for v in shown]
 
 

@@ -194,6 +194,33 @@ def test_three_seeds_give_mean_std_and_count():
     assert body(parse_tables(main_table(records))[0])["cv"] == ["*0.60/1.20*"]
 
 
+def test_two_tied_bests_leave_no_second_best():
+    """Competition ranking (1, 1, 3): with a tie for best the next value is third, unmarked;
+    a unique best marks the next value (and all tied with it) second."""
+    from egotraj_bench.leaderboard.tables import marks
+
+    assert marks([0.50, 0.501, 3.0]) == ["best", "best", ""]
+    assert marks([0.5, 0.6, 0.6, 0.9]) == ["best", "second", "second", ""]
+    records = [make_record(name, "EgoTraj-TBD-v0", ade)
+               for name, ade in (("cv", 0.5), ("kalman", 0.5), ("interp-cv", 3.0))]
+    assert body(parse_tables(main_table(records))[0])["interp-cv"] == ["3.00/6.00"]
+    assert r"\underline" not in export_main(records, "latex").split(r"\midrule", 1)[1]
+
+
+def test_the_data_checksum_of_a_migrated_record_hashes_only_its_test_files():
+    """A migrated ETH-UCY record lists train/val/test files flat; its checksum must equal that
+    of a current record of the same test file."""
+    from egotraj_bench.leaderboard.aggregate import test_checksum
+
+    test = {"splits/hotel/test/biwi_hotel.txt": "aa"}
+    flat = {**test, "splits/hotel/train/students001_train.txt": "bb", "splits/hotel/val/uni_examples_val.txt": "cc"}
+    current = {"split": "test", "job": {"data_sha256": {"test": test, "train": {"x": "bb"}}}}
+    migrated = {"split": "test", "job": {"data_sha256": flat}}
+    assert test_checksum(migrated) == test_checksum(current)
+    npz = {"split": "test", "job": {"data_sha256": {"test.npz": "aa", "train.npz": "bb", "val.npz": "cc"}}}
+    assert test_checksum(npz) == test_checksum({"split": "test", "job": {"data_sha256": {"test": {"test.npz": "aa"}}}})
+
+
 def test_duplicate_records_of_one_job_are_refused_naming_both(tmp_path):
     first = make_record("cv", "EgoTraj-TBD-v0", 0.5, code="old")
     second = make_record("cv", "EgoTraj-TBD-v0", 0.6, code="new")  # same setting and seed, other code
