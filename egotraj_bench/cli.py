@@ -17,6 +17,7 @@ import traceback
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from egotraj_bench.data.scenes import SPLITS
 from egotraj_bench.errors import EgoTrajError
@@ -42,6 +43,7 @@ examples:
   egotraj-bench check --predictor my-model        run the predictor checks
   egotraj-bench simulate EgoSim-Crowd-v0 --stats  generate a simulated benchmark, print its noise
   egotraj-bench show EgoSim-Crowd-v0 --scene 3 --out scene.png
+  egotraj-bench completion bash > ~/.local/share/bash-completion/completions/egotraj-bench
 
 data: ETH-UCY and downloaded files live under $EGOTRAJ_BENCH_DATA (default
 ~/.cache/egotraj-bench/data); generated data and checkpoints under $EGOTRAJ_BENCH_CACHE.
@@ -59,14 +61,30 @@ def cmd_list(args: argparse.Namespace) -> int:
             bench = benchmarks.get(bench_id)
             kind = f"suite of {len(bench.members)}" if bench.is_suite else bench.source
             print(f"  {bench_id:<24} {kind:<12} {bench.description}{_size_text(bench)}")
+            print(f"  {'':<24} {'':<12} data: {bench.availability()}")
     if args.what in ("all", "predictors"):
         print("predictors:")
         for name in sorted(predictor_registry.ids()):
-            entry = predictor_registry.spec(name)
-            plugin = entry.metadata.get("plugin")
-            summary = entry.metadata.get("summary") or (f"plugin from {plugin}" if plugin else str(entry.target))
-            print(f"  {name:<24} {summary}")
+            print(f"  {name:<24} {_predictor_summary(predictor_registry.spec(name))}")
     return 0
+
+
+def _predictor_summary(entry) -> str:
+    """The registered summary, else the first line of the class's docstring (a user's
+    `--import`ed predictor), else where it comes from; never a class repr."""
+    import inspect
+
+    plugin = entry.metadata.get("plugin")
+    if entry.metadata.get("summary"):
+        return str(entry.metadata["summary"])
+    if plugin:
+        return f"plugin from {plugin}"
+    target = entry.target
+    doc = inspect.getdoc(target) if not isinstance(target, str) else None
+    if doc:
+        return doc.strip().splitlines()[0]
+    where = target if isinstance(target, str) else f"{target.__module__}:{target.__qualname__}"
+    return f"{where} (no docstring)"
 
 
 def _size_text(bench) -> str:
@@ -100,10 +118,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         predictors=args.predictors if args.predictors != ["all"] else "all",
         seeds=args.seeds, k_list=args.k, split=args.split, budget=args.budget,
         benchmark_options=options, stratify=args.stratify,
-        predictor_config=with_runtime(predictor_settings(args.set), args.predictors, args.device, args.precision,
+        predictor_config=with_runtime(checked_settings(args.set, args.predictors), args.predictors, args.device,
+                                      args.precision,
                                       isolate=bool(args.isolate) or (args.isolate is None and args.executor == "ray")),
-        shard=args.shard,
+        shard=args.shard, scene_limit=args.limit,
     )
+    if args.limit is not None and args.leaderboard:
+        raise EgoTrajError("--leaderboard with --limit: a smoke run's numbers (the first scenes only) never go "
+                           "into a leaderboard; drop one of the two")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         warnings.simplefilter("ignore", JobFailedWarning)  # listed below, once
@@ -135,7 +157,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             return 0
         print("no results: no benchmark had data here (see `egotraj-bench list` and `download`)")
         return 1
-    print(leaderboard.main_table(results, k=max(args.k)))
+    if args.limit is not None:
+        print(f"smoke run: the first {args.limit} scene(s) of each split (--limit); these records have their own "
+              "job keys and `leaderboard` refuses them\n")
+        results = leaderboard.long_frame(results, smoke_runs=True)
+    print(leaderboard.main_table(results, k=max(args.k), k_in_headings=True))
     if args.leaderboard:
         path = leaderboard.write(results, args.leaderboard)
         print(f"\nleaderboard written to {path}")
@@ -272,7 +298,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     results = score(args.benchmark, args.predictions, args.name, split=args.split, results_dir=args.results_dir,
                     benchmark_options=benchmark_options(args), k_list=tuple(args.k), stratify=args.stratify,
                     force=args.force)
-    print(leaderboard.main_table(results, k=int(results.attrs["records"][0]["k_list"][-1])))
+    print(leaderboard.main_table(results, k=int(results.attrs["records"][0]["k_list"][-1]), k_in_headings=True))
     print(f"result record in {args.results_dir}")
     return 0
 
@@ -369,11 +395,11 @@ def add_board_options(leaderboard_parser: argparse.ArgumentParser, sub) -> None:
                        description="Paired difference of per-agent minADE/minFDE (A - B) with a 95%% bootstrap "
                                    "interval; needs records with per-agent files on the same test data.")
     p.add_argument("a", metavar="A", help="predictor name or leaderboard row label, e.g. 'biflow (paper)'")
-    p.add_argument("b", metavar="B")
+    p.add_argument("b", metavar="B", help="the predictor compared with A")
     p.add_argument("-b", "--benchmark", default=None, help="one benchmark id (default: every one both have)")
     p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS,
                    help=f"records to compare (default: ./{DEFAULT_RESULTS}; the committed ones: {COMMITTED_RESULTS})")
-    p.add_argument("--k", type=int, default=20)
+    p.add_argument("--k", type=int, default=20, help="K of the per-agent minADE/minFDE compared (default: 20)")
     p.set_defaults(func=cmd_compare)
 
 
@@ -395,6 +421,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     unknown = sorted(set(config) - {args.predictor})
     if unknown:
         raise EgoTrajError(f"--set names {', '.join(unknown)}, but this command trains {args.predictor}")
+    config = checked_settings(args.set, [args.predictor]) or {}
     benchmark = resolve_benchmark_ids([args.benchmark])[0]
     config = with_runtime(config, [args.predictor], args.device, args.precision) or {}
     model = make_predictor(args.predictor, **config.get(args.predictor, {}))
@@ -470,7 +497,9 @@ def import_user_code(targets: Sequence[str]) -> None:
                 module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
                 sys.modules[name] = module
                 spec.loader.exec_module(module)  # type: ignore[union-attr]
-            else:
+            else:  # `--import my_model` finds my_model.py in the current folder, as `python -c` would
+                if "" not in sys.path and os.getcwd() not in sys.path:
+                    sys.path.insert(0, os.getcwd())
                 importlib.import_module(target)
         except EgoTrajError:
             raise
@@ -524,6 +553,54 @@ def parse_setting(text: str, flag: str) -> tuple[str, object]:
         return key, value
 
 
+def checked_settings(items: Sequence[str] | None, predictors: Sequence[str]) -> dict[str, dict[str, object]] | None:
+    """`--set` values checked before any planning, each error naming the `--set` item: the
+    predictor must be among `-p`, and each value must build it (a number where the default
+    is one; the predictor's own checks after that)."""
+    from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
+
+    config = predictor_settings(items)
+    names = list_predictors() if list(predictors) == ["all"] else list(predictors)
+    for name, fields in (config or {}).items():
+        given = " ".join(f"--set {name}.{key}={value}" for key, value in fields.items())
+        if name not in names:
+            raise EgoTrajError(f"{given}: {name!r} is not among the predictors run (-p {' '.join(predictors)}); "
+                               f"add it to -p or drop the --set")
+        defaults = config_defaults(predictor_registry.spec(name).load())
+        for key, value in fields.items():
+            default = defaults.get(key)
+            numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+            if numeric and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise EgoTrajError(f"--set {name}.{key}={value}: {key} takes a number (default {default}), "
+                                   f"e.g. --set {name}.{key}={default}")
+            if isinstance(default, bool) and not isinstance(value, bool):
+                raise EgoTrajError(f"--set {name}.{key}={value}: {key} takes true or false (default "
+                                   f"{str(default).lower()})")
+        try:
+            make_predictor(name, **fields)
+        except (TypeError, ValueError) as exc:
+            raise EgoTrajError(f"{given}: {exc}") from exc
+    return config
+
+
+def config_defaults(cls: type) -> dict[str, object]:
+    """A predictor class's config keys with their defaults: `default_config` (learned ones)
+    and the keyword defaults of every `__init__` up its class tree (classical ones)."""
+    import inspect
+
+    defaults: dict[str, object] = {}
+    for klass in reversed(cls.__mro__):
+        init = klass.__dict__.get("__init__")
+        if init is not None:
+            try:
+                parameters = inspect.signature(init).parameters.values()
+            except (TypeError, ValueError):
+                continue
+            defaults.update({p.name: p.default for p in parameters if p.default is not p.empty})
+    defaults.update(getattr(cls, "default_config", None) or {})
+    return defaults
+
+
 def predictor_settings(items: Sequence[str] | None) -> dict[str, dict[str, object]] | None:
     """`--set kalman.q=1.0` -> {"kalman": {"q": 1.0}}."""
     out: dict[str, dict[str, object]] = {}
@@ -572,8 +649,16 @@ def benchmark_options(args: argparse.Namespace) -> dict[str, object] | None:
 
 
 # -------------------------------------------------------------------------------- parser
+class Parser(argparse.ArgumentParser):
+    """argparse with one `error:` line for a bad option (not its multi-line usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"error: {message} (`{self.prog} --help` lists the options)\n")
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="egotraj-bench",
         description="Evaluate pedestrian trajectory predictors under ego-view observation noise.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -591,7 +676,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="benchmark option, e.g. seed=1 for EgoSim (repeatable; part of the job identity)")
 
     p = sub.add_parser("list", help="list benchmarks and predictors", parents=[user])
-    p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all")
+    p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all",
+                   help="what to list (default: all)")
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("download", help="download benchmark data (checksummed)",
@@ -610,7 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
-    p.add_argument("--split", default="test", choices=SPLITS)
+    p.add_argument("--split", default="test", choices=SPLITS, help="the split scored (default: test)")
     p.add_argument("--budget", default="cpu", help="training budget of learned predictors (cpu or paper)")
     p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS,
                    help=f"where result records go (default: ./{DEFAULT_RESULTS}; the committed records are "
@@ -651,6 +737,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-predictions", action="store_true",
                    help="also write each job's predictions beside its record (<record>.predictions.npz)")
     add_isolate_option(p)
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="smoke run: only the first N scenes of each split (train and val too); part of the "
+                        "job key, and `leaderboard` refuses these records")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
@@ -660,7 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("predictor", help="a learned predictor, e.g. biflow, moflow, vrnn")
     p.add_argument("benchmark", help="benchmark id whose train/val splits are used")
     p.add_argument("--budget", default="cpu", help="cpu (minutes on 2 cores) or paper (published schedule)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
     p.add_argument("--data-dir", default=None, help="folder of this benchmark's data")
     p.add_argument("--out", type=Path, default=None, help="checkpoint folder (default: the shared cache)")
     p.add_argument("--device", default=None, choices=DEVICES,
@@ -685,15 +774,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="plan, run and render a leaderboard run file (leaderboard/runs.toml)",
                        parents=[user])
-    p.add_argument("file", type=Path, metavar="FILE.toml")
+    p.add_argument("file", type=Path, metavar="FILE.toml", help="the run file, e.g. leaderboard/runs.toml")
     p.add_argument("--dry-run", action="store_true", help="print the plan per entry with a time estimate; run nothing")
     p.add_argument("--list", action="store_true",
                    help="with the plan, one row per job left in run order: why it runs, its estimate (implies --dry-run)")
     p.add_argument("--render-only", action="store_true",
                    help="rewrite the leaderboard (and README section) from the records there; run nothing")
-    p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"))
-    p.add_argument("--workers", type=int, default=None, metavar="N")
-    p.add_argument("--threads-per-worker", type=int, default=None, metavar="T")
+    p.add_argument("--executor", default="sequential", choices=("sequential", "process", "ray"),
+                   help="how jobs run (as for evaluate)")
+    p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes or Ray tasks at a time")
+    p.add_argument("--threads-per-worker", type=int, default=None, metavar="T", help="torch/BLAS threads per worker")
     p.add_argument("--shard", default=None, metavar="I/N", help="run only slice I of N of every entry")
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")
@@ -705,20 +795,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("score", help="score a predictions file into a result record (no model imported)",
                        parents=[options],
                        description="Score an npz of trajectories [N, K, 12, 2] (+ scores [N, K]) made for one split.")
-    p.add_argument("predictions", type=Path, metavar="PREDS.npz")
+    p.add_argument("predictions", type=Path, metavar="PREDS.npz", help="the predictions file to score")
     p.add_argument("-b", "--benchmark", required=True, help="benchmark id, an L2 file or a folder")
     p.add_argument("--name", required=True, help="the predictor name the record is filed under")
     p.add_argument("--split", default=None, help="default: the split the file names")
-    p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20])
-    p.add_argument("--data-dir", default=None)
-    p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS)
-    p.add_argument("--stratify", action="store_true")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
+    p.add_argument("--data-dir", default=None, help="folder of this benchmark's data (overrides the data root)")
+    p.add_argument("--results-dir", type=folder, default=DEFAULT_RESULTS,
+                   help=f"where the record goes (default: ./{DEFAULT_RESULTS})")
+    p.add_argument("--stratify", action="store_true", help="also report metrics per noise label")
+    p.add_argument("--force", action="store_true", help="replace an existing record of the same job key")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("migrate-records", help="upgrade result records of an older schema in place",
                        description="Rewrite schema-1 records in the current schema and layout (numbers kept).")
-    p.add_argument("results_dir", type=folder)
+    p.add_argument("results_dir", type=folder, help="the folder of records to upgrade")
     p.set_defaults(func=cmd_migrate)
 
     p = sub.add_parser("perf", help="speed of this machine for the learned predictors (fp32 and bf16)",
@@ -727,7 +818,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "learned predictor at paper size (a few minutes on 2 cores).")
     p.add_argument("--models", nargs="+", default=None, metavar="NAME",
                    help="learned predictors to measure (default: biflow moflow vrnn ac-vrnn sgnet tutr)")
-    p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
+                   help="arithmetic to measure (default: fp32 bf16)")
     p.add_argument("--seconds", type=float, default=3.0, help="time per figure, after one warm-up run (default 3)")
     p.add_argument("--real", default="EgoSim-ETH-Hotel-v0", metavar="BENCHMARK",
                    help="benchmark whose train split gives the real training batches ('none' to skip)")
@@ -738,7 +830,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_perf)
 
     p = sub.add_parser("check", help="validate an L2 npz file or a predictor", parents=[user])
-    p.add_argument("files", nargs="*", metavar="FILE.npz")
+    p.add_argument("files", nargs="*", metavar="FILE.npz", help="L2 files to validate")
     p.add_argument("--predictor", metavar="NAME", help="run the shared checks on a registered predictor")
     p.set_defaults(func=cmd_check)
 
@@ -746,7 +838,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_simulate_parser(sub)
     add_show_parser(sub)
+
+    p = sub.add_parser("completion", help="print a shell completion script (bash or zsh)",
+                       description="Print a tab-completion script for egotraj-bench's commands and options.",
+                       epilog="bash: egotraj-bench completion bash > ~/.local/share/bash-completion/completions/"
+                              "egotraj-bench\nzsh:  egotraj-bench completion zsh > \"${fpath[1]}/_egotraj-bench\"",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("shell", choices=("bash", "zsh"), help="the shell to complete in")
+    p.set_defaults(func=cmd_completion)
     return parser
+
+
+def cmd_completion(args: argparse.Namespace) -> int:
+    """Print the shell's completion script for every command and option (shtab reads the
+    parser, so the script never lags behind it)."""
+    import shtab
+
+    sys.stdout.write(shtab.complete(build_parser(), shell=args.shell))
+    return 0
 
 
 def _version() -> str:

@@ -31,6 +31,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
+from egotraj_bench.data.scenes import SceneSet
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
@@ -107,7 +108,13 @@ def run_job(job: Job) -> dict[str, Any]:
     revision = git_revision()  # the tree the job starts from, not the one it ends in (a run outlives edits)
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
-    test = benchmark.load(job.split)
+    limit = job.identity.get("scene_limit")
+
+    def load(split: str) -> SceneSet:
+        scenes = benchmark.load(split)
+        return scenes if limit is None else scenes.subset(slice(0, int(limit)))  # provenance (sha256) kept
+
+    test = load(job.split)
     if test.num_scenes == 0:
         raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
     if job.isolate:  # built, trained and run in a worker that is sent observations only
@@ -132,7 +139,7 @@ def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision
         raise EgoTrajError(f"predictor {job.predictor!r} says it is {'' if predictor.learned else 'not '}learned, "
                            f"but it was planned as {'' if job.learned else 'not '}learned; rerun to plan again")
     if predictor.learned:
-        train, val = benchmark.load("train"), benchmark.load("val")
+        train, val = load("train"), load("val")
         used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
     if used != job.identity["data_sha256"]:
         raise EgoTrajError(f"the data of {job.benchmark} changed since the run was planned "
@@ -177,6 +184,7 @@ def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision
         "stratify": job.stratify,
         "num_scenes": test.num_scenes,
         "num_agents": test.num_agents,
+        **({} if limit is None else {"scene_limit": int(limit)}),
         "metrics": accumulator.compute(),
         "predictor_config": predictor.get_config(),
         "provenance": {
@@ -445,6 +453,7 @@ def evaluate(
     dry_run: bool = False,
     max_training_jobs: int | None = MAX_TRAINING_JOBS,
     isolate: bool | None = None,
+    scene_limit: int | None = None,
 ) -> pd.DataFrame:
     """Evaluate predictors on benchmarks; one row per (predictor, benchmark, seed) record.
 
@@ -483,6 +492,10 @@ def evaluate(
     (`egotraj_bench.isolation`; docs/protocol.md#isolated-mode). Default (None): on for the
     Ray executor, off for the others. It is not part of the job key: an honest predictor
     gives the same numbers either way; the record says where it ran (`provenance.isolated`).
+
+    `scene_limit=N` is a smoke run: every split is cut to its first N scenes (train and val
+    too, for learned predictors). The limit is part of the job key (such a record is never
+    taken for, nor skips, a full run) and named in the record; the leaderboard refuses it.
     """
     if on_error not in ("raise", "skip"):
         raise ValueError("on_error must be 'raise' or 'skip'")
@@ -502,7 +515,7 @@ def evaluate(
         jobs = plan_jobs(benchmarks, predictors, seeds, split=split, k_list=k_list, budget=budget,
                          predictor_config=predictor_config, benchmark_options=benchmark_options,
                          stratify=stratify, batch_size=batch_size, shard=shard, generate=not dry_run,
-                         progress=progress, isolate=bool(isolate))
+                         progress=progress, isolate=bool(isolate), scene_limit=scene_limit)
     except PredictorBuildError as exc:
         raise log_build_failure(exc, results_dir) from None
     if dry_run:

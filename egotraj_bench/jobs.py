@@ -25,6 +25,7 @@ import hashlib
 import inspect
 import json
 import math
+import numbers
 import sys
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -93,6 +94,7 @@ class Job:
     pending: str = ""  # why the identity is not known yet (a dry run: "data generated on first use")
     isolate: bool = False
     worker_target: dict[str, Any] | None = None  # isolated: where the worker finds the predictor
+    scene_limit: int | None = None  # a smoke run: the first N scenes of every split (in the identity)
 
     @property
     def key(self) -> str:
@@ -264,6 +266,8 @@ def resolve(job: Job, memo: dict | None = None, facts: dict[str, Any] | None = N
     }
     if not facts["batch_invariant"]:
         identity["batch_size"] = job.batch_size
+    if job.scene_limit is not None:  # other numbers than the full split's: never the same record
+        identity["scene_limit"] = int(job.scene_limit)
     predictor_config = dict(job.predictor_config)
     precision = facts["precision"]
     if precision is not None and "precision" in predictor_config:
@@ -315,6 +319,22 @@ def check_options(benchmark_id: str, options: dict[str, Any]) -> None:
     if unknown:
         raise PlanError(f"{benchmark_id} takes no option {', '.join(unknown)} "
                         f"(its options: {', '.join(known) or 'none'})")
+    for name, value in options.items():
+        kinds = _number_kinds(parameters[name].annotation)
+        if kinds and value is not None and (isinstance(value, bool) or not isinstance(value, kinds)):
+            default = parameters[name].default
+            example = f" (default {default})" if default is not parameters[name].empty else ""
+            what = "a whole number" if kinds == (numbers.Integral,) else "a number"
+            raise PlanError(f"benchmark option {name}={value!r} of {benchmark_id} must be {what}{example}, "
+                            f"e.g. {name}={1 if default in (None, parameters[name].empty) else default}")
+
+
+def _number_kinds(annotation: Any) -> tuple[type, ...]:
+    """(Integral,) for an `int` / `int | None` parameter, (Real,) for a `float` one, else ()
+    (annotations are strings here: the factories use `from __future__ import annotations`)."""
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    parts = {part.strip() for part in text.split("|")} - {"None"}
+    return {frozenset({"int"}): (numbers.Integral,), frozenset({"float"}): (numbers.Real,)}.get(frozenset(parts), ())
 
 
 def parse_shard(value: Any) -> tuple[int, int] | None:
@@ -357,6 +377,7 @@ def plan_jobs(
     generate: bool = True,
     progress: bool = False,
     isolate: bool = False,
+    scene_limit: int | None = None,
 ) -> list[Job]:
     """The resolved job list, checked before any work. With benchmarks="all", benchmarks
     whose data is absent are skipped with one warning; otherwise missing data is an error.
@@ -367,7 +388,9 @@ def plan_jobs(
     yet come back unresolved, `pending="data generated on first use"` (their key needs the
     data's checksums), and are not sharded. `progress` shows a bar over the benchmarks on stderr.
     `isolate`: each predictor is built in an isolated worker, never in this process, and its
-    jobs run isolated (`egotraj_bench.isolation`)."""
+    jobs run isolated (`egotraj_bench.isolation`). `scene_limit=N` plans smoke runs on the
+    first N scenes of each split: the limit is part of the job key, and the leaderboard
+    refuses such records."""
     import warnings
 
     from tqdm.auto import tqdm
@@ -385,6 +408,8 @@ def plan_jobs(
     if skip_unavailable is None:
         skip_unavailable = bench_names == "all"
     seeds = _checked_ints(seeds, "seeds", 0)
+    if scene_limit is not None:
+        scene_limit = _checked_ints([scene_limit], "the scene limit", 1)[0]
     k_values = tuple(sorted(_checked_ints(k_list, "K values", 1)))
     if split not in bench_mod.SPLITS:
         raise PlanError(f"unknown split {split!r}; splits are {', '.join(bench_mod.SPLITS)}")
@@ -424,7 +449,7 @@ def plan_jobs(
                     targets = _worker_targets(names) if isolate else {}
                 jobs += [resolve(Job(name, bench.id, seed, split, k_values, budget, dict(config.get(name, {})),
                                      dict(options), stratify, batch_size, isolate=isolate,
-                                     worker_target=targets.get(name)), memo, facts[name])
+                                     worker_target=targets.get(name), scene_limit=scene_limit), memo, facts[name])
                          for name in names for seed in seeds]
             except NotGeneratedError:
                 learned = {name: bool(getattr(predictor_registry.spec(name).load(), "learned", False))
@@ -432,7 +457,7 @@ def plan_jobs(
                 pending += [Job(name, bench.id, seed, split, k_values, budget if learned[name] else None,
                                 dict(config.get(name, {})), dict(options), stratify, batch_size,
                                 learned=learned[name], pending="data is generated on first use",
-                                isolate=isolate)
+                                isolate=isolate, scene_limit=scene_limit)
                             for name in names for seed in seeds]
     bar.close()
     if skipped:

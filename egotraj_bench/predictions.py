@@ -33,6 +33,9 @@ from egotraj_bench.fileio import atomic_open
 from egotraj_bench.metrics import rank_candidates
 from egotraj_bench.predictor import Prediction, Predictor
 
+READ_HINT = ("Give the npz file that `evaluate --save-predictions` or `egotraj_bench.predictions.write_predictions` wrote "
+             "(keys: trajectories, scores, benchmark, split, data_sha256)")
+
 
 class PredictionsFileError(EgoTrajError, ValueError):
     """A predictions file that cannot be scored against the data it names."""
@@ -77,10 +80,11 @@ def read_predictions(path: str | os.PathLike) -> PredictionsFile:
     path = Path(path)
     if not path.is_file():
         raise PredictionsFileError(f"{path}: no such predictions file")
-    try:  # headers and unpacked sizes are checked before any member is inflated
-        arrays = read_npz_arrays(path, hint="Write it with egotraj_bench.predictions.write_predictions")
+    try:  # the L2 reader's checks: headers and unpacked sizes first; a text, pickle or truncated file is named
+        arrays = read_npz_arrays(path, hint=READ_HINT)
     except DataFormatError as exc:
-        raise PredictionsFileError(f"not a readable npz predictions file: {exc}") from exc
+        raise PredictionsFileError(str(exc).replace("not a readable npz file", "not a readable npz predictions "
+                                                    "file", 1)) from exc
     missing = [k for k in ("trajectories", "benchmark", "split", "data_sha256") if k not in arrays]
     if missing:
         raise PredictionsFileError(f"{path}: missing key(s) {missing}; the file has {sorted(arrays)}")

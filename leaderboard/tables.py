@@ -6,8 +6,9 @@ tables (spread, K, joint metrics, degradation, strata, paper reference) are smal
 returning markdown.
 
 Marks: per metric column (ADE and FDE separately) the best value is bold and the second best
-marked, compared at the two decimals shown (ties share a mark), where a column has two
-values. Markdown has no underline syntax (`<u>` would push a suite table past 140
+marked, compared at the two decimals shown, where a column has two values. Ties rank as in
+the paper's tables (competition ranking, 1-1-3): all values tied for best are bold and then
+there is no second; values tied for second share its mark. Markdown has no underline syntax (`<u>` would push a suite table past 140
 characters), so the second best is in italics there; the LaTeX export underlines it.
 """
 
@@ -25,6 +26,7 @@ from egotraj_bench.leaderboard.aggregate import (
     fold_name,
     group_name,
     strata_frame,
+    suite_avg_per_seed,
     units,
 )
 
@@ -50,6 +52,9 @@ class Grid:
     headers: dict[str, str]
     groups: dict[str, str] = field(default_factory=dict)
     members: tuple[str, ...] = ()
+    k: int | None = None  # the K of minADE@K / minFDE@K
+    ade_std: pd.DataFrame | None = None  # std over seeds (NaN with one seed); the AVG's is over per-seed AVGs
+    fde_std: pd.DataFrame | None = None
 
 
 def _sorted_rows(cells: pd.DataFrame) -> list[str]:
@@ -87,18 +92,37 @@ def grids(long: pd.DataFrame, ade: str, fde: str) -> list[Grid]:
             headers[column] = fold_name(column, suite) + count
         groups = {row: group_name(chosen.loc[chosen["row"] == row, "predictor"].iloc[0]) for row in keep_rows}
         members = tuple(c for c in columns) if suite else ()
+        a_std, f_std = (chosen.pivot_table(index="row", columns="column", values=f"{value}_std", aggfunc="first",
+                                           dropna=False).reindex(index=keep_rows, columns=keep_cols)
+                        for value in (ade, fde))
+        if suite in keep_cols:
+            for row in keep_rows:
+                per_seed = suite_avg_per_seed(part[part["row"] == row], members, [ade, fde])
+                if len(per_seed) > 1:
+                    a_std.loc[row, suite], f_std.loc[row, suite] = per_seed[ade].std(), per_seed[fde].std()
         out.append(Grid(title, suite, a.loc[keep_rows, keep_cols], f.loc[keep_rows, keep_cols],
-                        seeds.loc[keep_rows, keep_cols], headers, groups, members))
+                        seeds.loc[keep_rows, keep_cols], headers, groups, members, _k_of(ade), a_std, f_std))
     return out
 
 
+def _k_of(metric: str) -> int | None:
+    """5 of `minADE@5`."""
+    _, _, k = metric.rpartition("@")
+    return int(k) if k.isdigit() else None
+
+
 def marks(values: Sequence[float]) -> list[str]:
-    """'best' / 'second' / '' per value (lower is better), on the values as shown."""
+    """'best' / 'second' / '' per value (lower is better), on the values as shown.
+
+    Ranked as in competition ranking (1, 1, 3): every value tied for best is bold, and when
+    two or more share the best there is no second place, so the next value is unmarked; a
+    unique best leaves the next distinct value (all tied there) marked second."""
     shown = [None if value is None or pd.isna(value) else round(float(value), 2) for value in values]
     present = sorted({v for v in shown if v is not None})
     if sum(v is not None for v in shown) < 2:
         return [""] * len(shown)
-    best, second = present[0], present[1] if len(present) > 1 else None
+    best = present[0]
+    second = present[1] if len(present) > 1 and shown.count(best) == 1 else None
     return [BEST if v == best else SECOND if v is not None and v == second else "" for v in shown]
 
 

@@ -194,6 +194,33 @@ def test_three_seeds_give_mean_std_and_count():
     assert body(parse_tables(main_table(records))[0])["cv"] == ["*0.60/1.20*"]
 
 
+def test_two_tied_bests_leave_no_second_best():
+    """Competition ranking (1, 1, 3): with a tie for best the next value is third, unmarked;
+    a unique best marks the next value (and all tied with it) second."""
+    from egotraj_bench.leaderboard.tables import marks
+
+    assert marks([0.50, 0.501, 3.0]) == ["best", "best", ""]
+    assert marks([0.5, 0.6, 0.6, 0.9]) == ["best", "second", "second", ""]
+    records = [make_record(name, "EgoTraj-TBD-v0", ade)
+               for name, ade in (("cv", 0.5), ("kalman", 0.5), ("interp-cv", 3.0))]
+    assert body(parse_tables(main_table(records))[0])["interp-cv"] == ["3.00/6.00"]
+    assert r"\underline" not in export_main(records, "latex").split(r"\midrule", 1)[1]
+
+
+def test_the_data_checksum_of_a_migrated_record_hashes_only_its_test_files():
+    """A migrated ETH-UCY record lists train/val/test files flat; its checksum must equal that
+    of a current record of the same test file."""
+    from egotraj_bench.leaderboard.aggregate import test_checksum
+
+    test = {"splits/hotel/test/biwi_hotel.txt": "aa"}
+    flat = {**test, "splits/hotel/train/students001_train.txt": "bb", "splits/hotel/val/uni_examples_val.txt": "cc"}
+    current = {"split": "test", "job": {"data_sha256": {"test": test, "train": {"x": "bb"}}}}
+    migrated = {"split": "test", "job": {"data_sha256": flat}}
+    assert test_checksum(migrated) == test_checksum(current)
+    npz = {"split": "test", "job": {"data_sha256": {"test.npz": "aa", "train.npz": "bb", "val.npz": "cc"}}}
+    assert test_checksum(npz) == test_checksum({"split": "test", "job": {"data_sha256": {"test": {"test.npz": "aa"}}}})
+
+
 def test_duplicate_records_of_one_job_are_refused_naming_both(tmp_path):
     first = make_record("cv", "EgoTraj-TBD-v0", 0.5, code="old")
     second = make_record("cv", "EgoTraj-TBD-v0", 0.6, code="new")  # same setting and seed, other code
@@ -325,6 +352,37 @@ def test_csv_and_latex_exports_round_trip_the_main_table():
                 if cell != "--":
                     from_latex[(row[0], name)] = cell
     assert from_latex == shown
+
+
+def test_exports_at_k5_label_k5_and_give_k_std_stderr_and_seeds():
+    """K = 5 numbers are labelled @5 everywhere; CSV/JSON carry K, std and stderr over seeds
+    (hand-computed: seeds 0.5/0.6/0.7 -> std 0.1, stderr 0.1/sqrt(3)); a K no record has is refused."""
+    records = [make_record("cv", "EgoTraj-TBD-v0", 9.0, seed=seed, **{"minADE@5": ade, "minFDE@5": 2 * ade})
+               for seed, ade in enumerate([0.5, 0.6, 0.7])]
+    records.append(make_record("kalman", "EgoTraj-TBD-v0", 9.0, **{"minADE@5": 0.4, "minFDE@5": 0.8}))
+    latex = export_main(records, "latex", k=5)
+    assert "minADE@5/minFDE@5" in latex and "@20" not in latex
+    md = export_main(records, "md", k=5)
+    assert [line for line in md.splitlines() if line.startswith("###")] == [
+        "### EgoTraj-TBD-v0 (minADE@5 / minFDE@5, m)"]
+    csv = pd.read_csv(io.StringIO(export_main(records, "csv", k=5))).set_index("row")
+    assert list(csv["K"]) == [5, 5]
+    assert csv.loc["cv", "minADE"] == pytest.approx(0.6) and csv.loc["cv", "seeds"] == 3
+    assert csv.loc["cv", "minADE_std"] == pytest.approx(0.1) and csv.loc["cv", "minFDE_std"] == pytest.approx(0.2)
+    assert csv.loc["cv", "minADE_stderr"] == pytest.approx(0.1 / np.sqrt(3))
+    assert pd.isna(csv.loc["kalman", "minADE_std"])  # one seed: no spread claimed
+    rows = {r["row"]: r for r in json.loads(export_main(records, "json", k=5))}
+    assert rows["cv"]["K"] == 5 and rows["cv"]["minFDE_stderr"] == pytest.approx(0.2 / np.sqrt(3))
+    with pytest.raises(ValueError, match=r"no record has minADE@7: the records here have K = 5, 20"):
+        export_main(records, "csv", k=7)
+
+
+def test_the_suite_avg_export_spread_is_over_per_seed_avgs():
+    records = [make_record("cv", fold, 0.5 + 0.1 * seed + 0.01 * j, seed=seed)
+               for seed in (0, 1) for j, fold in enumerate(FOLDS)]
+    csv = pd.read_csv(io.StringIO(export_main(records, "csv"))).set_index("header")
+    assert csv.loc["AVG", "minADE"] == pytest.approx(0.57) and csv.loc["AVG", "seeds"] == 2
+    assert csv.loc["AVG", "minADE_std"] == pytest.approx(np.std([0.52, 0.62], ddof=1))
 
 
 def test_write_makes_the_document_runs_and_pictures(tmp_path):
