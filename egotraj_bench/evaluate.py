@@ -108,13 +108,7 @@ def run_job(job: Job) -> dict[str, Any]:
     revision = git_revision()  # the tree the job starts from, not the one it ends in (a run outlives edits)
     started = time.perf_counter()
     benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
-    limit = job.identity.get("scene_limit")
-
-    def load(split: str) -> SceneSet:
-        scenes = benchmark.load(split)
-        return scenes if limit is None else scenes.subset(slice(0, int(limit)))  # provenance (sha256) kept
-
-    test = load(job.split)
+    test = _load_split(benchmark, job.split, job.identity.get("scene_limit"))
     if test.num_scenes == 0:
         raise EgoTrajError(f"{job.benchmark}/{job.split} has no scenes: nothing to evaluate")
     if job.isolate:  # built, trained and run in a worker that is sent observations only
@@ -130,16 +124,24 @@ def run_job(job: Job) -> dict[str, Any]:
             predictor.close()
 
 
+def _load_split(benchmark: Any, split: str, limit: int | None) -> SceneSet:
+    """One split, cut to its first `limit` scenes for a smoke run (provenance, sha256, kept)."""
+    scenes = benchmark.load(split)
+    return scenes if limit is None else scenes.subset(slice(0, int(limit)))
+
+
 def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision: str | None,
                    started: float) -> dict[str, Any]:
     from egotraj_bench.predictor import check_prediction
+
+    limit = job.identity.get("scene_limit")
 
     used = {job.split: dict(test.provenance.get("sha256", {}))}
     if predictor.learned != job.learned:
         raise EgoTrajError(f"predictor {job.predictor!r} says it is {'' if predictor.learned else 'not '}learned, "
                            f"but it was planned as {'' if job.learned else 'not '}learned; rerun to plan again")
     if predictor.learned:
-        train, val = load("train"), load("val")
+        train, val = _load_split(benchmark, "train", limit), _load_split(benchmark, "val", limit)
         used.update({"train": dict(train.provenance.get("sha256", {})), "val": dict(val.provenance.get("sha256", {}))})
     if used != job.identity["data_sha256"]:
         raise EgoTrajError(f"the data of {job.benchmark} changed since the run was planned "
