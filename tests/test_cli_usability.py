@@ -68,8 +68,7 @@ def test_a_text_file_to_score_and_a_file_as_results_folder_say_what_they_are(tmp
     assert "it is a text file, not a zip archive" in line and "allow_pickle" not in line
     assert "--save-predictions" in line
     assert main(["leaderboard", "--results-dir", str(notes)]) == 2
-    assert one_error_line(capsys) == (f"error: results folder {notes} is a file, not a folder; give the folder "
-                                      "of result records that `evaluate` wrote (--results-dir)")
+    assert one_error_line(capsys) == f"error: --results-dir {notes} is a file, not a folder of result records"
 
 
 def listed(capsys) -> dict[str, str]:
