@@ -389,8 +389,8 @@ def test_missing_data_fails_a_named_benchmark_and_skips_with_a_warning_when_aske
     absent = {"data_dir": str(tmp_path / "absent")}
     with pytest.raises(DataNotFoundError, match="egotraj_tbd_test.npz not found"):
         plan_jobs(TBD, ["cv"], benchmark_options=absent)
-    with pytest.warns(UserWarning, match=r"^skipping EgoTraj-TBD-v0: its data is not here \(run `egotraj-bench "
-                                         r"download EgoTraj-TBD-v0`\)$"):
+    with pytest.warns(UserWarning, match=r"^skipping 1 benchmark\(s\) whose data is not here \(EgoTraj-TBD-v0\); "
+                                         r"`egotraj-bench download ID` fetches it$"):
         assert plan_jobs(TBD, ["cv"], benchmark_options=absent, skip_unavailable=True) == []
 
 
@@ -479,7 +479,8 @@ def test_every_benchmark_by_default_skips_each_absent_one_with_a_warning_for_the
     monkeypatch.setattr("egotraj_bench.jobs.data_problem", lambda bench_id, *a: DataNotFoundError(f"{bench_id} absent"))
     with pytest.warns(UserWarning) as caught:
         assert plan_jobs(predictors=["cv"]) == []
-    assert [str(w.message).split(":")[0] for w in caught] == ["skipping EgoTraj-TBD-v0", "skipping EgoSim-Crowd-v0"]
+    assert [str(w.message) for w in caught] == ["skipping 2 benchmark(s) whose data is not here (EgoTraj-TBD-v0, "
+                                                "EgoSim-Crowd-v0); `egotraj-bench download ID` fetches it"]
     assert "jobs.py" not in {Path(w.filename).name for w in caught}  # the caller's line, not the library's
 
 
