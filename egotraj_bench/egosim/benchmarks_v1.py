@@ -77,8 +77,8 @@ def read_sizes(folder: Path) -> dict[str, dict[str, int]] | None:
 
 # ------------------------------------------------------------------------- ETH-UCY
 def simulate_eth_fold_v1(root: Path, fold: str, preset: Preset, seed: int, fractions: Mapping[str, float],
-                         workers: int) -> dict[str, SceneSet]:
-    """All three splits of a fold, T2FPV's construction, simulated on one process pool."""
+                         workers: int, splits: tuple[str, ...] = SPLITS) -> dict[str, SceneSet]:
+    """The splits of a fold (default all three), T2FPV's construction, simulated on one process pool."""
     from egotraj_bench.egosim.construction import (
         balance,
         location_of,
@@ -91,7 +91,7 @@ def simulate_eth_fold_v1(root: Path, fold: str, preset: Preset, seed: int, fract
     from egotraj_bench.egosim.writer import build_scene_set
 
     plan = []  # (split, file position, recording, {start: observers})
-    for split in SPLITS:
+    for split in splits:
         recordings = [recording_from_file(path) for path in split_files(root, fold, split)]
         windows = [used_windows(rec, preset.scenes.stride) for rec in recordings]
         listing = [(p, start, location_of(rec.name), len(obs))
@@ -117,7 +117,7 @@ def simulate_eth_fold_v1(root: Path, fold: str, preset: Preset, seed: int, fract
             owner.append(index)
     results = run_jobs(jobs, workers)
     out = {}
-    for split in SPLITS:
+    for split in splits:
         rows = []
         for index, (part_split, position, _, _) in enumerate(plan):
             if part_split != split:

@@ -2,12 +2,16 @@
 
     egotraj-bench simulate <benchmark-id | file.txt | folder | file.npz> [--preset NAME]
                            [--seed N] [--set section.field=value ...] [--out DIR] [--stats]
+                           [--compare-paper]
     egotraj-bench show <benchmark> [--split test] [--scene N] [--result FILE] --out scene.png
 
 `simulate` writes L2 files: an EgoSim benchmark id writes its three splits; another
 benchmark id uses the clean part (`all_pred`) of each split; a Social-GAN `.txt` file or
 a folder of them is simulated as continuous tracks; an L2 `.npz` file uses its clean
-part, each scene a short recording of its own. Handlers return an exit code.
+part, each scene a short recording of its own. `--compare-paper` (an EgoSim benchmark id)
+prints each split's non-ego noisy rate and history error (mean distance and mean squared
+distance) beside the paper's Table I, with a pass/fail per band (`egosim.paper`).
+Handlers return an exit code.
 """
 
 from __future__ import annotations
@@ -39,6 +43,9 @@ def add_simulate_parser(subparsers: Any) -> argparse.ArgumentParser:
                         help="override one preset value, e.g. detector.pixel_noise=2.0 (repeatable)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: ./egosim-<name>)")
     parser.add_argument("--stats", action="store_true", help="print the noise statistics of every file written")
+    parser.add_argument("--compare-paper", action="store_true",
+                        help="an EgoSim benchmark id: print each split's noise statistics beside the paper's Table I "
+                             "with a pass/fail per band")
     parser.set_defaults(func=simulate_command)
     return parser
 
@@ -69,6 +76,8 @@ def parse_overrides(pairs: list[str]) -> dict[str, str]:
 def simulate_command(args: argparse.Namespace) -> int:
     try:
         overrides = parse_overrides(args.overrides)
+        if getattr(args, "compare_paper", False):
+            paper_rows(args.source)  # refuse before simulating anything
         written = run_simulation(args.source, args.preset, args.seed, overrides, args.out)
     except (KeyError, TypeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -77,7 +86,31 @@ def simulate_command(args: argparse.Namespace) -> int:
         print(f"wrote {path} ({scenes.num_scenes} scenes, {scenes.num_agents} rows)")
         if args.stats:
             print(format_statistics(noise_statistics(scenes), title=f"-- {path.name}"))
+    if getattr(args, "compare_paper", False):
+        from egotraj_bench.egosim.paper import compare, format_comparisons
+
+        rows = paper_rows(args.source)
+        entries = []
+        for path, scenes in written:
+            member = path.parent.name if path.parent.name in rows else args.source
+            entries.append((member, path.stem, compare(scenes, rows[member])))
+        print(format_comparisons(entries))
     return 0
+
+
+def paper_rows(source: str) -> dict[str, str]:
+    """Benchmark id -> Table I row of every member of an EgoSim benchmark (or suite); refuses others."""
+    from egotraj_bench.benchmarks import get
+    from egotraj_bench.egosim.paper import paper_row
+
+    if Path(source).exists():
+        raise ValueError("--compare-paper needs an EgoSim benchmark id (e.g. EgoSim-ETH-v2), not a file")
+    rows = {member.id: paper_row(member.id) for member in get(source).folds()}
+    missing = sorted(name for name, row in rows.items() if row is None)
+    if missing:
+        raise ValueError(f"--compare-paper: {', '.join(missing)} has no counterpart in the paper's Table I; "
+                         "use an EgoSim-ETH-<fold>-v* or EgoSim-Crowd-v* benchmark")
+    return {name: row for name, row in rows.items() if row is not None}
 
 
 def run_simulation(source: str, preset_name: str | None, seed: int, overrides: dict[str, str],

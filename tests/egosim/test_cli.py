@@ -113,3 +113,41 @@ def test_candidates_from_json(tmp_path):
     path.write_text('{"metrics": {}}')
     with pytest.raises(ValueError):
         load_candidates(path)
+
+
+def test_compare_paper_prints_each_split_beside_table_i(tmp_path, monkeypatch, capsys):
+    """`simulate ID --compare-paper`: the non-ego rows of each split against the fold's Table I
+    row (Hotel: 0.51, 4.55 m), both readings of History MSE, a pass/fail per band."""
+    from egotraj_bench.benchmarks import Benchmark
+    from egotraj_bench.registry import benchmark_registry
+
+    from .test_paper import two_scenes
+
+    built = {"train": two_scenes(4.55, 4), "val": two_scenes(4.55, 6), "test": two_scenes(4.55 * 1.3, 4)}
+
+    def factory(seed=0, preset=None, overrides=None):
+        return Benchmark(id="EgoSim-ETH-Hotel-v9", description="fake", source="egosim", loader=built.__getitem__,
+                         options={"seed": seed, "preset": "t2fpv-like", "overrides": {}})
+
+    benchmark_registry.register("EgoSim-ETH-Hotel-v9", factory, replace=True)
+    try:
+        code = main(["simulate", "EgoSim-ETH-Hotel-v9", "--compare-paper", "--out", str(tmp_path / "o")])
+    finally:
+        benchmark_registry.unregister("EgoSim-ETH-Hotel-v9")
+    assert code == 0
+    lines = {line.split()[1]: line for line in capsys.readouterr().out.splitlines()
+             if line.startswith("EgoSim-ETH-Hotel-v9")}
+    assert lines["train"].endswith("pass") and " 0.500 " in lines["train"] and " 4.55 " in lines["train"]
+    assert lines["val"].endswith("FAIL")  # noisy rate 0.75
+    assert lines["test"].endswith("FAIL") and " 5.91 " in lines["test"]  # 30% over
+    assert " 20.70 " in lines["train"]  # the mean squared distance, 4.55^2
+
+
+def test_compare_paper_refuses_what_has_no_table_i_row(tmp_path, capsys):
+    source = tmp_path / "hall.txt"
+    write_table(source, walkers(5, 30, seed=1))
+    assert main(["simulate", str(source), "--compare-paper", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.startswith("error: --compare-paper needs an EgoSim benchmark id")
+    assert not (tmp_path / "o").exists()  # refused before simulating
+    assert main(["simulate", "ETH-UCY-v0", "--compare-paper", "--out", str(tmp_path / "o")]) == 2
+    assert "no counterpart in the paper's Table I" in capsys.readouterr().err
