@@ -13,6 +13,7 @@ from egotraj_bench.registry import benchmark_registry, predictor_registry
 BENCH = "egotraj_bench.benchmarks"
 EGOSIM = "egotraj_bench.egosim.benchmarks"
 EGOSIM_V1 = "egotraj_bench.egosim.benchmarks_v1"
+EGOSIM_V2 = "egotraj_bench.egosim.benchmarks_v2"
 MODELS = "egotraj_bench.predictors"
 
 
@@ -55,10 +56,12 @@ benchmark("EgoTraj-TBD-v0", f"{BENCH}:l2_benchmark", benchmark_id="EgoTraj-TBD-v
 
 # EgoSim: ETH-UCY folds and a synthetic crowd seen through the simulator (generated, cached).
 # v0: observer scenes where someone is seen, 15% train/val; v1: built as T2FPV-ETH (every agent
-# an observer, 3-of-8 rule) and a crowd at EgoTraj-TBD's scale (210 simulated minutes).
+# an observer, 3-of-8 rule) and a crowd at EgoTraj-TBD's scale (210 simulated minutes); v2: T2FPV's
+# matching as its code does it, noise fitted per fold to Table I, and real UCY motion for the crowd.
 def egosim_eth(fold: str, name: str) -> None:
     benchmark(f"EgoSim-ETH-{name}-v0", f"{EGOSIM}:egosim_eth_fold", fold=fold)
     benchmark(f"EgoSim-ETH-{name}-v1", f"{EGOSIM_V1}:egosim_eth_fold_v1", fold=fold)
+    benchmark(f"EgoSim-ETH-{name}-v2", f"{EGOSIM_V2}:egosim_eth_fold_v2", fold=fold)
 
 
 egosim_eth("eth", "ETH")
@@ -66,12 +69,14 @@ egosim_eth("hotel", "Hotel")
 egosim_eth("univ", "Univ")
 egosim_eth("zara1", "Zara1")
 egosim_eth("zara2", "Zara2")
-for version, built_as in ((0, "t2fpv-like"), (1, "t2fpv-like, built as T2FPV-ETH")):
+for version, built_as in ((0, "t2fpv-like"), (1, "t2fpv-like, built as T2FPV-ETH"),
+                          (2, "built as T2FPV's code builds T2FPV-ETH, noise fitted per fold to Table I")):
     benchmark(f"EgoSim-ETH-v{version}", f"{BENCH}:suite", benchmark_id=f"EgoSim-ETH-v{version}", source="eth_ucy",
               members=[f"EgoSim-ETH-{name}-v{version}" for name in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")],
               description=f"ETH-UCY through EgoSim ({built_as}), average of the five folds")
 benchmark("EgoSim-Crowd-v0", f"{EGOSIM}:egosim_crowd")
 benchmark("EgoSim-Crowd-v1", f"{EGOSIM_V1}:egosim_crowd_v1")
+benchmark("EgoSim-Crowd-v2", f"{EGOSIM_V2}:egosim_crowd_v2")
 
 
 # ----------------------------------------------------------------------------- predictors

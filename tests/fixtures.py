@@ -19,7 +19,8 @@ TBD_SPLITS = ("train", "val", "test")
 # default run covers them on tiny data (tests/egosim/test_benchmarks.py: small copies of the
 # real ETH-UCY files for the ETH folds, a small crowd for Crowd).
 ETH_FOLDS = ("ETH", "Hotel", "Univ", "Zara1", "Zara2")
-FULL_SCALE = frozenset({"EgoSim-Crowd-v1", *(f"EgoSim-ETH-{f}-{v}" for f in ETH_FOLDS for v in ("v0", "v1"))})
+FULL_SCALE = frozenset({"EgoSim-Crowd-v1", "EgoSim-Crowd-v2",
+                        *(f"EgoSim-ETH-{f}-{v}" for f in ETH_FOLDS for v in ("v0", "v1", "v2"))})
 
 
 def every(ids):

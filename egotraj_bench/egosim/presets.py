@@ -170,7 +170,65 @@ T2FPV_LIKE = Preset(
     scenes=SceneConfig(stride=1, max_agents=32, min_agents=1),
 )
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (TBD_LIKE, T2FPV_LIKE)}
+def _with_values(preset: Preset, values: dict[str, float]) -> Preset:
+    """A copy with some `section.field` values replaced (fitted values frozen into a preset)."""
+    for key, value in values.items():
+        section, _, name = key.partition(".")
+        preset = dataclasses.replace(preset, **{section: dataclasses.replace(getattr(preset, section), **{name: value})})
+    return preset
+
+
+# EgoSim v2, T2FPV-ETH as T2FPV's code builds it (`fpv_dataset.py`, `_get_detections`):
+# tracks are matched to the kept agents by Hungarian assignment on the mean distance with
+# no gate at all, so a far-off track is matched when nothing better is left; a step is
+# valid when its track has a detection there (the 100 px rule picks the agents, not the
+# steps). The tracker keeps far, noisy detections (wide gate, range-proportional
+# measurement noise) and the back-projection keeps points out to 100 m, with a range error
+# that is nearly constant along a track (a per-person depth bias, AR(1) 0.99). The per-fold
+# detector rate and range noise are fitted (experiments/egosim_v2_fit.py), see T2FPV_V2_FITTED.
+T2FPV_V2 = dataclasses.replace(
+    T2FPV_LIKE, name="t2fpv-v2", version=1,
+    description="T2FPV-ETH as its code builds it: ungated Hungarian matching, validity = detected",
+    backproject=dataclasses.replace(T2FPV_LIKE.backproject, max_range=100.0, range_noise_correlation=0.99),
+    tracker=dataclasses.replace(T2FPV_LIKE.tracker, max_gate_distance=6.0, measurement_std_per_m=0.3),
+    matching=dataclasses.replace(T2FPV_LIKE.matching, max_distance=1000.0, min_visible_px=0.0),
+)
+
+# Fitted per fold on the fold's train and val splits only (experiments/egosim_v2_fit.py), to
+# the fold's Table I noisy rate and History MSE (a mean distance, non-ego rows); frozen here.
+# Each fold keeps the best of its evaluations (the larger deviation, in band widths, smallest):
+# logs of `experiments/egosim_v2_fit.py --fraction 0.03 --max-evals 4` (start 0.6, 1.6) and of
+# a second pass from (0.9, 2.5) for eth and hotel, quoted in docs/egosim.md.
+T2FPV_V2_FITTED: dict[str, dict[str, float]] = {
+    "eth": {"detector.max_detection_rate": 0.6, "backproject.range_noise": 2.0},
+    "hotel": {"detector.max_detection_rate": 0.2, "backproject.range_noise": 1.0781},
+    "univ": {"detector.max_detection_rate": 0.2629, "backproject.range_noise": 0.0},
+    "zara1": {"detector.max_detection_rate": 0.6657, "backproject.range_noise": 0.0},
+    "zara2": {"detector.max_detection_rate": 0.7752, "backproject.range_noise": 0.4702},
+}
+
+
+def t2fpv_v2_fold(fold: str) -> Preset:
+    """The frozen v2 preset of one EgoSim-ETH fold (`t2fpv-v2-<fold>`)."""
+    preset = _with_values(T2FPV_V2, T2FPV_V2_FITTED[fold])
+    return dataclasses.replace(preset, name=f"t2fpv-v2-{fold}",
+                               description=f"{T2FPV_V2.description}; fitted to Table I's {fold} fold")
+
+
+# EgoSim-Crowd-v2: the `tbd-like` camera, detector, odometry and validity rules on real
+# pedestrian motion, the camera carried by pedestrians in turn (no robot path in ETH-UCY);
+# the detector rate and pixel noise are fitted to EgoTraj-TBD's Table I row on train+val.
+TBD_V2_FITTED: dict[str, float] = {"detector.max_detection_rate": 0.92, "backproject.pitch_jitter_deg": 0.5}
+
+
+TBD_LIKE_V2 = _with_values(dataclasses.replace(
+    TBD_LIKE, name="tbd-like-v2", version=1,
+    description="EgoTraj-TBD style camera and rules on real pedestrian motion, noise fitted to EgoTraj-TBD",
+    observer=dataclasses.replace(TBD_LIKE.observer, mode="every-agent"),
+), TBD_V2_FITTED)
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (TBD_LIKE, T2FPV_LIKE, T2FPV_V2, TBD_LIKE_V2,
+                                                  *(t2fpv_v2_fold(f) for f in T2FPV_V2_FITTED))}
 
 
 def get_preset(preset: str | Preset, **overrides: Any) -> Preset:

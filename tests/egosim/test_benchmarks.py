@@ -314,3 +314,92 @@ def test_crowd_v1_concatenates_recordings_split_in_time(tmp_path, monkeypatch):
     assert train.num_agents == sum(p.num_agents for p in parts) > 0
     np.testing.assert_array_equal(train.all_obs[: parts[0].num_agents], parts[0].all_obs)
     assert bench.size()["test"]["scenes"] == bench.load("test").num_scenes
+
+
+# sha256 of the v1 splits of `tiny_eth` (seed 0), written by the code of 2026-12-24 before v2
+# was added: v1's files must stay these bytes (its records checksum the real folds' files).
+V1_TINY_SHA256 = {
+    "train": "94c4849fe3bd041d3ab7a4c97d04f3d33d551500961bf3f50033f393682ac4b7",
+    "val": "17e07e1389d0cc9d414a4068bca6b2468358cf89ee62d12c25c43a7c0f347ba0",
+    "test": "39e3ee0978cb3f487868e6a1c7eb7a1b4b3b2d55a3ebc9a9309ab1275142636f",
+}
+
+
+def test_v1_eth_files_are_unchanged(tmp_path, monkeypatch, tiny_eth):
+    from egotraj_bench.egosim import benchmarks_v1
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    bench = benchmarks_v1.egosim_eth_fold_v1("eth", data_dir=tiny_eth, seed=0, workers=1)
+    assert {split: sha256_of(bench.load(split).provenance["cache_file"]) for split in egobench.SPLITS} == V1_TINY_SHA256
+
+
+def test_v2_registered_with_a_fitted_preset_per_fold(tmp_path, monkeypatch, tiny_eth):
+    import egotraj_bench.benchmarks as core
+    from egotraj_bench.egosim.construction import used_windows
+    from egotraj_bench.egosim.presets import T2FPV_V2, T2FPV_V2_FITTED, get_preset
+    from egotraj_bench.egosim.recording import recording_from_file
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    ids = core.list_benchmarks()
+    folds = ("ETH", "Hotel", "Univ", "Zara1", "Zara2")
+    assert {f"EgoSim-ETH-{fold}-v2" for fold in folds} | {"EgoSim-ETH-v2", "EgoSim-Crowd-v2"} <= set(ids)
+    assert [b.id for b in core.get("EgoSim-ETH-v2").folds()] == [f"EgoSim-ETH-{fold}-v2" for fold in folds]
+    assert sorted(T2FPV_V2_FITTED) == ["eth", "hotel", "univ", "zara1", "zara2"]
+    for fold, values in T2FPV_V2_FITTED.items():
+        preset = get_preset(f"t2fpv-v2-{fold}")
+        assert preset.matching.max_distance >= 1000.0 and preset.matching.min_visible_px == 0.0  # T2FPV: no gate
+        for key, value in values.items():
+            section, _, name = key.partition(".")
+            assert getattr(getattr(preset, section), name) == value != getattr(getattr(T2FPV_V2, section), name)
+    bench = core.get("EgoSim-ETH-ETH-v2", data_dir=tiny_eth, workers=1)
+    test = bench.load("test")
+    assert test.provenance["preset"] == "t2fpv-v2-eth" and test.provenance["suite"] == "EgoSim-ETH-v2"
+    windows = used_windows(recording_from_file(tiny_eth / "splits" / "eth" / "test" / "biwi_eth.txt"))
+    assert int(test.is_ego.sum()) == test.num_scenes == sum(len(v) for v in windows.values())
+    assert bench.size()["test"]["rows"] == test.num_agents
+
+
+def test_v2_matching_has_no_gate_as_t2fpv(tmp_path, monkeypatch, tiny_eth):
+    """With v1's 5 m gate, far-off tracks stay unmatched; v2 (T2FPV's code) matches them, so it
+    keeps at least as many rows and some of them are off by more than the gate."""
+    from egotraj_bench.egosim import benchmarks_v1
+    from egotraj_bench.egosim.presets import T2FPV_V2, get_preset
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    noisy = {"backproject.range_noise": 1.5, "detector.max_detection_rate": 0.5}
+    rows = {}
+    for name, preset in (("gated", get_preset(T2FPV_V2, **{"matching.max_distance": 5.0}, **noisy)),
+                         ("t2fpv", get_preset(T2FPV_V2, **noisy))):
+        parts = benchmarks_v1.simulate_eth_fold_v1(tiny_eth, "eth", preset, 0, {"test": 1.0}, 1, splits=("test",))
+        scenes = parts["test"]
+        seen = ~scenes.is_ego
+        rows[name] = (int(seen.sum()), float(np.linalg.norm(scenes.history[seen] - scenes.past[seen], axis=-1)
+                                             .mean(axis=1).max()))
+    assert rows["t2fpv"][0] >= rows["gated"][0]
+    assert rows["gated"][1] <= 5.0 * 2 and rows["t2fpv"][1] > 5.0
+
+
+def test_crowd_v2_is_real_motion_split_in_time(tmp_path, monkeypatch):
+    from egotraj_bench.egosim import benchmarks_v2
+
+    root = tmp_path / "eth_ucy"
+    for i, name in enumerate(benchmarks_v2.CROWD_FILES):
+        write_social_gan(root / "raw" / f"{name}.txt", 20 + i, people=30, steps=200)
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path / "cache"))
+    bench = benchmarks_v2.egosim_crowd_v2(data_dir=root, workers=2)
+    parts = {split: bench.load(split) for split in egobench.SPLITS}
+    assert parts["test"].provenance["preset"] == "tbd-like-v2"
+    assert parts["train"].num_scenes > 0 and sum(p.num_scenes for p in parts.values()) == bench.size()["train"]["scenes"] + bench.size()["val"]["scenes"] + bench.size()["test"]["scenes"]
+    # The clean futures are the recorded tracks: every clean row is a piece of some file's track.
+    from egotraj_bench.egosim.recording import recording_from_file
+
+    tracks = np.concatenate([recording_from_file(root / "raw" / f"{n}.txt").positions.reshape(-1, 2)
+                             for n in benchmarks_v2.CROWD_FILES])
+    tracks = tracks[np.isfinite(tracks[:, 0])]
+    sample = parts["train"].all_pred[~parts["train"].is_ego, 0, :2][:20].astype(np.float64)
+    nearest = np.min(np.linalg.norm(tracks[None] - sample[:, None], axis=-1), axis=1)
+    assert nearest.max() < 1e-3
+    # Observers: every OBSERVER_EVERY-th eligible pedestrian only.
+    rec = benchmarks_v2.crowd_recording(root, benchmarks_v2.CROWD_FILES[0])
+    assert len(rec.observers) > 0 and np.all(np.diff(rec.observers) > 0)
+    assert bench.size()["val"]["scenes"] == parts["val"].num_scenes

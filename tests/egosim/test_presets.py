@@ -8,7 +8,9 @@ from egotraj_bench.egosim.presets import PRESETS, get_preset
 
 
 def test_presets_are_named_and_versioned():
-    assert set(PRESETS) == {"tbd-like", "t2fpv-like"}
+    folds = ("eth", "hotel", "univ", "zara1", "zara2")
+    assert set(PRESETS) == {"tbd-like", "t2fpv-like", "t2fpv-v2", "tbd-like-v2", *(f"t2fpv-v2-{f}" for f in folds)}
+    assert all(p.tag == f"{name}-v{p.version}" for name, p in PRESETS.items())
     tbd, t2fpv = PRESETS["tbd-like"], PRESETS["t2fpv-like"]
     assert tbd.version >= 1 and tbd.tag == f"tbd-like-v{tbd.version}"
     assert abs(tbd.camera.mount_height - 1.2) < 0.2 and abs(tbd.camera.hfov_deg - 90) <= 10

@@ -1,9 +1,10 @@
 """Time the generation of every EgoSim benchmark and print its noise statistics.
 
-    python tests/perf/egosim_speed.py [--seed 0] [--cache DIR] [--only crowd|eth] [--version v0|v1]
+    python tests/perf/egosim_speed.py [--seed 0] [--cache DIR] [--only crowd|eth] [--version v0|v1|v2]
 
 Targets: v0: all EgoSim-ETH folds and splits in under 5 minutes on 2 cores, EgoSim-Crowd-v0
-in under 30 s; v1: EgoSim-Crowd-v1 in under 240 s, all EgoSim-ETH-v1 folds in under 10 min.
+in under 30 s; v1: EgoSim-Crowd-v1 in under 240 s, all EgoSim-ETH-v1 folds in under 10 min;
+v2: EgoSim-Crowd-v2 and each EgoSim-ETH-v2 fold in under 240 s (each fold's time is printed).
 The machine's load (`os.getloadavg`) is printed with every timing: the cores may be shared, so
 beside the wall time each line gives the CPU time (user + sys of this process and its finished
 pool workers), which other jobs affect less. The cache defaults to a fresh temporary folder, so
@@ -25,7 +26,7 @@ sys.path.insert(0, str(REPO_ROOT))
 
 from egotraj_bench.data.scenes import concatenate  # noqa: E402
 from egotraj_bench.egosim import benchmarks as egobench  # noqa: E402
-from egotraj_bench.egosim import benchmarks_v1  # noqa: E402
+from egotraj_bench.egosim import benchmarks_v1, benchmarks_v2  # noqa: E402
 from egotraj_bench.egosim.stats import noise_statistics  # noqa: E402
 
 
@@ -60,10 +61,13 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--only", choices=("crowd", "eth"), default=None)
-    parser.add_argument("--version", choices=("v0", "v1"), default="v0")
+    parser.add_argument("--version", choices=("v0", "v1", "v2"), default="v0")
+    parser.add_argument("--folds", nargs="+", choices=list(egobench.FOLD_NAMES), default=list(egobench.FOLD_NAMES))
     args = parser.parse_args()
-    crowd_factory = egobench.egosim_crowd if args.version == "v0" else benchmarks_v1.egosim_crowd_v1
-    eth_factory = egobench.egosim_eth_fold if args.version == "v0" else benchmarks_v1.egosim_eth_fold_v1
+    crowd_factory = {"v0": egobench.egosim_crowd, "v1": benchmarks_v1.egosim_crowd_v1,
+                     "v2": benchmarks_v2.egosim_crowd_v2}[args.version]
+    eth_factory = {"v0": egobench.egosim_eth_fold, "v1": benchmarks_v1.egosim_eth_fold_v1,
+                   "v2": benchmarks_v2.egosim_eth_fold_v2}[args.version]
     cache = args.cache or Path(tempfile.mkdtemp(prefix="egosim-speed-"))
     os.environ["EGOTRAJ_BENCH_CACHE"] = str(cache)
     print(f"cache: {cache}   (statistics: all rows / non-ego rows)")
@@ -82,14 +86,17 @@ def main() -> int:
             print("ETH-UCY data not found: set EGOTRAJ_BENCH_DATA; skipping EgoSim-ETH")
             return 0
         total, cpu = time.perf_counter(), cpu_seconds()
-        for fold in egobench.FOLD_NAMES:
+        for fold in args.folds:
             bench = eth_factory(fold, data_dir=root, seed=args.seed)
+            fold_start, fold_cpu = time.perf_counter(), cpu_seconds()
             for split in egobench.SPLITS:
                 start = time.perf_counter()
                 scenes = bench.load(split)
                 print(line(bench.id, split, time.perf_counter() - start, scenes) + f"  load {load()}", flush=True)
+            print(f"{bench.id} generated in {time.perf_counter() - fold_start:.1f} s wall, "
+                  f"{cpu_seconds() - fold_cpu:.1f} s CPU, load {load()}", flush=True)
         elapsed, cpu = time.perf_counter() - total, cpu_seconds() - cpu
-        print(f"EgoSim-ETH-{args.version} (5 folds x 3 splits) generated in {elapsed:.1f} s wall, {cpu:.1f} s CPU, "
+        print(f"EgoSim-ETH-{args.version} ({len(args.folds)} folds x 3 splits) generated in {elapsed:.1f} s wall, {cpu:.1f} s CPU, "
               f"load {load()}")
     return 0
 
