@@ -2,7 +2,9 @@
 
 - FPV noisy rate: the share of invalid history steps (valid = 0).
 - History error: mean L2 distance (m) between the noisy and the clean past, over every
-  history step and over the valid steps only.
+  history step and over the valid steps only; and the mean *squared* distance (m^2), the
+  other reading of the paper's "History MSE" (T2FPV computes a mean distance, see
+  `egosim.paper`).
 - Identity-switch share and the share of rows carrying each noise label (a row is
   'occluded' / 'out_of_view' when at least one of its history steps is).
 
@@ -39,6 +41,7 @@ def _group(scenes: SceneSet, rows: np.ndarray) -> dict[str, Any]:
         "noisy_rate": _mean(~valid),
         "history_error": _mean(error),
         "history_error_valid": _mean(error[valid]),
+        "history_squared_error": _mean(error**2),
     }
     strata = scenes.strata
     if "id_switch" in strata:
@@ -78,6 +81,7 @@ def format_statistics(stats: dict[str, Any], title: str = "") -> str:
     row("FPV noisy rate", every["noisy_rate"], seen["noisy_rate"])
     row("history error (m)", every["history_error"], seen["history_error"])
     row("history error, valid (m)", every["history_error_valid"], seen["history_error_valid"])
+    row("history sq. error (m^2)", every["history_squared_error"], seen["history_squared_error"])
     if "mean_range" in every:
         row("mean range (m)", every["mean_range"], seen["mean_range"])
     for name in every["label_share"]:

@@ -27,8 +27,12 @@ def test_statistics_by_hand():
     assert np.isclose(stats["non_ego"]["noisy_rate"], 6 / 16)
     assert np.isclose(stats["all"]["history_error"], 8 / 32)
     assert np.isclose(stats["non_ego"]["history_error_valid"], 4 / 10)
+    obs[2, :, 1] = 2.0  # row 2: 2 m off at every step: squared errors 1 (row 0) and 4 (row 2)
+    squared = noise_statistics(type(base)(obs, base.all_pred, base.seq_start_end, is_ego, strata))["non_ego"]
+    assert np.isclose(squared["history_squared_error"], (8 * 1 + 8 * 4) / 16)
+    assert np.isclose(squared["history_error"], (8 * 1 + 8 * 2) / 16)
     assert np.isclose(stats["non_ego"]["id_switch_share"], 0.5)
     assert np.isclose(stats["non_ego"]["label_share"]["occluded"], 0.5)
     assert np.isclose(stats["all"]["label_share"]["out_of_view"], 0.25)
     text = format_statistics(stats, title="t")
-    assert "FPV noisy rate" in text and "non-ego" in text
+    assert "FPV noisy rate" in text and "non-ego" in text and "history sq. error (m^2)" in text
