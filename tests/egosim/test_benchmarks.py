@@ -360,8 +360,9 @@ def test_v2_registered_with_a_fitted_preset_per_fold(tmp_path, monkeypatch, tiny
 
 
 def test_v2_matching_has_no_gate_as_t2fpv(tmp_path, monkeypatch, tiny_eth):
-    """With v1's 5 m gate, far-off tracks stay unmatched; v2 (T2FPV's code) matches them, so it
-    keeps at least as many rows and some of them are off by more than the gate."""
+    """With v1's 5 m gate, no kept row's detections (its valid steps: v2's validity is 'detected')
+    lie more than 5 m RMS from its person; v2 (T2FPV's code) matches far-off tracks too, so it
+    keeps at least as many rows and some lie farther."""
     from egotraj_bench.egosim import benchmarks_v1
     from egotraj_bench.egosim.presets import T2FPV_V2, get_preset
 
@@ -373,10 +374,11 @@ def test_v2_matching_has_no_gate_as_t2fpv(tmp_path, monkeypatch, tiny_eth):
         parts = benchmarks_v1.simulate_eth_fold_v1(tiny_eth, "eth", preset, 0, {"test": 1.0}, 1, splits=("test",))
         scenes = parts["test"]
         seen = ~scenes.is_ego
-        rows[name] = (int(seen.sum()), float(np.linalg.norm(scenes.history[seen] - scenes.past[seen], axis=-1)
-                                             .mean(axis=1).max()))
-    assert rows["t2fpv"][0] >= rows["gated"][0]
-    assert rows["gated"][1] <= 5.0 * 2 and rows["t2fpv"][1] > 5.0
+        squared = (np.linalg.norm(scenes.history[seen] - scenes.past[seen], axis=-1) ** 2) * scenes.valid[seen]
+        rms = np.sqrt(squared.sum(axis=1) / scenes.valid[seen].sum(axis=1))
+        rows[name] = (int(seen.sum()), float(rms.max()))
+    assert rows["t2fpv"][0] >= rows["gated"][0] > 0
+    assert rows["gated"][1] <= 5.0 + 1e-4 < rows["t2fpv"][1]
 
 
 def test_crowd_v2_is_real_motion_split_in_time(tmp_path, monkeypatch):
