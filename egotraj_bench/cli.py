@@ -277,6 +277,20 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_site(args: argparse.Namespace) -> int:
+    """`site --out DIR`: the leaderboard of a results folder as a static web site."""
+    from egotraj_bench.leaderboard import site
+
+    if args.out.exists() and not args.out.is_dir():
+        raise EgoTrajError(f"--out {args.out} is a file; give a folder for the site (it is created)")
+    if not args.results_dir.is_dir():
+        raise EgoTrajError(f"results folder {args.results_dir} does not exist; give --results-dir, a folder of "
+                           "result records (`egotraj-bench evaluate` writes them)")
+    index = site.build_from_folder(args.results_dir, args.out)
+    print(f"site written to {index.parent}: open {index.resolve().as_uri()}")
+    return 0
+
+
 def cmd_leaderboard_export(args: argparse.Namespace) -> int:
     """`leaderboard --format md|csv|latex|json`: the main tables to stdout, or to --out."""
     from egotraj_bench import leaderboard
@@ -566,6 +580,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also rewrite the results section of this README (between its results markers)")
     p.set_defaults(func=cmd_leaderboard)
     add_board_options(p, sub)
+
+    p = sub.add_parser("site", help="write the leaderboard as a static web site (sortable tables, records, figures)",
+                       description="A self-contained folder (no network): index.html with the main tables (sort, "
+                                   "filter, click a cell for its records), records.html, report.html, the figures.")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write the site into")
+    p.add_argument("--results-dir", type=Path, default=COMMITTED_RESULTS,
+                   help=f"folder of result records (default: {COMMITTED_RESULTS})")
+    p.set_defaults(func=cmd_site)
 
     p = sub.add_parser("run", help="plan, run and render a leaderboard run file (leaderboard/runs.toml)",
                        parents=[user])

@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import registry_members, suite_avg_per_seed
 from egotraj_bench.leaderboard.findings import findings
-from egotraj_bench.leaderboard.tables import markdown, plus_minus, training_note
+from egotraj_bench.leaderboard.tables import markdown, plus_minus, seed_count, training_note
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
@@ -38,7 +38,8 @@ def cell(per_seed: pd.DataFrame) -> str:
     """`ADE / FDE (n)` from one row per seed with the two metric columns."""
     if per_seed.empty:
         return MISSING
-    return f"{spread(per_seed[ADE])} / {spread(per_seed[FDE])} ({len(per_seed)})"
+    stds = (per_seed[ADE].std(ddof=1), per_seed[FDE].std(ddof=1))
+    return f"{spread(per_seed[ADE])} / {spread(per_seed[FDE])} {seed_count(len(per_seed), *stds)}"
 
 
 def suite_rows(long: pd.DataFrame) -> list[list[str]]:

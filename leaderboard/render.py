@@ -28,6 +28,22 @@ INTRO = (
     "*italic* (the LaTeX export underlines it). Column headers give the test agents (n). "
     "Which records each number rests on: [RUNS.md](RUNS.md)."
 )
+GLOSSARY = Path(__file__).resolve().parents[1] / "docs" / "glossary.md"  # in a checkout of the repo
+GLOSSARY_LINK = "../docs/glossary.md"  # from leaderboard/, where the committed document lives
+
+
+def glossary_note(link: str | None) -> str:
+    return (f"Terms (`cpu-converged`, `+cofe-fv`, setting, AVG, pooled, deterministic, ...): [glossary]({link})."
+            if link else "")
+
+
+def glossary_link(target: Path) -> str | None:
+    """The glossary relative to a document written at `target`; None outside a checkout."""
+    if not GLOSSARY.is_file():
+        return None
+    return Path(os.path.relpath(GLOSSARY, target.resolve().parent)).as_posix()
+
+
 EGOSIM_NOTE = (
     "EgoSim benchmarks are simulated ego-view observations of ETH-UCY scenes: their numbers are not "
     "comparable to the paper's real T2FPV-ETH / EgoTraj-TBD ones (reference rows below)."
@@ -164,14 +180,16 @@ class Section:
         return parts
 
 
-def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Path] | None = None,
-           sections: Sequence[Section] = (), status: str = "") -> str:
-    """The whole leaderboard document (markdown); `pictures` maps section to a PNG to link;
+def render(results: Results, title: str = DEFAULT_TITLE, pictures: Sequence[figures.Figure] = (),
+           sections: Sequence[Section] = (), status: str = "", glossary: str | None = GLOSSARY_LINK) -> str:
+    """The whole leaderboard document (markdown); `pictures` are the figures to link, each under
+    its section, with its alt text (`figures.catalog`);
     `sections` come after the main results, before the paper's reference rows; `status` (how far
-    a run file is, `runfile.progress_note`) comes first, so a partial table says it is one."""
+    a run file is, `runfile.progress_note`) comes first, so a partial table says it is one;
+    `glossary` is the link to docs/glossary.md (None: no link)."""
     long = _long(results)
-    pictures = pictures or {}
-    parts = [f"# {title}", INTRO, *[note for note in [status, older_code_note(long, short=True)] if note]]
+    parts = [f"# {title}", INTRO + (" " + glossary_note(glossary) if glossary else ""),
+             *[note for note in [status, older_code_note(long, short=True)] if note]]
     if long.empty:
         return "\n\n".join([*parts, "No results."]) + "\n"
     if long["benchmark"].str.startswith("EgoSim").any():
@@ -181,13 +199,11 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
             parts.append(f"EgoSim versions here: {', '.join(versions)}, newest first. Each version is other "
                          "simulated data (its own records, budgets and seeds): compare rows within one version only.")
 
-    def picture(key: str, alt: str) -> None:
-        for name, path in pictures.items():
-            if name.startswith(key):
-                parts.append(f"![{alt}]({path.name})")
+    def picture(section: str) -> None:
+        parts.extend(f"![{figure.alt}]({figure.filename})" for figure in pictures if figure.section == section)
 
     parts += ["## Main tables (minADE@20 / minFDE@20)", main_table(long)]
-    picture("bars", "minADE@20 per fold")
+    picture("bars")
     spread = tables.spread_table(long, "minADE@20", "minFDE@20")
     parts += ["## Seeds and spread", spread or
               f"Every cell rests on one seed (seeds present: {', '.join(str(s) for s in sorted(long['seed'].unique()))}); "
@@ -207,7 +223,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
     if ks:
         parts += ["## minADE / minFDE by K", "Suite tables use the suite AVG (rows with every fold); rows "
                   "with fewer than two K values are left out.", ks]
-        picture("by_k", "minADE vs K")
+        picture("by_k")
     joint = tables.joint_tables(long)
     if joint:
         parts += ["## Joint metrics, misses and collisions (K=20)",
@@ -220,13 +236,14 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
                   f"ETH-UCY fold (clean history) → {tables.ego_suite(long)} fold of the same name (simulated ego-view "
                   "history), with the ratio. **The agents differ** (n clean → n ego-view in the header): "
                   "EgoSim-ETH scores the agents seen by its simulated observer.", degradation]
-        picture("degradation", "clean vs ego-view")
+        picture("degradation")
     strata = tables.strata_tables(long)
     if strata:
         parts += ["## Noise strata (minADE@20 / minFDE@20)",
-                  "Agents binned by the noise of their observed history (bins in numeric order; Agents = "
-                  "agents in the bin).", strata]
-        picture("strata", "error by noise stratum")
+                  "Agents binned by the noise of their observed history, one table per noise factor (bins in "
+                  f"numeric order; n = agents in the bin, *few* under {tables.SMALL_BIN}: a mean over a handful "
+                  "of agents).", strata]
+        picture("strata")
     parts += [section.markdown() for section in sections]
     parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
@@ -247,9 +264,10 @@ def older_code_note(long: pd.DataFrame, short: bool = False) -> str:
             f"run file replaces them and moves them to superseded/): {listed}.")
 
 
-def runs(results: Results, sections: Sequence[Section] = ()) -> str:
+def runs(results: Results, sections: Sequence[Section] = (), glossary: str | None = GLOSSARY_LINK) -> str:
     long = _long(results)
-    text = (f"# Runs behind the leaderboard\n\nOne row per record ({len(long)}): key = job key prefix "
+    text = (f"# Runs behind the leaderboard\n\n{glossary_note(glossary) + ' ' if glossary else ''}"
+            f"One row per record ({len(long)}): key = job key prefix "
             "(the record file name ends with it), revision = git commit (+: with uncommitted changes), data = checksum prefix of the "
             "test files, agents = whether per-agent errors are saved (for `compare`); the budget and the key tell "
             "two settings of one predictor apart.\n\n"
@@ -269,17 +287,7 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True, sect
     as `render` takes it."""
     target = Path(path)
     long = _long(results)
-    drawn: dict[str, Path] = {}
-    if pictures and not long.empty:
-        folder = target.parent
-        for suite in [s for s in dict.fromkeys(long["suite"].dropna())]:
-            made = figures.fold_bars(long, suite, folder / f"bars_{suite}.png")
-            if made:
-                drawn[f"bars_{suite}"] = made
-        for key, draw in (("by_k", figures.by_k), ("degradation", figures.degradation),
-                          ("strata", figures.by_stratum)):
-            made = draw(long, folder / f"{key}.png")
-            if made:
-                drawn[key] = made
-    atomic_write_text(target.parent / RUNS_FILE, runs(long, sections))
-    return atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status))
+    drawn = [figure for figure in figures.catalog(long) if figure.draw(target.parent)] if pictures else []
+    link = glossary_link(target)
+    atomic_write_text(target.parent / RUNS_FILE, runs(long, sections, glossary=link))
+    return atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status, glossary=link))

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options"}
-DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors"} | {"leaderboard", "readme"}
+DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors"} | {"leaderboard", "readme", "site"}
 VARIANT_KEYS = {"base", "config", "summary"}
 
 
@@ -87,6 +87,7 @@ class RunFile:
     variants: dict[str, dict[str, Any]]
     leaderboard: Path | None
     readme: Path | None = None  # a README whose results section is rewritten with the leaderboard
+    site: Path | None = None  # a folder the leaderboard's static web site is written to (leaderboard/site.py)
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -121,7 +122,7 @@ def load(path: str | os.PathLike) -> RunFile:
     for index, raw in enumerate(raw_entries):
         where = f"{path} entry {index + 1}" + (f" ({raw['name']!r})" if "name" in raw else "")
         _check_keys(raw, ENTRY_KEYS, where)
-        values = {**{k: v for k, v in defaults.items() if k not in ("leaderboard", "readme")}, **raw}
+        values = {**{k: v for k, v in defaults.items() if k not in ("leaderboard", "readme", "site")}, **raw}
         for key in ("benchmarks", "predictors"):
             if not isinstance(values.get(key), list) or not values[key] \
                     or not all(isinstance(v, str) for v in values[key]):
@@ -140,10 +141,11 @@ def load(path: str | os.PathLike) -> RunFile:
             stratify=bool(values.get("stratify", False)), precision=values.get("precision"),
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {}))))
-    board, readme = defaults.get("leaderboard"), defaults.get("readme")
+    board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
     return RunFile(path=path, entries=entries, variants=dict(variants),
                    leaderboard=(root / board).resolve() if board else None,
-                   readme=(root / readme).resolve() if readme else None)
+                   readme=(root / readme).resolve() if readme else None,
+                   site=(root / site).resolve() if site else None)
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:
@@ -438,7 +440,8 @@ def complete(table: pd.DataFrame) -> bool:
 
 def write_leaderboard(run_file: RunFile) -> Path:
     """The leaderboard from the run file's first results folder (RUNS.md and figures beside),
-    and the README's results section where the run file names a README."""
+    the README's results section where the run file names a README, and the web site where
+    it names a `site` folder."""
     from egotraj_bench.leaderboard import readme
 
     from egotraj_bench import leaderboard
@@ -450,6 +453,13 @@ def write_leaderboard(run_file: RunFile) -> Path:
     written = leaderboard.write(long, run_file.leaderboard, sections=sections, status=status)
     if run_file.readme is not None:
         readme.update(run_file.readme, long, status=status, sections=[section.long for section in sections])
+    if run_file.site is not None:  # the document and figures just written, as a web site
+        from egotraj_bench.leaderboard import site
+        from egotraj_bench.leaderboard.render import RUNS_FILE
+
+        site.build(long, run_file.site, written.read_text(encoding="utf-8"),
+                   (written.parent / RUNS_FILE).read_text(encoding="utf-8"),
+                   records=read_folder(folder), figures_from=written.parent, results_dir=folder)
     return written
 
 

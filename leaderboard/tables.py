@@ -192,15 +192,28 @@ def spread_table(long: pd.DataFrame, ade: str, fde: str) -> str:
     return markdown(["Predictor", "Benchmark", ade, fde], rows)
 
 
+def deterministic(std: float, n: int) -> bool:
+    """Several seeds, one result: the predictor ignores its seed (cv, kalman), so ± 0.00 would
+    read as a measured spread (or a bug); the tables say `deterministic` instead."""
+    return n > 1 and pd.notna(std) and abs(float(std)) < 1e-12
+
+
 def plus_minus(mean: float, std: float, n: int, digits: int = 2) -> str:
-    """`1.10 ± 0.14` over n > 1 seeds; one seed has no spread to claim: `1.10`."""
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 else f"{mean:.{digits}f}"
+    """`1.10 ± 0.14` over n > 1 seeds; one seed, or seeds that all gave one result, have no
+    spread to claim: `1.10` (`seed_count` says which)."""
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 and not deterministic(std, n) else f"{mean:.{digits}f}"
+
+
+def seed_count(n: int, *stds: float) -> str:
+    """`(3)`, or `(3, deterministic)` where every value's seeds gave one result."""
+    same = n > 1 and bool(stds) and all(deterministic(std, n) for std in stds)
+    return f"({int(n)}, deterministic)" if same else f"({int(n)})"
 
 
 def spread(mean: float, std: float, n: int) -> str:
     if pd.isna(mean):
         return MISSING
-    return f"{plus_minus(mean, std, n)} ({int(n)})"
+    return f"{plus_minus(mean, std, n)} {seed_count(n, std)}"
 
 
 # ---------------------------------------------------------------------------------- K
@@ -253,7 +266,8 @@ def k_spread_table(long: pd.DataFrame, k_list: Sequence[int], predictors: Sequen
                     continue
                 n = int(record[f"{ade}_n"])
                 pairs.append(f"{plus_minus(record[ade], record[f'{ade}_std'], n)} / "
-                             f"{plus_minus(record[fde], record[f'{fde}_std'], n)} ({n})")
+                             f"{plus_minus(record[fde], record[f'{fde}_std'], n)} "
+                             f"{seed_count(n, record[f'{ade}_std'], record[f'{fde}_std'])}")
             rows.append([escape(record["row"]), *pairs])
         parts.append(f"### {bench}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
     return "\n\n".join(parts)
@@ -348,9 +362,14 @@ def degradation_table(long: pd.DataFrame) -> str:
 
 
 # ----------------------------------------------------------------------------- strata
+SMALL_BIN = 50  # a bin with fewer agents is marked `few` (its mean rests on a handful of agents)
+
+
 def strata_tables(long: pd.DataFrame, k: int = 20) -> str:
-    """Per unit with strata: bins (numeric order) x rows, minADE/minFDE@k, with agents; a
-    suite pools the agents of its folds (rows with every fold only)."""
+    """Per unit with strata, one table per noise factor: predictor rows x bins (numeric order,
+    agents in the header, `few` under SMALL_BIN agents), minADE/minFDE@k; a suite pools the
+    agents of its folds (rows with every fold only). Rows, not bins, grow with the
+    leaderboard, so a table stays within 140 characters."""
     strata = strata_frame(long, k)
     if strata.empty:
         return ""
@@ -363,20 +382,27 @@ def strata_tables(long: pd.DataFrame, k: int = 20) -> str:
             chosen = chosen[chosen[ade].notna() | (chosen["agents"] == 0)]
             if chosen[ade].notna().sum() == 0:
                 continue
-            rows_order = _sorted_rows(chosen)
-            order = sorted(chosen["stratum"].unique(), key=lambda s: (s.partition("=")[0], bin_key(s.partition("=")[2])))
-            a = chosen.pivot_table(index="stratum", columns="row", values=ade, aggfunc="first", dropna=False)
-            f = chosen.pivot_table(index="stratum", columns="row", values=fde, aggfunc="first", dropna=False)
-            a, f = a.reindex(index=order, columns=rows_order), f.reindex(index=order, columns=rows_order)
+            rows_order = [r for r in _sorted_rows(chosen) if chosen.loc[chosen["row"] == r, ade].notna().any()]
+            a = chosen.pivot_table(index="row", columns="stratum", values=ade, aggfunc="first", dropna=False)
+            f = chosen.pivot_table(index="row", columns="stratum", values=fde, aggfunc="first", dropna=False)
             agents = chosen.groupby("stratum")["agents"].max()
-            rows = []
-            for stratum in order:
-                am, fm = marks(list(a.loc[stratum])), marks(list(f.loc[stratum]))
-                texts = [md_pair(a.loc[stratum, r], f.loc[stratum, r], am[i], fm[i]) for i, r in enumerate(rows_order)]
-                count = agents.get(stratum)
-                rows.append([escape(stratum), MISSING if count is None or pd.isna(count) else str(int(count)), *texts])
             name = f"{title} (agents of its {len(columns)} folds pooled)" if column == suite else column
-            parts.append(f"### {name}\n\n" + markdown(["Stratum", "Agents", *rows_order], rows))
+            tables_here = [f"### {name}"]
+            for factor in sorted({s.partition("=")[0] for s in chosen["stratum"]}):
+                bins = sorted((s for s in chosen["stratum"].unique() if s.partition("=")[0] == factor),
+                              key=lambda s: bin_key(s.partition("=")[2]))
+                fa, ff = a.reindex(index=rows_order, columns=bins), f.reindex(index=rows_order, columns=bins)
+                am = {b: marks(list(fa[b])) for b in bins}
+                fm = {b: marks(list(ff[b])) for b in bins}
+                rows = [[escape(r), *(md_pair(fa.loc[r, b], ff.loc[r, b], am[b][i], fm[b][i]) for b in bins)]
+                        for i, r in enumerate(rows_order)]
+                header = []
+                for b in bins:
+                    count = agents.get(b)
+                    n = "" if count is None or pd.isna(count) else f" (n={int(count)}{', few' if count < SMALL_BIN else ''})"
+                    header.append(b.partition("=")[2] + n)
+                tables_here.append(f"**{factor}**\n\n" + markdown(["Predictor", *header], rows))
+            parts.append("\n\n".join(tables_here))
     return "\n\n".join(parts)
 
 

@@ -243,7 +243,7 @@ def test_bins_sort_numerically():
     strata = {f"range={b}": {"minADE@20": 1.0, "minFDE@20": 2.0, "num_agents": 5} for b in ["10-15m", "0-3m", "3-6m"]}
     text = render([make_record("cv", "EgoTraj-TBD-v0", 0.5, strata=strata)])
     section = text.split("## Noise strata")[1].split("\n## ")[0]
-    assert [row[0] for row in parse_tables(section)[0][1]] == ["range=0-3m", "range=3-6m", "range=10-15m"]
+    assert parse_tables(section)[0][0] == ["Predictor", "0-3m (n=5, few)", "3-6m (n=5, few)", "10-15m (n=5, few)"]
 
 
 def test_bootstrap_of_identical_predictions_is_zero_and_of_a_one_metre_shift_is_one():

@@ -76,9 +76,9 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
 
     render = importlib.import_module("egotraj_bench.leaderboard.render")
     long = leaderboard.long_frame(BOARD / "results")
-    pictures = {f"bars_{suite}": BOARD / f"bars_{suite}.png" for suite in dict.fromkeys(long["suite"].dropna())}
-    pictures.update({key: BOARD / f"{key}.png" for key in ("by_k", "degradation", "strata")})
-    pictures = {key: path for key, path in pictures.items() if path.exists()}
+    from egotraj_bench.leaderboard import figures
+
+    pictures = [figure for figure in figures.catalog(long) if (BOARD / figure.filename).exists()]
     from egotraj_bench.leaderboard import runfile
 
     run_file = runfile.load(BOARD / "runs.toml")
