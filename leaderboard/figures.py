@@ -76,8 +76,10 @@ def _mix(color: str, white: float) -> str:
 
 
 def style_of(rows: pd.DataFrame) -> dict[str, Style]:
-    """A style per row label of a frame with `row` and `predictor` columns (the same style in
-    every figure for the same records: families and settings are read off the frame)."""
+    """A style per row label of a frame with `row` and `predictor` columns, one row per record
+    or cell (the same style in every figure for the same records: families and settings are
+    read off the frame)."""
+    counts = rows["row"].value_counts()
     pairs = rows[["row", "predictor"]].drop_duplicates("row")
     others = sorted({family_of(p)[0] for p in pairs["predictor"]} - set(FAMILY_COLORS))
     colors = {**FAMILY_COLORS, **{f: OTHER_COLORS[i % len(OTHER_COLORS)] for i, f in enumerate(others)}}
@@ -88,8 +90,9 @@ def style_of(rows: pd.DataFrame) -> dict[str, Style]:
         color = colors[family]
         if family == "classical":
             color, marker = CLASSICAL_SHADES[predictor], CLASSICAL_MARKERS[predictor]
-        main = row == predictor or not (pairs["row"] == predictor).any() and row == min(
-            pairs.loc[pairs["predictor"] == predictor, "row"])
+        # its main setting: the row labelled by the bare name, else the one with the most records
+        siblings = sorted(pairs.loc[pairs["predictor"] == predictor, "row"], key=lambda r: (-counts[r], r))
+        main = row == (predictor if predictor in siblings else siblings[0])
         out[row] = Style(_mix(color, pale if main else pale + (1 - pale) * 0.55), linestyle, marker, hatch, main)
     return out
 
@@ -205,7 +208,7 @@ def _draw_bars(long: pd.DataFrame, name: str, suite: str | None, columns: list[s
                metric: str, path: Path) -> Path:
     plt = _pyplot()
     rows = _sorted_rows(cells[cells[metric].notna()])
-    styles = style_of(cells)
+    styles = style_of(long)  # the whole frame: a row looks the same in every figure
     spread = avg_spread(long, suite, [metric]) if suite else None
     ncols = 3 if len(columns) > 1 else 1
     fig, axes = _grid(plt, len(columns), ncols, 0.16 * len(rows) + 0.9, sharex=True)
@@ -244,11 +247,11 @@ def _draw_bars(long: pd.DataFrame, name: str, suite: str | None, columns: list[s
     for ax in axes[len(columns):]:
         ax.set_visible(False)
     axes[0].set_xlim(0, top * 1.05)
-    fig.legend(_bar_handles(rows, styles), rows, fontsize=7, ncol=6, loc="lower center",
-               bbox_to_anchor=(0.5, -0.02 - 0.018 * math.ceil(len(rows) / 6)), frameon=False)
     fig.suptitle(f"{name}: {metric} per {'fold' if suite else 'benchmark'}, lower is better; error bars: seed "
                  f"std where a cell pools seeds\n{BAR_NOTE}", fontsize=9)
     fig.tight_layout()
+    fig.legend(_bar_handles(rows, styles), rows, fontsize=7, ncol=6, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+               frameon=False)
     return _save(fig, path)
 
 

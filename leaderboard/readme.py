@@ -16,7 +16,13 @@ from pathlib import Path
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import registry_members, suite_avg_per_seed
 from egotraj_bench.leaderboard.findings import findings
-from egotraj_bench.leaderboard.tables import markdown, plus_minus, seed_count, training_note
+from egotraj_bench.leaderboard.tables import (
+    all_same,
+    markdown,
+    plus_minus,
+    seed_count,
+    training_note,
+)
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
@@ -29,17 +35,19 @@ ADE, FDE = "minADE@20", "minFDE@20"
 MISSING = "–"
 
 
-def spread(values: pd.Series) -> str:
+def spread(values: pd.Series, same: bool = False) -> str:
     """`1.23 ± 0.04` over seeds (± 0.00 for one seed would claim a spread: it says `(1 seed)`)."""
-    return plus_minus(values.mean(), values.std(ddof=1), len(values))
+    return plus_minus(values.mean(), values.std(ddof=1), len(values), same=same)
 
 
 def cell(per_seed: pd.DataFrame) -> str:
-    """`ADE / FDE (n)` from one row per seed with the two metric columns."""
+    """`ADE / FDE (n)` from one row per seed with the two metric columns; `(n, deterministic)`
+    where every seed gave the same two numbers."""
     if per_seed.empty:
         return MISSING
     stds = (per_seed[ADE].std(ddof=1), per_seed[FDE].std(ddof=1))
-    return f"{spread(per_seed[ADE])} / {spread(per_seed[FDE])} {seed_count(len(per_seed), *stds)}"
+    same = all_same(len(per_seed), *stds)
+    return f"{spread(per_seed[ADE], same)} / {spread(per_seed[FDE], same)} {seed_count(len(per_seed), *stds)}"
 
 
 def suite_rows(long: pd.DataFrame) -> list[list[str]]:

@@ -55,10 +55,10 @@ def _seeds_text(n: int, same: bool) -> str:
 def _cell(unit: str, row: str, column: str, means: tuple[float, float], stds: tuple[float, float], n: int,
           keys: list[str]) -> dict[str, Any]:
     ade, fde = means
-    same = n > 1 and all(tables.deterministic(s, n) for s in stds)
-    return {"id": cell_id(unit, row, column), "value": ade, "fde": fde, "ade_text": tables.plus_minus(ade, stds[0], n),
-            "fde_text": tables.plus_minus(fde, stds[1], n),
-            "text": f"{tables.plus_minus(ade, stds[0], n)} / {tables.plus_minus(fde, stds[1], n)}",
+    same = tables.all_same(n, *stds)
+    ade_text, fde_text = tables.plus_minus(ade, stds[0], n, same=same), tables.plus_minus(fde, stds[1], n, same=same)
+    return {"id": cell_id(unit, row, column), "value": ade, "fde": fde, "ade_text": ade_text, "fde_text": fde_text,
+            "text": f"{ade_text} / {fde_text}",
             "seeds": _seeds_text(n, same), "records": keys}
 
 
@@ -213,28 +213,8 @@ def build(long: pd.DataFrame, out: str | os.PathLike, document: str, runs_docume
     target.mkdir(parents=True, exist_ok=True)
     by_key = {str(r.get("job_key")): r for r in (records if records is not None else as_records(long))}
     boards = board_tables(long)
-    shown = []
-    for figure in figures.catalog(long) if pictures is None else pictures:
-        source = Path(figures_from) / figure.filename if figures_from else None
-        destination = target / FIGURES_DIR / figure.filename
-        destination.parent.mkdir(parents=True, exist_ok=True)
-        if source is not None and source.is_file():
-            shutil.copyfile(source, destination)
-        else:
-            figure.draw(destination.parent)
-        shown.append({"file": f"{FIGURES_DIR}/{figure.filename}", "alt": figure.alt, "section": figure.section})
-    results_root = Path(results_dir).resolve() if results_dir else None
-    cells = []
-    for board in boards:
-        for row in board["rows"]:
-            for column, cell in zip(board["columns"], row["cells"], strict=True):
-                if cell is None:
-                    continue
-                cards = [record_card(by_key[k], results_root) for k in cell["records"] if k in by_key]
-                cells.append({"id": cell["id"], "unit": board["title"], "row": row["label"], "column": column,
-                              "text": cell["text"], "seeds": cell["seeds"], "cards": [] if column["avg"] else cards,
-                              "links": [(c["id"], f"{c['benchmark']} seed {c['seed']}") for c in cards]
-                              if column["avg"] else []})
+    shown = _figures(long, target, pictures, figures_from)
+    cells = _record_cells(boards, by_key, Path(results_dir).resolve() if results_dir else None)
     families = list(dict.fromkeys(row["family"] for board in boards for row in board["rows"]))
     findings = document_section(document, "Findings")
     robustness = document_section(document, "Robustness")
@@ -245,8 +225,8 @@ def build(long: pd.DataFrame, out: str | os.PathLike, document: str, runs_docume
     env = _environment()
     env.globals["glossary"] = bool(glossary_text)
     context = {"title": title, "boards": boards, "families": families, "pictures": shown,
-               "findings": _markdown_html(findings) if findings else "",
-               "robustness": _markdown_html(robustness) if robustness else "",
+               "findings": _markdown_html(_local_links(findings, [])) if findings else "",
+               "robustness": _markdown_html(_local_links(robustness, [])) if robustness else "",
                "records_total": len(long), "style_note": figures.STYLE_NOTE}
     pages = {"index.html": env.get_template("index.html").render(**context),
              "records.html": env.get_template("records.html").render(title=title, cells=cells),
@@ -261,6 +241,42 @@ def build(long: pd.DataFrame, out: str | os.PathLike, document: str, runs_docume
     for name, text in pages.items():
         atomic_write_text(target / name, text)
     return target / "index.html"
+
+
+def _figures(long: pd.DataFrame, target: Path, pictures: Sequence[figures.Figure] | None,
+             figures_from: str | os.PathLike | None) -> list[dict[str, str]]:
+    """Copy (or draw) the figures into the site's figures folder, leaving none of an older build."""
+    folder = target / FIGURES_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    chosen = figures.catalog(long) if pictures is None else list(pictures)
+    for stale in set(folder.glob("*.png")) - {folder / figure.filename for figure in chosen}:
+        stale.unlink()
+    shown = []
+    for figure in chosen:
+        source = Path(figures_from) / figure.filename if figures_from else None
+        if source is not None and source.is_file():
+            shutil.copyfile(source, folder / figure.filename)
+        else:
+            figure.draw(folder)
+        shown.append({"file": f"{FIGURES_DIR}/{figure.filename}", "alt": figure.alt, "section": figure.section})
+    return shown
+
+
+def _record_cells(boards: list[dict[str, Any]], by_key: dict[str, dict[str, Any]],
+                  results_root: Path | None) -> list[dict[str, Any]]:
+    """The records page's sections: per cell its record cards (an AVG cell: links to its fold records)."""
+    cells = []
+    for board in boards:
+        for row in board["rows"]:
+            for column, cell in zip(board["columns"], row["cells"], strict=True):
+                if cell is None:
+                    continue
+                cards = [record_card(by_key[k], results_root) for k in cell["records"] if k in by_key]
+                cells.append({"id": cell["id"], "unit": board["title"], "row": row["label"], "column": column,
+                              "text": cell["text"], "seeds": cell["seeds"], "cards": [] if column["avg"] else cards,
+                              "links": [(c["id"], f"{c['benchmark']} seed {c['seed']}") for c in cards]
+                              if column["avg"] else []})
+    return cells
 
 
 def _local_links(document: str, files: Sequence[str]) -> str:

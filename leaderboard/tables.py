@@ -186,9 +186,10 @@ def spread_table(long: pd.DataFrame, ade: str, fde: str) -> str:
         return ""
     rows = []
     for record in cells.sort_values(["order", "row", "column"]).to_dict("records"):
+        same = all_same(int(record["seeds"]), record[f"{ade}_std"], record[f"{fde}_std"])
         rows.append([escape(record["row"]), record["column"],
-                     spread(record[ade], record[f"{ade}_std"], record[f"{ade}_n"]),
-                     spread(record[fde], record[f"{fde}_std"], record[f"{fde}_n"])])
+                     spread(record[ade], record[f"{ade}_std"], record[f"{ade}_n"], same),
+                     spread(record[fde], record[f"{fde}_std"], record[f"{fde}_n"], same)])
     return markdown(["Predictor", "Benchmark", ade, fde], rows)
 
 
@@ -198,22 +199,27 @@ def deterministic(std: float, n: int) -> bool:
     return n > 1 and pd.notna(std) and abs(float(std)) < 1e-12
 
 
-def plus_minus(mean: float, std: float, n: int, digits: int = 2) -> str:
-    """`1.10 ± 0.14` over n > 1 seeds; one seed, or seeds that all gave one result, have no
-    spread to claim: `1.10` (`seed_count` says which)."""
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 and not deterministic(std, n) else f"{mean:.{digits}f}"
+def plus_minus(mean: float, std: float, n: int, digits: int = 2, same: bool = False) -> str:
+    """`1.10 ± 0.14` over n > 1 seeds; one seed has no spread to claim, nor seeds that all
+    gave one result (`same`: every value of the cell, `seed_count` says so): `1.10`."""
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if n > 1 and not same else f"{mean:.{digits}f}"
+
+
+def all_same(n: int, *stds: float) -> bool:
+    """Every value of a cell gave one result on every seed: a deterministic row."""
+    return n > 1 and bool(stds) and all(deterministic(std, n) for std in stds)
 
 
 def seed_count(n: int, *stds: float) -> str:
     """`(3)`, or `(3, deterministic)` where every value's seeds gave one result."""
-    same = n > 1 and bool(stds) and all(deterministic(std, n) for std in stds)
-    return f"({int(n)}, deterministic)" if same else f"({int(n)})"
+    return f"({int(n)}, deterministic)" if all_same(n, *stds) else f"({int(n)})"
 
 
-def spread(mean: float, std: float, n: int) -> str:
+def spread(mean: float, std: float, n: int, same: bool = False) -> str:
     if pd.isna(mean):
         return MISSING
-    return f"{plus_minus(mean, std, n)} {seed_count(n, std)}"
+    count = f"({int(n)}, deterministic)" if same else f"({int(n)})"
+    return f"{plus_minus(mean, std, n, same=same)} {count}"
 
 
 # ---------------------------------------------------------------------------------- K
@@ -265,8 +271,9 @@ def k_spread_table(long: pd.DataFrame, k_list: Sequence[int], predictors: Sequen
                     pairs.append(MISSING)
                     continue
                 n = int(record[f"{ade}_n"])
-                pairs.append(f"{plus_minus(record[ade], record[f'{ade}_std'], n)} / "
-                             f"{plus_minus(record[fde], record[f'{fde}_std'], n)} "
+                same = all_same(n, record[f"{ade}_std"], record[f"{fde}_std"])
+                pairs.append(f"{plus_minus(record[ade], record[f'{ade}_std'], n, same=same)} / "
+                             f"{plus_minus(record[fde], record[f'{fde}_std'], n, same=same)} "
                              f"{seed_count(n, record[f'{ade}_std'], record[f'{fde}_std'])}")
             rows.append([escape(record["row"]), *pairs])
         parts.append(f"### {bench}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))

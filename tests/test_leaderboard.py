@@ -383,3 +383,14 @@ def test_the_k_spread_table_gives_mean_std_and_seeds_per_k():
     cells = {row[0]: row[1:] for row in rows}
     assert cells["biflow"] == ["1.10 ± 0.14 / 2.00 ± 0.00 (2)", "0.55 ± 0.07 / 1.10 ± 0.14 (2)"]
     assert cells["moflow"] == ["1.50 / 3.00 (1)", "0.60 / 1.20 (1)"]
+
+
+def test_seeds_that_all_gave_one_result_say_deterministic_not_plus_minus_zero():
+    from egotraj_bench.leaderboard import tables
+
+    records = [make_record("cv", "EgoTraj-TBD-v0", 1.0, seed=s) for s in (0, 1, 2)]
+    records += [make_record("vrnn", "EgoTraj-TBD-v0", 1.0 + s / 10, seed=s, budget="cpu") for s in (0, 1, 2)]
+    rows = body(parse_tables(tables.spread_table(long_frame(records), "minADE@20", "minFDE@20"))[0])
+    assert rows["cv"] == ["EgoTraj-TBD-v0", "1.00 (3, deterministic)", "2.00 (3, deterministic)"]
+    assert rows["vrnn"] == ["EgoTraj-TBD-v0", "1.10 ± 0.10 (3)", "2.20 ± 0.20 (3)"]
+    assert tables.plus_minus(1.0, 0.0, 1) == "1.00" and tables.seed_count(1, 0.0) == "(1)"

@@ -177,7 +177,8 @@ def test_an_entry_with_its_own_results_folder_gets_its_own_leaderboard_section(r
     header, rows = parse_tables(section)[0]
     assert header == ["Predictor", "K=1", "K=10"]  # the entry's own K list
     cells = {row[0]: row[1:] for row in rows}
-    assert cells["still-near"][1].startswith(f"{mean:.2f} ± 0.00 / ") and cells["still-near"][1].endswith("(2)")
+    # `still` ignores its seed: the two seeds agree, and the cell says so instead of ± 0.00
+    assert cells["still-near"][1].startswith(f"{mean:.2f} / ") and cells["still-near"][1].endswith("(2, deterministic)")
     assert "## Study" in (tmp_path / "RUNS.md").read_text()
     (tmp_path / "BOARD.md").unlink()
     assert main(["run", str(run_toml), "--render-only"]) == 0  # the same document, nothing run

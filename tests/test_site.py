@@ -5,6 +5,7 @@ Debian's `chromium` and `chromium-driver` and Selenium; without them they skip, 
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import shutil
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 from egotraj_bench.leaderboard import long_frame, site
 from egotraj_bench.leaderboard.aggregate import read_folder
+from PIL import Image
 
 from egotraj_bench.cli import main
 from egotraj_bench.records import record_path, write_record
@@ -227,4 +229,22 @@ def test_in_a_browser_the_committed_site_sorts_its_avg_column(browser, tmp_path)
     present = [v for v in values if v is not None]
     assert present == sorted(present) and values[:len(present)] == present
     shot = Path(os.environ.get("EGOTRAJ_SITE_SCREENSHOT") or tmp_path / "site.png")
-    assert browser.save_screenshot(str(shot))
+    image = Image.open(io.BytesIO(browser.get_screenshot_as_png()))
+    assert image.size[0] >= 1000
+    image.convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE).save(shot, optimize=True)  # small, for docs/
+
+
+def test_the_run_file_render_writes_the_site_beside_its_leaderboard(results, tmp_path):
+    from egotraj_bench.leaderboard import runfile
+
+    path = tmp_path / "runs.toml"
+    path.write_text('[defaults]\nresults_dir = "my_results"\nleaderboard = "board/LEADERBOARD.md"\nsite = "web"\n\n'
+                    '[[entry]]\nname = "crowd"\nbenchmarks = ["EgoSim-Crowd-v1"]\npredictors = ["cv"]\n')
+    run_file = runfile.load(path)
+    assert run_file.site == (tmp_path / "web").resolve()
+    runfile.write_leaderboard(run_file)
+    drawn = sorted(p.name for p in (tmp_path / "board").glob("*.png"))
+    assert drawn and sorted(p.name for p in (tmp_path / "web" / "figures").glob("*.png")) == drawn  # copied
+    index = (tmp_path / "web" / "index.html").read_text()
+    assert "**How far" not in index and "records.html#c-" in index
+    assert "How far <code>runs.toml</code> is" in (tmp_path / "web" / "report.html").read_text()
