@@ -31,7 +31,7 @@ from egotraj_bench.leaderboard.aggregate import (
     suite_members,
     units,
 )
-from egotraj_bench.leaderboard.tables import SMALL_BIN, degradation_frame
+from egotraj_bench.leaderboard.tables import CLEAN_SUITE, SMALL_BIN, degradation_frame, ego_suite
 
 DPI = 90
 WIDTH_IN = 11.0  # 11 in at 90 dpi: about 1000 px, readable on a page without zooming
@@ -276,9 +276,15 @@ def _draw_degradation(long: pd.DataFrame, frame: pd.DataFrame, path: Path) -> Pa
     fig, ax = plt.subplots(figsize=(WIDTH_IN * 0.7, 5.4))
     markers = dict(zip(sorted(frame["fold"].unique()), "osD^v<>", strict=False))
     styles = style_of(long)
+    spread = _fold_spread(long, "minADE@20")
     for row in sorted(frame["row"].unique(), key=lambda r: (frame.loc[frame["row"] == r, "order"].iloc[0], r)):
         part = frame[frame["row"] == row]
         for _, point in part.iterrows():
+            for axis, suite in (("x", CLEAN_SUITE), ("y", ego_suite(long))):  # seed std, where a cell pools seeds
+                std = spread.get((row, suite, point["fold"]))
+                if std is not None and np.isfinite(std) and std > 0:
+                    ax.errorbar(point["clean"], point["ego"], **{f"{axis}err": std}, color=styles[row].color,
+                                linewidth=0.8, capsize=2, zorder=1)
             ax.scatter(point["clean"], point["ego"], color=styles[row].color, marker=markers[point["fold"]], s=40,
                        edgecolors="black", linewidths=0.4,
                        label=row if point["fold"] == part["fold"].iloc[0] else None)
@@ -292,11 +298,19 @@ def _draw_degradation(long: pd.DataFrame, frame: pd.DataFrame, path: Path) -> Pa
     ax.set_ylim(0, top)
     ax.set_xlabel("clean ETH-UCY minADE@20 (m)")
     ax.set_ylabel("ego-view EgoSim-ETH minADE@20 (m)")
-    ax.set_title("Clean -> ego-view, same fold name (the test agents differ); colour = predictor family",
-                 fontsize=10)
+    ax.set_title("Clean -> ego-view, same fold name (the test agents differ); colour = predictor family;\n"
+                 "error bars: seed std where a cell pools seeds", fontsize=10)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def _fold_spread(long: pd.DataFrame, metric: str) -> dict[tuple[str, str, str], float]:
+    """(row, suite, fold name) -> seed std of the fold cell, for cells with several seeds."""
+    cells = aggregate(long[long["suite"].notna()], [metric])
+    cells = cells[(cells["kind"] == "fold") & (cells["seeds"] > 1)]
+    return {(row, suite, fold_name(column, suite)): float(std) for row, suite, column, std
+            in zip(cells["row"], cells["suite"], cells["column"], cells[f"{metric}_std"], strict=True)}
 
 
 def degradation_figures(long: pd.DataFrame) -> list[Figure]:
