@@ -270,7 +270,7 @@ def test_bins_sort_numerically():
     strata = {f"range={b}": {"minADE@20": 1.0, "minFDE@20": 2.0, "num_agents": 5} for b in ["10-15m", "0-3m", "3-6m"]}
     text = render([make_record("cv", "EgoTraj-TBD-v0", 0.5, strata=strata)])
     section = text.split("## Noise strata")[1].split("\n## ")[0]
-    assert [row[0] for row in parse_tables(section)[0][1]] == ["range=0-3m", "range=3-6m", "range=10-15m"]
+    assert parse_tables(section)[0][0] == ["Predictor", "0-3m (n=5, few)", "3-6m (n=5, few)", "10-15m (n=5, few)"]
 
 
 def test_bootstrap_of_identical_predictions_is_zero_and_of_a_one_metre_shift_is_one():
@@ -468,3 +468,14 @@ def test_a_leaderboard_written_from_evaluate_tests_the_pairs_and_your_own_predic
     best = frame.set_index("predictor").loc[["cv", "kalman"], "minADE@20"].idxmin()
     own = significance.split("not built in")[1]
     assert f"| mine | {best} | EgoTraj-TBD-v0 | minADE@20 |" in re.sub(r" +", " ", own)
+
+
+def test_seeds_that_all_gave_one_result_say_deterministic_not_plus_minus_zero():
+    from egotraj_bench.leaderboard import tables
+
+    records = [make_record("cv", "EgoTraj-TBD-v0", 1.0, seed=s) for s in (0, 1, 2)]
+    records += [make_record("vrnn", "EgoTraj-TBD-v0", 1.0 + s / 10, seed=s, budget="cpu") for s in (0, 1, 2)]
+    rows = body(parse_tables(tables.spread_table(long_frame(records), "minADE@20", "minFDE@20"))[0])
+    assert rows["cv"] == ["EgoTraj-TBD-v0", "1.00 (3, deterministic)", "2.00 (3, deterministic)"]
+    assert rows["vrnn"] == ["EgoTraj-TBD-v0", "1.10 ± 0.10 (3)", "2.20 ± 0.20 (3)"]
+    assert tables.plus_minus(1.0, 0.0, 1) == "1.00" and tables.seed_count(1, 0.0) == "(1)"
