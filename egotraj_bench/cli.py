@@ -592,8 +592,9 @@ def checked_settings(items: Sequence[str] | None, predictors: Sequence[str]) -> 
                                    f"{str(default).lower()})")
         try:
             make_predictor(name, **fields)
-        except (TypeError, ValueError) as exc:
-            raise EgoTrajError(f"{given}: {exc}") from exc
+        except (TypeError, ValueError) as exc:  # the predictor's own check; its hint for subclass authors left out
+            raise EgoTrajError(f"{given}: " + str(exc).replace(" (a subclass names its own keys in `own_keys`)", "")) \
+                from exc
     return config
 
 
@@ -932,7 +933,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except ImportError as exc:  # an optional dependency (torch, ray) that is not installed
-        from egotraj_bench.errors import missing_extra
+        from egotraj_bench.extras import missing_extra
 
         clear = missing_extra(exc, f"`egotraj-bench {args.command}`")
         if clear is None:

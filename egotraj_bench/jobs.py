@@ -478,7 +478,7 @@ def _loadable(names: Sequence[str]) -> list[str]:
     are left out of "all" with one warning naming the extra to install."""
     import warnings
 
-    from egotraj_bench.errors import MissingDependencyError
+    from egotraj_bench.extras import MissingDependencyError
 
     kept, missing = [], []
     for name in names:

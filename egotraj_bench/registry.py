@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
-from egotraj_bench.errors import DuplicateIdError, InvalidIdError, UnknownIdError, missing_extra
+from egotraj_bench.errors import DuplicateIdError, InvalidIdError, UnknownIdError
+from egotraj_bench.extras import missing_extra
 from egotraj_bench.predictor import Predictor
 
 ENTRY_POINT_GROUP = "egotraj_bench.predictors"

@@ -45,9 +45,9 @@ class _FanPredictor(Predictor):
     ):
         unknown = sorted(set(config) - set(self.own_keys))
         if unknown:  # a typo would otherwise enter the job key and change nothing
-            # (a subclass declares its keys in `own_keys`; the message is for users, so it lists them)
             known = sorted(["speed_factors", "max_heading_deg", "num_headings", "min_speed", *self.own_keys])
-            raise TypeError(f"{type(self).__name__} got unknown config {unknown}; known: {known}")
+            raise TypeError(f"{type(self).__name__} got unknown config {unknown}; known: {known} "
+                            "(a subclass names its own keys in `own_keys`)")
         factors = [float(f) for f in speed_factors]
         if 1.0 not in factors or min(factors) < 0.0 or len(set(factors)) != len(factors):
             raise ValueError(f"speed_factors must be distinct, non-negative and include 1.0, got {factors}")
