@@ -154,3 +154,28 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     if training["stopped_early"]:
         # the best epoch may be the last: a gain below min_improvement is kept but counts against patience
         assert training["best_epoch"] <= training["epochs_run"] < training["epoch_cap"]
+
+
+def test_every_predictor_of_the_run_file_keeps_the_code_fingerprint_of_its_committed_records():
+    """Every predictor's code fingerprint hashes the core modules it imports (errors.py,
+    predictor.py, fileio.py, its own file): an edit there makes every committed record stale
+    (a rerun would retrain the whole matrix). Fast, without data: fingerprints only."""
+    from egotraj_bench.leaderboard import runfile
+
+    from egotraj_bench.jobs import describe_predictor
+
+    run = runfile.load(BOARD / "runs.toml")
+    runfile.register_variants(run)
+    committed: dict[str, set[str]] = {}
+    for entry in run.entries:
+        for path in record_files(entry.results_dir):
+            record = json.loads(path.read_text())
+            committed.setdefault(record["predictor"], set()).add(record["job"]["code_sha256"])
+    stale = {}
+    for entry in run.entries:
+        for name in entry.predictors:
+            got = describe_predictor(name, entry.predictor_config().get(name, {}))["code_sha256"]
+            if got not in committed.get(name, set()):
+                stale[name] = got[:12]
+    assert not stale, (f"these predictors' code fingerprints differ from their committed records' {stale}: an "
+                       "edit to a module they import; put the edit back or move new code to a module of its own")
