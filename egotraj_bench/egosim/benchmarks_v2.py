@@ -49,6 +49,7 @@ from egotraj_bench.egosim.benchmarks_v1 import (
     simulate_eth_fold_v1,
     write_sizes,
 )
+from egotraj_bench.errors import DataNotFoundError
 
 if TYPE_CHECKING:
     from egotraj_bench.egosim.presets import Preset
@@ -163,6 +164,12 @@ def egosim_crowd_v2(data_dir: str | os.PathLike | None = None, seed: int = 0, pr
 
     def sources() -> dict[str, str]:
         root = eth_root(data_dir)
+        missing = [name for name in CROWD_FILES if not (root / "raw" / f"{name}.txt").is_file()]
+        if missing:  # its motion is real UCY motion: the ETH-UCY files are its data
+            raise DataNotFoundError(
+                f"EgoSim-Crowd-v2 is made from ETH-UCY's UCY recordings, and {root / 'raw'} lacks "
+                f"{', '.join(f'{name}.txt' for name in missing)}. Run `egotraj-bench download ETH-UCY-v0`, or set "
+                "EGOTRAJ_BENCH_DATA to a folder holding eth_ucy/raw/*.txt")
         return {f"raw/{name}.txt": sha256_of(root / "raw" / f"{name}.txt") for name in CROWD_FILES}
 
     def generate() -> None:
