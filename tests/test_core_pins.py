@@ -230,6 +230,7 @@ def test_a_record_field_by_field(tbd, registered):
                     "benchmark_options": job.identity["benchmark_options"], "data_sha256": sha,
                     "code_sha256": job.identity["code_sha256"], "ego_source": scenes.provenance.get("ego_source"),
                     "precision": None,  # a classical predictor runs in no torch precision
+                    "isolated": False,  # it ran in the job's process (docs/protocol.md#isolated-mode)
                     "device": "cpu", "environment": {"python": platform.python_version(), "numpy": np.__version__,
                                                      "pandas": pd.__version__, **({"torch": prov["environment"]["torch"]}
                                                                                   if "torch" in prov["environment"] else {})}}
