@@ -50,6 +50,7 @@ class Provenance(TypedDict, total=False):
     device: str                        # where a learned predictor ran (not in the job key)
     precision: str | None              # fp32 / bf16 of a torch predictor (in the job key unless fp32)
     environment: dict[str, str]        # python, numpy, pandas, torch versions
+    isolated: bool                     # the predictor ran in an isolated worker (not in the job key)
 
 
 class Record(TypedDict, total=False):
