@@ -602,7 +602,13 @@ def test_the_builtin_predictors_bring_no_code_beyond_their_package():
     modules counted: every module they use is theirs, the framework's or the library's."""
     from egotraj_bench.code_identity import user_code
 
-    for name in eb.list_predictors():
+    def module_of(target):
+        return target.partition(":")[0] if isinstance(target, str) else target.__module__
+
+    builtin = [name for name in eb.list_predictors()  # not those other tests registered
+               if module_of(predictor_registry.spec(name).target).startswith("egotraj_bench.")]
+    assert len(builtin) >= 19
+    for name in builtin:
         predictor = eb.make_predictor(name)
         classes = [c for c in type(predictor).__mro__ if c.__module__ not in ("builtins", "abc", "typing")]
         modules = [sys.modules[c.__module__] for c in classes]
