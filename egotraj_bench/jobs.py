@@ -36,6 +36,7 @@ from typing import Any
 
 from egotraj_bench import benchmarks as bench_mod
 from egotraj_bench.errors import DataNotFoundError, EgoTrajError
+from egotraj_bench.extras import MissingDependencyError
 from egotraj_bench.metrics import DEFAULT_K
 from egotraj_bench.records import failure_path, identity_key, record_path
 from egotraj_bench.registry import list_predictors, make_predictor, predictor_registry
@@ -219,6 +220,8 @@ def build_for_plan(name: str, make: Callable[[], Any]) -> Any:
         return make()
     except TypeError as exc:
         raise PlanError(f"predictor {name!r} does not take this config: {exc}") from exc
+    except MissingDependencyError:  # not a bug of the predictor: its own line names the extra to install
+        raise
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - a predictor's own bug, said in one line
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         if isinstance(exc, SystemExit):

@@ -301,7 +301,8 @@ def test_existing_records_messages_estimates_and_plan(tbd, tmp_path, registered)
     assert estimate_seconds(job, results) == 4.0  # the median of 1, 4 and 10; bad files ignored
     other = resolve(Job("kalman", TBD, benchmark_options=tbd))
     frame = plan_frame([job, other], results)
-    assert list(frame.columns) == ["predictor", "benchmark", "split", "seed", "budget", "key", "status", "estimate_s"]
+    assert list(frame.columns) == ["predictor", "benchmark", "split", "seed", "budget", "key", "status", "estimate_s",
+                                  "estimate from"]
     assert frame["status"].tolist() == ["skip (record exists)", "run"]
     assert frame["key"].tolist() == [job.key, other.key] and frame["estimate_s"].isna().all()
     assert plan_frame([job], results, force=True)["status"].tolist() == ["run"]
@@ -360,5 +361,5 @@ def test_plan_rows_name_the_job(tbd, tmp_path, registered):
     job = resolve(Job("pin-learner", TBD, seed=2, budget="paper", benchmark_options=tbd))
     row = plan_frame([job], tmp_path).iloc[0].to_dict()
     assert row == {"predictor": "pin-learner", "benchmark": TBD, "split": "test", "seed": 2, "budget": "paper",
-                   "key": job.key, "status": "run", "estimate_s": None}
+                   "key": job.key, "status": "run", "estimate_s": None, "estimate from": None}
     assert plan_frame([], tmp_path).empty
