@@ -34,7 +34,7 @@ from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.jobs import Job, plan_jobs, resolve
-from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator
+from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator, row_kinds
 from egotraj_bench.records import (
     RECORD_SCHEMA,
     RecordError,
@@ -165,6 +165,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
     record[PER_AGENT_KEY] = per_agent_errors(accumulator)
+    record[ROW_KINDS_KEY] = (row_kinds(test.is_ego, test.valid), dict(test.provenance.get("sha256", {})))
     if job.save_predictions:  # taken off the record and written beside it by `save_record`
         scores = None if any(p.scores is None for p in kept) else np.concatenate([p.scores for p in kept])
         record[PREDICTIONS_KEY] = (np.concatenate([p.trajectories for p in kept]), scores, used[job.split])
@@ -173,7 +174,8 @@ def run_job(job: Job) -> dict[str, Any]:
 
 PER_AGENT_KEY = "_per_agent"  # private: `save_record` moves it into a file beside the JSON
 PREDICTIONS_KEY = "_predictions"  # private: likewise, with --save-predictions
-PRIVATE_KEYS = (PER_AGENT_KEY, PREDICTIONS_KEY)
+ROW_KINDS_KEY = "_row_kinds"  # private: the split's row kinds, written once per split beside its records
+PRIVATE_KEYS = (PER_AGENT_KEY, PREDICTIONS_KEY, ROW_KINDS_KEY)
 
 
 def per_agent_errors(accumulator: MetricAccumulator) -> dict[str, np.ndarray]:
@@ -192,6 +194,11 @@ def save_record(record: dict[str, Any], path: Path, overwrite: bool = False) -> 
     arrays = record.pop(PER_AGENT_KEY, None)
     if arrays:
         record["per_agent"] = write_per_agent(arrays, path)
+    kinds = record.pop(ROW_KINDS_KEY, None)
+    if arrays and kinds is not None:  # which rows are ego / complete / incomplete (leaderboard/rows.py)
+        from egotraj_bench.leaderboard import rows
+
+        rows.write_rows(kinds[0], rows.rows_file(path.parent.parent, record["split"], rows.checksum_of(kinds[1])))
     if PREDICTIONS_KEY in record:
         record["predictions_file"] = _save_predictions(record.pop(PREDICTIONS_KEY), record, path)
     write_record(record, path, overwrite=overwrite)

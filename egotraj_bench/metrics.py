@@ -182,6 +182,8 @@ class MetricAccumulator:
         if predicted_history is not None:
             self._add(self.rows, "pred_history_error", history_error(predicted_history, past))
         self._add(self.rows, "is_ego", np.asarray(is_ego, dtype=bool))
+        # rows with an invalid history step: the rows CoFE changes (it replaces invalid steps only)
+        self._add(self.rows, "incomplete", ~np.asarray(valid, dtype=bool).reshape(len(future), -1).all(axis=1))
         counts = seq_start_end[:, 1] - seq_start_end[:, 0]
         self._add(self.rows, "scene", offset + np.repeat(np.arange(len(counts)), counts))
 
@@ -213,6 +215,7 @@ class MetricAccumulator:
         scenes = {key: np.concatenate(values) for key, values in self.scenes.items()}
         out: dict[str, float] = {}
         ego = rows["is_ego"]
+        incomplete = rows.get("incomplete", np.zeros(len(ego), bool))
         for k in self.k_list:
             for name in ("ADE", "FDE"):
                 per_row = rows[f"min{name}@{k}"]
@@ -221,6 +224,7 @@ class MetricAccumulator:
                 out[f"J{name}@{k}"] = _mean(joint.min(axis=1))
                 out[f"J{name}_official@{k}"] = official_joint(joint)
                 out[f"nonego/min{name}@{k}"] = _mean(per_row[~ego])
+                out[f"incomplete/min{name}@{k}"] = _mean(per_row[incomplete])
                 out[f"scene/min{name}@{k}"] = _mean(_group_mean(per_row, rows["scene"]))
         out[f"MR@{max(self.k_list)}"] = _mean(rows[f"MR@{max(self.k_list)}"])
         out["collision_rate"] = _mean(rows["collision"])
@@ -248,6 +252,16 @@ class MetricAccumulator:
                     "num_agents": int(chosen.sum()),
                 }
         return out
+
+
+def row_kinds(is_ego: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Per row: 0 ego (an observer's own, clean history), 1 non-ego with every history step
+    valid, 2 incomplete (at least one invalid step: the rows CoFE changes, even an observer's)."""
+    is_ego = np.asarray(is_ego, dtype=bool)
+    valid = np.asarray(valid, dtype=bool).reshape(len(is_ego), -1)
+    kinds = np.where(is_ego, 0, 1).astype(np.uint8)
+    kinds[~valid.all(axis=1)] = 2
+    return kinds
 
 
 def bin_labels(name: str, values: np.ndarray) -> np.ndarray:

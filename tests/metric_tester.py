@@ -93,7 +93,8 @@ def _scene_rows(split: Split) -> list[range]:
 def min_error(kind: str, k: int, rows: str = "all") -> Callable[[Split], float]:
     def reference(split: Split) -> float:
         errors = _errors(split, kind, k)
-        keep = [r for r in range(len(errors)) if rows == "all" or not split.is_ego[r]]
+        keep = [r for r in range(len(errors)) if rows == "all" or (rows == "nonego" and not split.is_ego[r])
+                or (rows == "incomplete" and not all(split.valid[r]))]
         return _mean([min(errors[r]) for r in keep])
     return reference
 
@@ -183,6 +184,7 @@ def references(k_list: Sequence[int], with_predicted_history: bool) -> dict[str,
             out[f"J{kind}@{k}"] = joint_error(kind, k)
             out[f"J{kind}_official@{k}"] = official_joint_error(kind, k)
             out[f"nonego/min{kind}@{k}"] = min_error(kind, k, rows="nonego")
+            out[f"incomplete/min{kind}@{k}"] = min_error(kind, k, rows="incomplete")
             out[f"scene/min{kind}@{k}"] = scene_min_error(kind, k)
     out[f"MR@{max(k_list)}"] = miss_rate(max(k_list))
     out["collision_rate"] = collision_rate

@@ -98,7 +98,9 @@ def test_accumulator_pools_over_agents_not_scenes_and_merges():
     cands, truth = rng.normal(size=(n, 20, 12, 2)), rng.normal(size=(n, 12, 2))
     scores = rng.normal(size=(n, 20))
     hist = rng.normal(size=(n, 8, 2))
-    kw = dict(is_ego=np.array([0, 0, 0, 1, 0, 1], bool), history=hist, past=hist, valid=np.ones((n, 8), bool))
+    valid = np.ones((n, 8), bool)
+    valid[[1, 4], 0] = False  # rows 1 and 4 have one invalid step: the incomplete rows
+    kw = dict(is_ego=np.array([0, 0, 0, 1, 0, 1], bool), history=hist, past=hist, valid=valid)
     whole = M.MetricAccumulator()
     whole.update(cands, scores, truth, sse, **kw)
     out = whole.compute()
@@ -106,6 +108,7 @@ def test_accumulator_pools_over_agents_not_scenes_and_merges():
     assert out["minADE@5"] == pytest.approx(per_agent.mean())
     assert out["scene/minADE@5"] == pytest.approx(np.mean([per_agent[0], per_agent[1:4].mean(), per_agent[4:].mean()]))
     assert out["nonego/minADE@5"] == pytest.approx(per_agent[[0, 1, 2, 4]].mean())
+    assert out["incomplete/minADE@5"] == pytest.approx(per_agent[[1, 4]].mean())
     assert out["JADE@20"] == pytest.approx(M.jade(cands, truth, sse, scores, 20).mean())
     assert out["history_error"] == 0.0
     # the same data in two batches, merged, gives the same numbers
@@ -316,7 +319,7 @@ def test_merge_into_an_empty_accumulator_and_refuses_other_k_lists():
     cands = np.random.default_rng(1).normal(size=(2, 2, 12, 2))
     one = M.MetricAccumulator((1, 2))
     one.update(cands, None, np.zeros((2, 12, 2)), np.array([[0, 1], [1, 2]]), is_ego=np.zeros(2, bool),
-               history=hist, past=hist, valid=np.ones((2, 8), bool))
+               history=hist, past=hist, valid=np.tile(np.arange(8) > 0, (2, 1)))  # one invalid step per row: no NaN to compare
     assert M.MetricAccumulator((1, 2)).merge(one).compute() == one.compute()
     with pytest.raises(ValueError, match=r"^cannot merge accumulators with different K lists$"):
         one.merge(M.MetricAccumulator((1,)))

@@ -45,7 +45,9 @@ def test_classical_records_on_eth_ucy_are_reproduced(path, data_root):
                          dict(job["config"]), dict(job["benchmark_options"] or {}), job["stratify"]))
     assert record["job"]["data_sha256"] == job["data_sha256"]  # the same files
     expected = committed["metrics"]
-    assert sorted(record["metrics"]) == sorted(expected)
+    # records committed before `incomplete/` existed lack only those keys
+    assert sorted(k for k in record["metrics"] if k not in expected and not k.startswith("incomplete/")) == []
+    assert set(expected) <= set(record["metrics"])
     for key, value in expected.items():
         got = record["metrics"][key]
         if value is None:  # NaN is written as null
