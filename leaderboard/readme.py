@@ -4,7 +4,8 @@ number no record holds (`tests/test_regression_anchors.py` checks it is current)
 
 It shows the headline suites only: per predictor the EgoSim-ETH-v1 AVG (the mean of the five
 fold means, per seed, then mean ± std over the seeds that have every fold) with how many folds
-and seeds are done, the EgoSim-Crowd-v1 cell, and the verdicts of the findings.
+and seeds are done, the EgoSim-Crowd-v1 cell, and the findings' verdict table (their evidence is
+in LEADERBOARD.md).
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from pathlib import Path
 
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import registry_members, suite_avg_per_seed
-from egotraj_bench.leaderboard.findings import findings
-from egotraj_bench.leaderboard.tables import markdown, plus_minus, training_note
+from egotraj_bench.leaderboard.findings import VERDICT_HEADER, findings, verdict_rows
+from egotraj_bench.leaderboard.tables import escape, markdown, plus_minus, training_note
 
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.fileio import atomic_write_text
@@ -75,13 +76,15 @@ def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.Da
             lines += [note, ""]
     else:
         lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
-    verdicts = [f for f in findings(long, sections) if SUITE in f.claim or "EgoSim-Crowd" in f.claim]
-    if verdicts:
-        lines += ["The paper's claims on these suites, each with our evidence and the paper's number (the same "
-                  "as LEADERBOARD.md, *Findings*; the intervals resample test agents and, where a cell has "
-                  "several, its seeds, so they hold the spread between training runs too):", ""]
-        lines += [f"- {f.claim}: **{f.verdict}**. Ours: {f.ours}. Paper: {f.paper}." for f in verdicts]
-        lines.append("")
+    found = findings(long, sections)
+    if found:
+        lines += ["The paper's claims, each tested on the stand-in of the data it comes from (T2FPV-ETH → "
+                  f"{SUITE}, EgoTraj-TBD and Table III → {CROWD}), on the rows it is about, with two tests that "
+                  "must both exclude 0 for a verdict: the agents+seeds bootstrap and a Welch t-test over the "
+                  "per-seed suite AVGs (training runs as the unit). The sentence each claim comes from and the "
+                  "evidence behind each verdict: [LEADERBOARD.md, *Findings*](leaderboard/LEADERBOARD.md"
+                  "#findings-the-papers-claims-measured-here).", ""]
+        lines += [markdown(VERDICT_HEADER, [[escape(cell) for cell in row] for row in verdict_rows(found)]), ""]
     lines.append(END)
     return "\n".join(lines)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 from egotraj_bench.leaderboard import export, figures, findings, paper, significance, tables
-from egotraj_bench.leaderboard.aggregate import Results, long_frame, older_code
+from egotraj_bench.leaderboard.aggregate import Results, aggregate, long_frame, older_code
 
 from egotraj_bench.fileio import atomic_write_text
 from egotraj_bench.records import load_records, records_to_frame
@@ -106,6 +106,13 @@ def _significance(long: pd.DataFrame) -> str:
         "`egotraj-bench compare A B -b BENCH` gives any other pair."]
     if found:
         lines.append(tables.markdown(significance.COMPARISON_HEADER, significance.comparison_rows(found)))
+        by_type = significance.row_type_rows(long, found)
+        if by_type:
+            lines += ["The same differences by row type (mean of A − B over the fold's rows of each type, their "
+                      "number in brackets): *ego* rows are the observers' own, clean, fully valid histories; "
+                      "*non-ego complete* rows are seen through the camera with every step valid; *incomplete* rows "
+                      "have at least one invalid step, the only rows CoFE changes (`leaderboard/rows.py`).",
+                      tables.markdown(significance.ROW_TYPE_HEADER, by_type)]
     if lacking:
         lines.append("Pairs without per-agent files, so no test yet: their records were written before "
                      "per-agent errors were saved, and the learned predictors need hours of training to rerun.\n\n"
@@ -143,9 +150,28 @@ class Section:
     k_list: tuple[int, ...]
     predictors: tuple[str, ...] = ()
 
-    def markdown(self) -> str:
+    def markdown(self, main: pd.DataFrame | None = None) -> str:
+        """`main`: the main records, for the best classical predictor at K = 1 beside these rows."""
         table = tables.k_spread_table(self.long, self.k_list, self.predictors) if not self.long.empty else ""
-        return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet.", *self.steps()])
+        return "\n\n".join([f"## {self.title}", self.intro, table or "No records yet.", *self.context(main),
+                              *self.steps()])
+
+    def context(self, main: pd.DataFrame | None) -> list[str]:
+        """Per benchmark, the K = 1 note of `tables.k1_note` with the main records' classical rows."""
+        if main is None or self.long.empty or 1 not in self.k_list:
+            return []
+        notes = []
+        for bench in sorted(self.long["benchmark"].unique()):
+            classical = main[(main["benchmark"] == bench) & main["predictor"].isin(tables.CLASSICAL)]
+            if classical.empty:
+                continue
+            both = pd.concat([classical, self.long[self.long["benchmark"] == bench]])
+            cells = aggregate(both, ["minADE@1"])
+            cells = cells[cells["kind"] == "fold"]
+            note = tables.k1_note(cells, list(cells["row"]))
+            if note:
+                notes.append(f"{bench}: {note[0].lower()}{note[1:]} (classical rows from the main records)")
+        return notes
 
     def steps(self) -> list[str]:
         """Each row against the one above it on the same test agents: does that step help?"""
@@ -195,14 +221,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
     parts += ["## Significance", _significance(long)]
     claims = findings.findings_table(long, [section.long for section in sections])
     if claims:
-        parts += ["## Findings: the paper's claims, measured here",
-                  "Each claim of the paper against our records, with its verdict (`leaderboard/findings.py`): "
-                  "**confirmed** or **refuted** where a paired 95% bootstrap interval over the same test agents "
-                  "excludes 0 (for a suite AVG: the mean over folds, each fold weighing the same, agents "
-                  "and the seeds of cells with several resampled within their fold), **not significant** where it contains 0 (or no paired "
-                  "test is possible: records without per-agent errors), **not measured** where records are "
-                  "missing. Our benchmarks are simulated ego-view versions of the paper's scenes: a verdict is "
-                  "about this stand-in, at our CPU budgets, not about the real data.", claims]
+        parts += ["## Findings: the paper's claims, measured here", FINDINGS_INTRO, claims]
     ks = tables.k_tables(long)
     if ks:
         parts += ["## minADE / minFDE by K", "Suite tables use the suite AVG (rows with every fold); rows "
@@ -227,9 +246,25 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: dict[str, Pat
                   "Agents binned by the noise of their observed history (bins in numeric order; Agents = "
                   "agents in the bin).", strata]
         picture("strata", "error by noise stratum")
-    parts += [section.markdown() for section in sections]
+    parts += [section.markdown(long) for section in sections]
     parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
+
+
+FINDINGS_INTRO = (
+    "Each quantitative claim of the paper's results (`leaderboard/paper.py`, with the sentence it comes from) "
+    "tested on the stand-in of its data: T2FPV-ETH → EgoSim-ETH, EgoTraj-TBD and Table III → EgoSim-Crowd, "
+    "both → both (`leaderboard/findings.py`). *Rows*: the test rows the claim is about (a claim about "
+    "correcting noise is tested on the rows that carry it: *incomplete*, rows with an invalid history step, for "
+    "CoFE; *non-ego* for BiFlow's history stream). *Bootstrap*: the paired difference of the suite AVG (each "
+    "fold weighing the same) with its 95% interval, agents and seeds resampled within each fold. *Seed test*: "
+    f"{significance.SEED_TEST} (training runs as the unit; Welch because an exact permutation test over 3 + 3 "
+    "seed labels cannot go below p = 0.1). **confirmed** / **refuted**: both exclude 0, the paper's way or the "
+    "other; **not significant**: either contains 0 (\"decided by the seed count\" where only the bootstrap "
+    "excludes it); **mixed**: the suites disagree; a claim about a size (\"over 11%\") is refuted when both "
+    "intervals lie below it. Our benchmarks are simulated ego-view versions of the paper's scenes: a verdict is "
+    "about this stand-in, at our CPU budgets, not about the real data."
+)
 
 
 def older_code_note(long: pd.DataFrame, short: bool = False) -> str:

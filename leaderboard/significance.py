@@ -12,15 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from egotraj_bench.leaderboard.aggregate import AggregationError
 
-from egotraj_bench.records import read_per_agent
-
 CONFIDENCE = 0.95
+SEED_TEST = "Welch t-test over the per-seed suite AVGs"
 RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 # Pairs the leaderboard tests where both have per-agent files: the paper's claims, then
@@ -128,6 +126,76 @@ def fold_average_interval(a_parts: list[np.ndarray], b_parts: list[np.ndarray], 
     return fold_average(a_parts) - fold_average(b_parts), float(low), float(high)
 
 
+@dataclass
+class SeedTest:
+    """A seed-level test: training runs, not agents, as the unit (`seed_test`)."""
+
+    estimate: float
+    low: float
+    high: float
+    p: float
+    df: float
+    seeds: tuple[int, ...]  # per group: its number of seeds
+
+    @property
+    def excludes_zero(self) -> bool:
+        return not self.low <= 0 <= self.high
+
+    def text(self) -> str:
+        p = "p < 0.001" if self.p < 0.001 else f"p {self.p:.3f}"
+        return p
+
+
+def seed_test(groups: Sequence[tuple[np.ndarray, np.ndarray]], estimate: float,
+              confidence: float = CONFIDENCE) -> SeedTest | None:
+    """Welch's t-test with training runs as the unit, for a statistic of the per-seed suite
+    AVGs of independent groups of runs (one group: one row's seeds on one suite).
+
+    Each group is `(values [seeds, q], gradient [q])`: its per-seed AVGs of q quantities and
+    the statistic's derivative in their means. The statistic's variance is the delta method's
+    sum over groups of var(values @ gradient) / seeds, its degrees of freedom Welch-Satterthwaite.
+    For A - B on one metric (gradients +1 and -1) this is exactly Welch's two-sample t-test
+    (`scipy.stats.ttest_ind(equal_var=False)`); for a relative gain the same test on the
+    gain's linearisation. Why Welch and not an exact permutation test over the seed labels:
+    with the run file's 3 + 3 seeds a permutation test has 20 relabellings, so its smallest
+    two-sided p is 0.1 and it could never exclude 0 at 95%; Welch needs no equal variances
+    (CoFE's runs spread differently from their base's). It assumes roughly normal per-seed
+    AVGs, each a mean over thousands of agents. None when a group with spread has fewer than
+    two seeds (no variance to estimate). A group whose seeds agree exactly (a deterministic
+    predictor) adds no variance; when no group has any, the statistic is exact (p 0 or 1).
+    """
+    from scipy import stats
+
+    variances, dfs, sizes = [], [], []
+    for values, gradient in groups:
+        values = np.asarray(values, dtype=np.float64)
+        values = values[:, None] if values.ndim == 1 else values
+        influence = values @ np.atleast_1d(np.asarray(gradient, dtype=np.float64))
+        sizes.append(len(influence))
+        if len(influence) >= 2 and np.ptp(influence) > 1e-12:
+            variances.append(influence.var(ddof=1) / len(influence))
+            dfs.append(len(influence) - 1)
+        elif len(influence) < 2:
+            return None
+    variance = float(sum(variances))
+    if variance <= 0:
+        exact = 0.0 if abs(estimate) > 1e-12 else 1.0
+        return SeedTest(estimate, estimate, estimate, exact, float("inf"), tuple(sizes))
+    df = variance ** 2 / sum(v ** 2 / d for v, d in zip(variances, dfs, strict=True))
+    se = variance ** 0.5
+    half = float(stats.t.ppf((1 + confidence) / 2, df)) * se
+    p = float(2 * stats.t.sf(abs(estimate) / se, df))
+    return SeedTest(estimate, estimate - half, estimate + half, p, float(df), tuple(sizes))
+
+
+def difference_seed_test(a: Sequence[float], b: Sequence[float]) -> SeedTest | None:
+    """Welch's t-test of mean(a) - mean(b) over two rows' per-seed suite AVGs."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if not len(a) or not len(b):
+        return None
+    return seed_test([(a, np.ones(1)), (b, -np.ones(1))], float(a.mean() - b.mean()))
+
+
 def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
     """Records of one row label, or of a predictor name with one row."""
     hit = long[long["row"] == name]
@@ -141,6 +209,13 @@ def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
     return hit
 
 
+def _read_errors(path: str, sha256: str) -> dict[str, np.ndarray]:
+    """A record's per-agent errors, read once per process (its sha256 is part of the key)."""
+    from egotraj_bench.leaderboard.rows import read_errors
+
+    return read_errors(path, sha256)
+
+
 def per_agent_errors(rows: pd.DataFrame, metric: str) -> np.ndarray:
     """[seeds, agents]: one metric's per-agent errors of each of a cell's records (all need
     per-agent files)."""
@@ -149,7 +224,7 @@ def per_agent_errors(rows: pd.DataFrame, metric: str) -> np.ndarray:
         if not record["per_agent"] or not isinstance(record["path"], str):
             raise CompareError(f"{record['row']} on {record['benchmark']} seed {record['seed']} has no per-agent "
                                "file (records from before per-agent saving: rerun the job)")
-        values = read_per_agent({"per_agent": record["per_agent"]}, Path(record["path"]))
+        values = _read_errors(record["path"], str(record["per_agent"].get("sha256", "")))
         if metric not in values:
             raise CompareError(f"{record['path']}: no per-agent {metric} (has {', '.join(sorted(values))})")
         arrays.append(values[metric])
@@ -240,3 +315,30 @@ def main_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[
             lacking.append(f"{a} vs {b} ({len(missing)} benchmark{'s' if len(missing) > 1 else ''}: "
                            f"{', '.join(missing)})")
     return found, lacking
+
+
+def row_type_rows(long: pd.DataFrame, found: list[Comparison]) -> list[list[str]]:
+    """Per comparison with known row kinds (`rows.py`): A - B on each row type of the fold,
+    with its rows, so an effect that lives on the ego rows (whose histories are clean) shows."""
+    from egotraj_bench.leaderboard import rows
+
+    out = []
+    for c in found:
+        cell_a = long[(long["row"] == c.a) & (long["benchmark"] == c.benchmark)]
+        cell_b = long[(long["row"] == c.b) & (long["benchmark"] == c.benchmark)]
+        first = cell_a.iloc[0]
+        kinds = rows.kinds_of(first["path"], first["split"], first["data"])
+        if kinds is None:
+            continue
+        diff = per_agent_errors(cell_a, c.metric).mean(axis=0) - per_agent_errors(cell_b, c.metric).mean(axis=0)
+        if len(kinds) != len(diff):
+            continue
+        cells = []
+        for index in range(len(rows.KINDS)):
+            mask = kinds == index
+            cells.append(f"{diff[mask].mean():+.3f} ({int(mask.sum())})" if mask.any() else "–")
+        out.append([c.a, c.b, c.benchmark, c.metric, f"{c.diff:+.3f}", *cells])
+    return out
+
+
+ROW_TYPE_HEADER = ["A", "B", "Benchmark", "Metric", "All", "Ego (n)", "Non-ego complete (n)", "Incomplete (n)"]

@@ -225,8 +225,26 @@ def k_tables(long: pd.DataFrame, k_list: Sequence[int] = (1, 3, 5, 20)) -> str:
                                           by_k[k][0][i], by_k[k][1][i]) for k in ks)]
                     for i, r in enumerate(rows_kept)]
             name = f"{title} AVG" if column == suite else column
-            parts.append(f"### {name}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows))
+            note = k1_note(cells.reset_index(), rows_kept) if 1 in ks else ""
+            parts.append(f"### {name}\n\n" + markdown(["Predictor", *(f"K={k}" for k in ks)], rows)
+                         + (f"\n\n{note}" if note else ""))
     return "\n\n".join(parts)
+
+
+def k1_note(cells: pd.DataFrame, rows_kept: Sequence[str]) -> str:
+    """K = 1 in context: the best classical predictor at K = 1 and the learned rows below it
+    (one candidate each: a learned model's edge at K = 20 can be its spread, not its first guess)."""
+    cells = cells[cells["row"].isin(rows_kept)].dropna(subset=["minADE@1"])
+    classical = cells[cells["predictor"].isin(CLASSICAL)].sort_values("minADE@1")
+    learned = cells[~cells["predictor"].isin(CLASSICAL)]
+    if classical.empty or learned.empty:
+        return ""
+    best = classical.iloc[0]
+    below = learned[learned["minADE@1"] < best["minADE@1"]].sort_values("minADE@1")
+    beaten = (f"{len(below)} of {len(learned)} learned rows are below it: "
+              + ", ".join(f"{escape(r)} {v:.2f}" for r, v in zip(below["row"], below["minADE@1"], strict=True))
+              if len(below) else f"none of the {len(learned)} learned rows is below it")
+    return f"K = 1 in context: the best classical predictor is {escape(best['row'])} ({best['minADE@1']:.2f}); {beaten}."
 
 
 def k_spread_table(long: pd.DataFrame, k_list: Sequence[int], predictors: Sequence[str] = ()) -> str:

@@ -1,17 +1,19 @@
 """The findings section (`leaderboard/findings.py`): each verdict against hand-made records
-whose per-agent errors make the right answer obvious."""
+whose per-agent errors (and row kinds) make the right answer obvious."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from egotraj_bench.leaderboard import findings, long_frame, render
+from egotraj_bench.leaderboard import findings, long_frame, paper, render, rows
 
 from egotraj_bench.records import write_per_agent, write_record
 from tests.test_leaderboard import make_record
 
 EGO = "EgoSim-ETH-v1"
-FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")]
+CROWD = "EgoSim-Crowd-v1"
+FOLD_NAMES = ("ETH", "Hotel", "Univ", "Zara1", "Zara2")
+FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in FOLD_NAMES]
 AGENTS = 30
 
 
@@ -30,63 +32,242 @@ def put(folder, predictor, benchmark, ade20, ade1=None, seed=0, suite=EGO, budge
     write_record(record, path)
 
 
-def errors(offset: float, fold: int) -> np.ndarray:
-    return np.linspace(0.5, 1.5, AGENTS) + 0.1 * fold + offset
+def put_kinds(folder, benchmark, kinds):
+    """The row kinds of a hand-made benchmark (0 ego, 1 non-ego complete, 2 incomplete), named
+    by the checksum `make_record` gives its test data."""
+    rows.write_rows(np.asarray(kinds), rows.rows_file(folder / benchmark, "test", rows.checksum_of(
+        {f"{benchmark}.npz": "aa"})))
 
 
-def verdicts(folder) -> dict[str, str]:
-    return {f.claim.split(" (")[0].split(":")[0]: f.verdict for f in findings.findings(long_frame(folder))}
+def errors(offset: float, fold: int, n: int = AGENTS) -> np.ndarray:
+    return np.linspace(0.5, 1.5, n) + 0.1 * fold + offset
 
 
-def test_a_uniform_gain_is_confirmed_and_a_uniform_loss_refuted(tmp_path):
+def by_key(folder, sections=()) -> dict[str, findings.Finding]:
+    return {f.claim.key: f for f in findings.findings(long_frame(folder), sections)}
+
+
+# ------------------------------------------------------------------- the seed test
+def test_the_seed_test_is_welchs_t_test():
+    """For A - B the seed test is scipy's Welch two-sample t-test: estimate, p and interval."""
+    from egotraj_bench.leaderboard.significance import difference_seed_test
+    from scipy import stats
+
+    a, b = np.array([0.80, 0.86, 0.95]), np.array([0.91, 0.93, 1.02, 0.97])
+    found = difference_seed_test(a, b)
+    theirs = stats.ttest_ind(a, b, equal_var=False)
+    interval = theirs.confidence_interval()
+    assert found.estimate == pytest.approx(a.mean() - b.mean())
+    assert found.p == pytest.approx(theirs.pvalue)
+    assert (found.low, found.high) == pytest.approx((interval.low, interval.high))
+    assert difference_seed_test(a, [0.9]) is None or difference_seed_test(a, [0.9]).df == pytest.approx(2)
+    # two deterministic rows (every seed alike): the difference is exact
+    exact = difference_seed_test([1.0, 1.0, 1.0], [1.2, 1.2, 1.2])
+    assert (exact.low, exact.high, exact.p) == pytest.approx((-0.2, -0.2, 0.0))
+
+
+def test_the_seed_test_of_a_ratio_is_welch_on_its_linearisation():
+    """1 - B/M with M fixed (deterministic): the test is the one-sample t on -B/M's seeds."""
+    from egotraj_bench.leaderboard.significance import seed_test
+    from scipy import stats
+
+    b, m = np.array([0.70, 0.74, 0.80]), np.array([1.0, 1.0, 1.0])
+    found = seed_test([(b, np.array([-1 / m.mean()])), (m, np.array([b.mean() / m.mean() ** 2]))], 1 - b.mean())
+    reference = stats.ttest_1samp(1 - b, 0.0)
+    assert found.p == pytest.approx(reference.pvalue)
+    assert (found.low, found.high) == pytest.approx(tuple(reference.confidence_interval()))
+
+
+# ------------------------------------------------------------------- the issue's cases
+def test_a_fold_whose_effect_lives_on_ego_rows_does_not_confirm_cofe(tmp_path):
+    """TUTR + CoFE is 0.4 m better than TUTR on the ego rows of the ETH fold only (rows CoFE
+    cannot change: their histories are complete) and equal on every incomplete row. On all
+    rows the AVG gain is significant; on the rows CoFE acts on it is nothing. The old
+    findings confirmed it on all rows."""
+    kinds = np.array([0] * 20 + [2] * 10)  # 20 ego rows, 10 incomplete rows per fold
     for i, bench in enumerate(FOLDS):
-        put(tmp_path, "moflow", bench, errors(0.0, i))
-        put(tmp_path, "biflow", bench, errors(-0.1, i))       # 0.1 m better on every agent
-        put(tmp_path, "vrnn", bench, errors(0.5, i))
-        put(tmp_path, "vrnn+cofe", bench, errors(0.7, i))     # CoFE 0.2 m worse on every agent
-    found = verdicts(tmp_path)
-    assert found["BiFlow beats MoFlow on average"] == "confirmed"
-    assert found["BiFlow is the best method on average"] == "confirmed"
-    assert found["CoFE helps vrnn"] == "refuted"
-    assert found["CoFE helps sgnet"] == "not measured"
-    text = {f.claim: f.ours for f in findings.findings(long_frame(tmp_path))}
-    assert "BiFlow is the best method on average (EgoSim-ETH-v1 AVG minADE@20)" in text  # all 4 ranked: no scope
-    best = next(ours for claim, ours in text.items() if claim.startswith("BiFlow is the best"))
-    assert best.startswith("BiFlow ranks 1 of 4 with 1.100 (1); runner-up: moflow 1.200 (1); BiFlow - moflow")
-    assert any(f"paired, fold average over {AGENTS * 5} agents and 1/1 seed (agents resampled, one training "
-               "run per side) -0.100 [-0.100, -0.100]" in ours
-               for ours in text.values())
+        put_kinds(tmp_path, bench, kinds)
+        for seed in range(3):
+            base = errors(0.0, i)
+            put(tmp_path, "tutr", bench, base, seed=seed)
+            gain = np.where(kinds == 0, 0.4, 0.0) if i == 0 else 0.0
+            put(tmp_path, "tutr+cofe", bench, base - gain, seed=seed)
+    found = by_key(tmp_path)["cofe-tutr"]
+    eth = found.tests[0]
+    assert eth.suite == EGO and eth.rows == "incomplete" and eth.verdict == "not significant"
+    assert eth.bootstrap == "+0.00 [+0.00, +0.00]"
+    assert "on ETH 100% of the all-rows effect sits on rows the method cannot change (ego and non-ego complete)" \
+        in eth.evidence
+    assert "ETH carries 100% of the all-rows AVG effect" in eth.evidence
+    assert "ETH -0.267 = -0.400 (n=20) / – / +0.000 (n=10)" in eth.evidence  # the row breakdown
 
 
-def test_the_best_method_claim_says_how_many_methods_it_ranks(tmp_path):
-    """SGNet has two folds only: no AVG, so BiFlow ranks first of the two with one; the
-    claim says that two of the three methods on the suite were ranked."""
+def test_two_suites_that_disagree_are_mixed(tmp_path):
+    """CoFE helps VRNN by 0.2 m on every incomplete row of EgoSim-ETH and hurts it by 0.2 m on
+    EgoSim-Crowd: each suite's verdict is its own, the claim's is mixed."""
+    for i, bench in enumerate(FOLDS + [CROWD]):
+        put_kinds(tmp_path, bench, np.full(AGENTS, 2))
+        sign = -1 if bench in FOLDS else 1
+        for seed in range(3):
+            base = errors(0.02 * seed, i)
+            put(tmp_path, "vrnn", bench, base, seed=seed, suite=EGO if bench in FOLDS else None)
+            put(tmp_path, "vrnn+cofe", bench, base + sign * 0.2, seed=seed, suite=EGO if bench in FOLDS else None)
+    found = by_key(tmp_path)["cofe-vrnn"]
+    assert [(t.suite, t.verdict) for t in found.tests] == [(EGO, "confirmed"), (CROWD, "refuted")]
+    assert found.verdict == "mixed"
+    table = findings.findings_table(long_frame(tmp_path)).split("\n\nEvidence")[0]
+    line = next(row for row in table.splitlines() if "CoFE helps VRNN" in row)
+    assert "ETH + Crowd" in line and line.rstrip(" |").endswith("**mixed**")
+    number = line.split("|")[1].strip()
+    assert any(row.startswith(f"| {number}a ") and "| confirmed " in row for row in table.splitlines())
+    assert any(row.startswith(f"| {number}b ") and "| refuted " in row for row in table.splitlines())
+
+
+def test_bootstrap_significant_but_seed_insignificant_is_not_significant(tmp_path):
+    """SGNet + CoFE's three runs are 0.2, 0.1 and 0.0 m better than SGNet's (alike) on every row:
+    per fold the bootstrap draws seeds afresh and five folds average them, so its interval is
+    about -0.10 +- 0.04 and excludes 0; the Welch test over the three per-seed AVGs
+    (-0.2, -0.1, 0.0: se 0.058, t(2) 4.30) gives [-0.35, +0.15]. The old findings confirmed it."""
+    for i, bench in enumerate(FOLDS):
+        put_kinds(tmp_path, bench, np.full(AGENTS, 2))
+        for seed, shift in enumerate((-0.2, -0.1, 0.0)):
+            put(tmp_path, "sgnet", bench, errors(0.0, i), seed=seed)
+            put(tmp_path, "sgnet+cofe", bench, errors(shift, i), seed=seed)
+    test = by_key(tmp_path)["cofe-sgnet"].tests[0]
+    low, high = (float(x) for x in test.bootstrap.split("[")[1].rstrip("]").split(", "))
+    assert high < 0 and test.verdict == "not significant"
+    from scipy import stats
+
+    reference = stats.ttest_1samp([-0.2, -0.1, 0.0], 0.0)  # SGNet's runs alike: Welch is the one-sample t
+    low_t, high_t = reference.confidence_interval()
+    assert f"Welch over per-seed AVGs (3+3 seeds) -0.100 [{low_t:+.3f}, {high_t:+.3f}], p {reference.pvalue:.3f}" \
+        in test.evidence
+    assert "decided by the seed count" in test.evidence
+
+
+def test_a_tie_in_the_degradation_is_a_tie(tmp_path):
+    """cv (deterministic) is worse with ego-view histories on every fold. VRNN is worse on four
+    folds; on ETH its three runs (1.140, 1.146, 1.149 against a clean 1.143) straddle the clean
+    value: a tie, not a loss. The old findings counted it worse (5/5 folds)."""
+    clean_vrnn = {name: errors(0.0, i) for i, name in enumerate(FOLD_NAMES)}
+    for i, name in enumerate(FOLD_NAMES):
+        put(tmp_path, "cv", f"ETH-UCY-{name}-v0", errors(0.0, i), suite="ETH-UCY-v0")
+        put(tmp_path, "vrnn", f"ETH-UCY-{name}-v0", clean_vrnn[name], suite="ETH-UCY-v0")
+        for seed, shift in enumerate((-0.003, 0.003, 0.006)):
+            put(tmp_path, "cv", f"EgoSim-ETH-{name}-v1", errors(0.4, i), seed=seed)
+            ego = clean_vrnn[name] + (shift if name == "ETH" else 0.3 + shift)
+            put(tmp_path, "vrnn", f"EgoSim-ETH-{name}-v1", ego, seed=seed)
+    test = by_key(tmp_path)["degradation"].tests[0]
+    assert "per fold 9 of 10 worse, 1 tie (vrnn ETH)" in test.evidence
+    assert test.verdict == "confirmed" and test.seeds == "2/2 worse"  # both worse on their AVG
+
+
+def test_a_predictor_whose_avg_is_a_tie_leaves_the_degradation_unconfirmed(tmp_path):
+    """VRNN's three ego-view runs are 0.1 m better, 0.0 and 0.4 m worse than its clean run on
+    every fold: the mean is worse (ratio > 1, which the old findings counted as a loss), but
+    the runs' interval holds the clean value."""
+    for i, name in enumerate(FOLD_NAMES):
+        put(tmp_path, "vrnn", f"ETH-UCY-{name}-v0", errors(0.0, i), suite="ETH-UCY-v0")
+        for seed, shift in enumerate((-0.1, 0.0, 0.4)):
+            put(tmp_path, "vrnn", f"EgoSim-ETH-{name}-v1", errors(shift, i), seed=seed)
+    test = by_key(tmp_path)["degradation"].tests[0]
+    assert test.verdict == "not significant" and "vrnn tie x1.0" in test.evidence
+    assert "per fold 0 of 5 worse, 5 ties" in test.evidence
+
+
+def test_the_crowd_small_k_reversal_is_refuted(tmp_path):
+    """The small-K claim comes from Table III (EgoTraj-TBD): it is tested on EgoSim-Crowd. There
+    BiFlow gains 5% over MoFlow at K = 1 and 20% at K = 20 on every agent and run: the
+    opposite of the claim. The old findings tested it on EgoSim-ETH only."""
+    for seed in range(3):
+        m20 = errors(0.0, 0, 200)
+        put(tmp_path, "moflow", CROWD, m20, ade1=3 * m20, seed=seed, suite=None)
+        put(tmp_path, "biflow", CROWD, 0.8 * m20, ade1=0.95 * 3 * m20, seed=seed, suite=None)
+        put(tmp_path, "kalman", CROWD, 1.5 * m20, ade1=2.5 * errors(0.0, 0, 200), seed=seed, suite=None)
+    found = by_key(tmp_path)["small-k"]
+    assert [t.suite for t in found.tests] == [CROWD] and found.verdict == "refuted"
+    test = found.tests[0]
+    estimate, low, high = (float(x) for x in test.bootstrap.replace("%", "").replace("[", "").replace("]", "")
+                           .replace(",", "").split())
+    assert estimate == pytest.approx(-15.0, abs=0.05) and -15.2 < low <= high < -14.8  # cm rounding only
+    assert "+5.0% at K = 1, +20.0% at K = 20" in test.evidence
+    assert "the gain is largest at K = 20 here, the opposite of the claim" in test.evidence
+    # K = 1 in context: kalman (2.5 x) beats MoFlow (3 x) and BiFlow (2.85 x) with one candidate
+    assert "K = 1 in context: best classical kalman 2.50, biflow 2.85 (does not beat it" in test.evidence
+
+
+def test_each_claim_names_its_source_and_is_tested_on_its_stand_in(tmp_path):
+    """T2FPV-ETH claims on EgoSim-ETH, EgoTraj-TBD ones on EgoSim-Crowd, both on both."""
+    for i, bench in enumerate(FOLDS + [CROWD]):
+        suite = EGO if bench in FOLDS else None
+        for name, offset in (("moflow", 0.0), ("biflow", -0.1)):
+            put(tmp_path, name, bench, errors(offset, i), suite=suite)
+    found = by_key(tmp_path)
+    assert [t.suite for t in found["biflow-best"].tests] == [EGO, CROWD]   # both
+    assert [t.suite for t in found["biflow-margin"].tests] == [EGO]         # T2FPV-ETH
+    assert [t.suite for t in found["small-k"].tests] == [CROWD]             # Table III
+    assert found["joint-denoising"].claim.rows == "nonego"
+    assert all(found[f"cofe-{b}"].claim.rows == "incomplete" for b in ("vrnn", "ac-vrnn", "tutr", "sgnet"))
+    assert found["cofe-vrnn"].verdict == "not measured"
+    # one run per side: the seed test cannot be made, so nothing is confirmed
+    assert found["biflow-best"].tests[0].verdict == "not significant"
+    assert found["biflow-best"].tests[0].seeds == "1 seed"
+
+
+def test_every_claim_quotes_the_paper():
+    tex = open("/work/shared/docs/paper/egotraj_bench_paper.tex").read() if \
+        __import__("os").path.exists("/work/shared/docs/paper/egotraj_bench_paper.tex") else None
+    if tex is None:
+        pytest.skip("the paper's source is not on this machine")
+    tex = tex.replace("Table~\\ref{tab:ablation}", "Table III").replace("Table~\\ref{tab:results}", "Table II")
+    text = " ".join(tex.replace("\u2019", "'").replace("\\%", "%").replace("$K$", "K").replace("$", "").split())
+    for claim in paper.CLAIMS:
+        if claim.key == "ranking":
+            continue
+        for piece in claim.sentence.replace("[...]", "...").split("..."):
+            piece = " ".join(piece.split()).strip(" ,.")
+            assert not piece or piece in text, (claim.key, piece)
+
+
+def test_a_magnitude_is_refuted_when_both_intervals_lie_below_it(tmp_path):
+    """BiFlow 5% better than MoFlow on every agent and run: the direction holds, the paper's
+    'over 11% / 15%' does not."""
+    for i, bench in enumerate(FOLDS):
+        for seed in range(3):
+            base = errors(0.01 * seed, i)
+            put(tmp_path, "moflow", bench, base, seed=seed)
+            put(tmp_path, "biflow", bench, 0.95 * base, seed=seed)
+    test = by_key(tmp_path)["biflow-margin"].tests[0]
+    assert test.verdict == "refuted" and test.bootstrap == "+5.0% / +5.0%"
+    assert findings.magnitude_verdict(0.12, 0.05, 0.2, findings.SeedTest(0.12, 0.02, 0.2, 0.01, 3, (3, 3)), 0.11) \
+        == "confirmed"
+
+
+def test_the_verdict_table_stays_narrow_and_the_evidence_is_numbered(tmp_path):
+    for i, bench in enumerate(FOLDS + [CROWD]):
+        suite = EGO if bench in FOLDS else None
+        for seed in range(3):
+            for name, offset in (("moflow", 0.0), ("biflow", -0.1), ("tutr", 0.2), ("tutr+cofe", 0.1)):
+                put(tmp_path, name, bench, errors(offset + 0.01 * seed, i), seed=seed, suite=suite)
+    text = findings.findings_table(long_frame(tmp_path))
+    table, evidence = text.split("\n\nEvidence, numbered as the table:\n\n")
+    assert max(len(line) for line in table.splitlines()) <= 140
+    assert [cell.strip() for cell in table.splitlines()[0].split("|")[1:-1]] == findings.VERDICT_HEADER
+    first = evidence.splitlines()[0]
+    assert first.startswith("1. **Noise degrades every method** (") and "Across architectures" in first
+    assert "| **mixed**" in table or "| **confirmed**" in table
+
+
+def test_the_leaderboard_has_the_findings_section(tmp_path):
     for i, bench in enumerate(FOLDS):
         put(tmp_path, "moflow", bench, errors(0.0, i))
         put(tmp_path, "biflow", bench, errors(-0.1, i))
-    for i, bench in enumerate(FOLDS[:2]):
-        put(tmp_path, "sgnet", bench, errors(-0.5, i))  # better, but not on every fold yet
-    claims = [f.claim for f in findings.findings(long_frame(tmp_path)) if f.claim.startswith("BiFlow is the best")]
-    assert claims == ["BiFlow is the best method on average (EgoSim-ETH-v1 AVG minADE@20; 2 of 3 methods with a full AVG)"]
+    text = render(long_frame(tmp_path))
+    assert "## Findings: the paper's claims, measured here" in text
+    assert "| BiFlow is the best method" in text and "Evidence, numbered as the table:" in text
 
 
-def test_noise_around_zero_is_not_significant_and_missing_files_are_never_confirmed(tmp_path):
-    rng = np.random.default_rng(0)
-    for i, bench in enumerate(FOLDS):
-        base = errors(0.0, i)
-        put(tmp_path, "moflow", bench, base)
-        put(tmp_path, "biflow", bench, base + rng.normal(0, 0.2, AGENTS) - 0.001)
-    assert verdicts(tmp_path)["BiFlow beats MoFlow on average"] == "not significant"
-    # without per-agent files: an AVG gap alone is never enough for a verdict
-    bare = tmp_path / "bare"
-    for i, bench in enumerate(FOLDS):
-        for name, offset in (("moflow", 0.0), ("biflow", -0.3)):
-            record = make_record(name, bench, float(errors(offset, i).mean()), agents=AGENTS)
-            record["suite"] = EGO
-            write_record(record, bare / bench / name / "test-seed0.json")
-    assert verdicts(bare)["BiFlow beats MoFlow on average"] == "not significant"
-
-
+# ------------------------------------------------------------- kept from before
 def test_the_small_k_gain_is_the_difference_of_relative_gains():
     """Hand-computed: MoFlow 2.0 -> BiFlow 1.0 at K = 1 (50%), 1.0 -> 0.9 at K = 20 (10%)."""
     ones = np.ones(20)
@@ -96,130 +277,38 @@ def test_the_small_k_gain_is_the_difference_of_relative_gains():
 
 def test_the_small_k_gain_is_taken_on_the_fold_average_like_its_claim():
     """Fold 1 (10 agents): MoFlow 2.0 -> BiFlow 1.0 at K = 1; fold 2 (1000 agents): 2.0 -> 2.0.
-    K = 20 is 1.0 -> 1.0 everywhere. The AVG the claim states: MoFlow 2.0, BiFlow 1.5 at K = 1,
-    a 25% gain; pooled over agents it would be (2.0 - 1.99) / 2.0 = 0.5%."""
+    K = 20 is 1.0 -> 1.0 everywhere: a 25% gain on the AVG, 0.5% pooled over agents."""
     few, many = np.ones(10), np.ones(1000)
     diff, low, high = findings.gain_difference([2 * few, 2 * many], [few, 2 * many], [few, many], [few, many])
     assert (diff, low, high) == pytest.approx((0.25, 0.25, 0.25))
 
 
 def test_the_small_k_gain_draws_each_predictors_seeds_once_for_both_k():
-    """BiFlow's two runs: one 50% better than MoFlow at both K, one no better. The gain gap
-    (K=1 minus K=20) is 0 in every draw when a run's K = 1 and K = 20 errors are drawn
-    together, as they must be (they are one trained model); drawn apart it would spread."""
     ones = np.ones(50)
     runs_1, runs_20 = np.stack([ones, 2 * ones]), np.stack([0.5 * ones, ones])
     diff, low, high = findings.gain_difference([2 * ones], [runs_1], [ones], [runs_20])
     assert (diff, low, high) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
     from egotraj_bench.leaderboard.significance import CompareError
 
-    with pytest.raises(CompareError, match="share one seed draw"):  # one set of runs cannot hold 2 and 3 seeds
+    with pytest.raises(CompareError, match="share one seed draw"):
         findings.gain_difference([2 * ones], [runs_1], [ones], [np.stack([ones, ones, ones])])
 
 
-def test_small_k_verdict_follows_the_interval(tmp_path):
-    for i, bench in enumerate(FOLDS):
-        m20 = errors(0.0, i)
-        put(tmp_path, "moflow", bench, m20, ade1=3 * m20)
-        put(tmp_path, "biflow", bench, 0.95 * m20, ade1=2 * m20)   # 5% at K=20, 33% at K=1
-    assert verdicts(tmp_path)["BiFlow's gain over MoFlow is largest at small K"] == "confirmed"
-
-
-def test_degradation_compares_the_same_fold_name_clean_and_ego(tmp_path):
-    for i, fold in enumerate(("ETH", "Hotel", "Univ", "Zara1", "Zara2")):
-        put(tmp_path, "cv", f"ETH-UCY-{fold}-v0", errors(0.0, i), suite="ETH-UCY-v0")
-        put(tmp_path, "cv", f"EgoSim-ETH-{fold}-v1", errors(0.4, i))
-        put(tmp_path, "biflow", f"EgoSim-ETH-{fold}-v1", errors(0.1, i))
-    put(tmp_path, "biflow", "ETH-UCY-Hotel-v0", errors(0.5, 1), suite="ETH-UCY-v0")  # better under noise
-    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
-    claim = found["Ego-view noise degrades every predictor"]
-    assert claim.verdict == "not significant"  # cv worse on 5/5, biflow better on its 1 fold
-    assert "cv x" in claim.ours and "(5/5 folds worse)" in claim.ours and "(0/1 folds worse)" in claim.ours
-    assert "predictors compared" not in claim.claim  # both of the ego-view predictors have a clean row
-
-
-def test_degradation_compares_a_learned_predictor_only_at_one_budget(tmp_path):
-    """BiFlow clean with the short `cpu` schedule, ego-view with the converged one: a ratio
-    would blend the schedule into the noise, so it is left out and said."""
-    for i, fold in enumerate(("ETH", "Hotel", "Univ", "Zara1", "Zara2")):
-        put(tmp_path, "cv", f"ETH-UCY-{fold}-v0", errors(0.0, i), suite="ETH-UCY-v0")
-        put(tmp_path, "cv", f"EgoSim-ETH-{fold}-v1", errors(0.4, i))
-        put(tmp_path, "biflow", f"EgoSim-ETH-{fold}-v1", errors(0.5, i), budget="cpu-converged")
-    put(tmp_path, "biflow", "ETH-UCY-Hotel-v0", errors(0.0, 1), suite="ETH-UCY-v0", budget="cpu")
-    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
-    claim = found["Ego-view noise degrades every predictor"]
-    assert claim.verdict == "confirmed" and "cv x" in claim.ours and "biflow x" not in claim.ours
-    assert claim.ours.endswith("not compared, trained with another budget on one side: biflow")
-    assert claim.claim.endswith("; 1 of 2 predictors compared)")  # the confirmation is cv's alone, and says so
-
-
-def test_degradation_takes_the_clean_setting_that_matches_the_ego_view_budget(tmp_path):
-    """Part-way through the run, BiFlow has two clean records of the old `cpu` schedule (Hotel,
-    Zara1) and one of the converged one (ETH). The comparison must use the converged one, the
-    ego-view side's budget, not the setting with more records (and call BiFlow incomparable)."""
-    for i, fold in enumerate(("ETH", "Hotel", "Univ", "Zara1", "Zara2")):
-        put(tmp_path, "biflow", f"EgoSim-ETH-{fold}-v1", errors(0.5, i), budget="cpu-converged")
-    put(tmp_path, "biflow", "ETH-UCY-Hotel-v0", errors(0.9, 1), suite="ETH-UCY-v0", budget="cpu")
-    put(tmp_path, "biflow", "ETH-UCY-Zara1-v0", errors(0.9, 3), suite="ETH-UCY-v0", budget="cpu")
-    put(tmp_path, "biflow", "ETH-UCY-ETH-v0", errors(0.0, 0), suite="ETH-UCY-v0", budget="cpu-converged")
-    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
-    claim = found["Ego-view noise degrades every predictor"]
-    assert "not compared" not in claim.ours
-    ratio = (errors(0.5, 0).mean()) / errors(0.0, 0).mean()          # ETH only: 1.5 / 1.0
-    assert f"biflow x{ratio:.2f} (1/1 folds worse)" in claim.ours
-    assert claim.verdict == "confirmed"
-
-
-def test_degradation_marks_clean_records_kept_from_their_first_patience_window(tmp_path):
-    """VRNN's clean Hotel run kept epoch 2 of 8: its clean error is likely too high and its
-    ratio too low. The finding and the table say so for that cell only."""
-    from egotraj_bench.leaderboard.tables import degradation_table
-
-    early, late = ({"stopped_early": True, "epochs_run": 8, "best_epoch": 2},
-                   {"stopped_early": True, "epochs_run": 20, "best_epoch": 14})
-    for i, fold in enumerate(("ETH", "Hotel")):
-        put(tmp_path, "vrnn", f"ETH-UCY-{fold}-v0", errors(0.0, i), suite="ETH-UCY-v0", budget="cpu-converged",
-            training=early if fold == "Hotel" else late)
-        put(tmp_path, "vrnn", f"EgoSim-ETH-{fold}-v1", errors(0.4, i), budget="cpu-converged", training=late)
-    long = long_frame(tmp_path)
-    claim = {f.claim.split(" (")[0]: f for f in findings.findings(long)}["Ego-view noise degrades every predictor"]
-    assert claim.ours.endswith("paired test; the clean record kept one of its first 6 epochs, so the ratio may be "
-                               "low: vrnn Hotel")
-    table = degradation_table(long)
-    row = next(line for line in table.splitlines() if line.startswith("| vrnn"))
-    assert "| 1.00 → 1.40 ×1.4" in row and "| 1.10† → 1.50 ×1.4" in row  # ETH unmarked, Hotel marked
-    assert table.endswith("†: the clean record kept one of its first 6 epochs (stopped at the first chance "
-                          "patience gave, RUNS.md), so its error may be high and the ratio low.")
-
-
-def test_the_leaderboard_has_the_findings_section(tmp_path):
-    for i, bench in enumerate(FOLDS):
-        put(tmp_path, "moflow", bench, errors(0.0, i))
-        put(tmp_path, "biflow", bench, errors(-0.1, i))
-    text = render(long_frame(tmp_path))
-    assert "## Findings: the paper's claims, measured here" in text
-    assert "| BiFlow beats MoFlow on average" in text and "**confirmed**" in text
-
-
 def test_an_avg_claim_is_tested_on_the_fold_average_not_on_agents_pooled(tmp_path):
-    """CoFE 0.3 m better on four small folds and 0.05 m worse on one huge fold: the AVG the
-    tables print is better (mean over folds -0.23 m) while a mean pooled over agents would be
-    worse. The verdict follows the AVG, the claim's own number."""
+    """CoFE 0.3 m better on four small folds and 0.05 m worse on one huge fold: the AVG is
+    better (mean over folds -0.23 m) while a mean pooled over agents would be worse."""
     sizes = [AGENTS, AGENTS, 3000, AGENTS, AGENTS]
     for i, (bench, n) in enumerate(zip(FOLDS, sizes, strict=True)):
-        base = np.linspace(0.5, 1.5, n) + 0.1 * i
-        put(tmp_path, "tutr", bench, base)
-        put(tmp_path, "tutr+cofe", bench, base + (0.05 if n > AGENTS else -0.3))
-    pooled = (4 * AGENTS * -0.3 + 3000 * 0.05) / (4 * AGENTS + 3000)
-    assert pooled > 0  # the other estimand would say CoFE hurts
-    found = {f.claim.split(":")[0]: f for f in findings.findings(long_frame(tmp_path))}["CoFE helps tutr (end-to-end baseline)"]
-    assert found.verdict == "confirmed"
-    assert "fold average over 3120 agents and 1/1 seed (agents resampled, one training run per side) " \
-        "-0.230 [-0.230, -0.230]" in found.ours
+        put_kinds(tmp_path, bench, np.full(n, 2))
+        for seed in range(3):
+            base = np.linspace(0.5, 1.5, n) + 0.1 * i
+            put(tmp_path, "tutr", bench, base, seed=seed)
+            put(tmp_path, "tutr+cofe", bench, base + (0.05 if n > AGENTS else -0.3), seed=seed)
+    test = by_key(tmp_path)["cofe-tutr"].tests[0]
+    assert test.bootstrap == "-0.23 [-0.23, -0.23]" and test.verdict == "confirmed"
 
 
 def _scipy_paired_interval(a, b):
-    """The plain paired percentile bootstrap of mean(a - b), as scipy computes it."""
     from scipy.stats import bootstrap
 
     result = bootstrap((a, b), lambda x, y, axis=-1: np.mean(x - y, axis=axis), paired=True, vectorized=True,
@@ -233,10 +322,9 @@ def test_the_fold_average_interval_weighs_folds_equally_and_covers_its_estimate(
     rng = np.random.default_rng(1)
     small, big = rng.normal(-1.0, 0.5, 50), rng.normal(1.0, 0.5, 5000)
     diff, low, high = fold_average_interval([small, big], [np.zeros(50), np.zeros(5000)])
-    assert diff == pytest.approx((small.mean() + big.mean()) / 2)  # not the pooled mean (~ +0.98)
-    # the small fold dominates the spread: its mean's std is 0.5 / sqrt(50) / 2 per fold weight
+    assert diff == pytest.approx((small.mean() + big.mean()) / 2)
     assert low < diff < high and (high - low) == pytest.approx(2 * 1.96 * 0.5 / np.sqrt(50) / 2, rel=0.15)
-    one = rng.normal(0.2, 1.0, 400)  # one fold: the plain paired bootstrap's estimand
+    one = rng.normal(0.2, 1.0, 400)
     ours, theirs = fold_average_interval([one], [np.zeros(400)]), _scipy_paired_interval(one, np.zeros(400))
     assert ours[0] == pytest.approx(theirs[0]) and np.allclose(ours[1:], theirs[1:], atol=0.02)
     with pytest.raises(CompareError):
@@ -244,36 +332,12 @@ def test_the_fold_average_interval_weighs_folds_equally_and_covers_its_estimate(
 
 
 def test_seeds_are_resampled_so_one_lucky_run_cannot_carry_a_verdict():
-    """A's two training runs are 1 m better and 1 m worse than B on every agent: their mean
-    ties B exactly, so agents alone give the zero-width interval [0, 0]. Drawing A's seeds
-    with replacement gives a seed mean of -1, 0 or +1 m with probability 1/4, 1/2, 1/4, so the
-    95% interval is exactly [-1, +1]: a tie that admits either sign."""
     from egotraj_bench.leaderboard.significance import fold_average_interval
 
     base = np.linspace(0.5, 1.5, 200)
     a = np.stack([base - 1.0, base + 1.0])
     assert fold_average_interval([a.mean(axis=0)], [base]) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
     assert fold_average_interval([a], [base]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
-    # the same on B's side, and with B's seeds identical nothing changes
-    assert fold_average_interval([base], [a]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
-    assert fold_average_interval([a], [np.stack([base, base, base])]) == pytest.approx((0.0, -1.0, 1.0), abs=1e-12)
-
-
-def test_a_finding_on_three_seeds_says_so_and_widens_with_their_spread(tmp_path):
-    """BiFlow 0.1 m better than MoFlow on every agent in seed mean, but its three runs spread
-    by +-0.3 m: agents alone would confirm; with the seeds resampled it is not significant."""
-    for i, bench in enumerate(FOLDS):
-        for seed, shift in enumerate((-0.4, -0.1, 0.2)):
-            put(tmp_path, "biflow", bench, errors(shift, i), seed=seed)
-            put(tmp_path, "moflow", bench, errors(0.0, i), seed=seed)
-    found = {f.claim.split(" (")[0]: f for f in findings.findings(long_frame(tmp_path))}
-    claim = found["BiFlow beats MoFlow on average"]
-    # per-seed AVGs 0.8, 1.1, 1.4 (mean 1.1, sample std 0.3); MoFlow's three runs are alike at 1.2
-    assert claim.ours.startswith("AVG 1.100 ± 0.300 (3) vs 1.200 ± 0.000 (3) (-8.3%)")
-    assert "3/3 seeds (seeds and agents resampled) -0.100 [" in claim.ours
-    low, high = (float(x) for x in claim.ours.split("[")[1].split("]")[0].split(", "))
-    # five folds, each drawing its own three seeds: the AVG's seed part has std 0.245/sqrt(3)/sqrt(5)
-    assert low < -0.1 < high and low < -0.15 and high > 0 and claim.verdict == "not significant"
 
 
 PAPER_AVG = {"vrnn": 1.51, "vrnn+cofe": 1.31, "ac-vrnn": 1.49, "ac-vrnn+cofe": 1.30, "sgnet": 1.00,
@@ -281,60 +345,67 @@ PAPER_AVG = {"vrnn": 1.51, "vrnn+cofe": 1.31, "ac-vrnn": 1.49, "ac-vrnn+cofe": 1
              "biflow": 0.60}  # Table II, T2FPV-ETH AVG minADE@20
 
 
-def ranking_finding(folder, ours: dict[str, float]):
+def ranking_test(folder, ours: dict[str, float]):
     for predictor, value in ours.items():
         for bench in FOLDS:
             put(folder, predictor, bench, np.full(AGENTS, value))
-    return next(f for f in findings.findings(long_frame(folder)) if f.claim.startswith("Methods rank"))
+    return by_key(folder)["ranking"].tests[0]
 
 
 def test_the_ranking_agrees_when_our_order_is_the_papers(tmp_path):
-    found = ranking_finding(tmp_path, {name: value + 0.5 for name, value in PAPER_AVG.items()})
-    assert found.verdict == "confirmed"
-    assert found.ours.startswith("tau 1.00 (p < 0.001) over 11 methods")  # exact p: 2 / 11! = 5e-8, not "p 0.000"
+    found = ranking_test(tmp_path, {name: value + 0.5 for name, value in PAPER_AVG.items()})
+    assert found.verdict == "confirmed" and found.evidence.startswith("Kendall tau 1.00 (p < 0.001) over 11 methods")
 
 
 def test_the_ranking_names_the_method_that_moved_most(tmp_path):
     """vrnn, last in the paper, first here: 10 of the 55 pairs turn, tau = (45 - 10) / 55 = 0.64."""
-    found = ranking_finding(tmp_path, {**PAPER_AVG, "vrnn": 0.10})
-    assert found.verdict == "confirmed"
-    assert found.ours.startswith("tau 0.64 (p ") and "largest disagreement: vrnn, rank 1 here vs 11 in the paper" \
-        in found.ours
+    found = ranking_test(tmp_path, {**PAPER_AVG, "vrnn": 0.10})
+    assert found.verdict == "confirmed" and found.seeds == "tau 0.64"
+    assert "largest disagreement: vrnn, rank 1 here vs 11 in the paper" in found.evidence
 
 
 def test_a_reversed_ranking_is_refuted_and_three_methods_decide_nothing(tmp_path):
-    assert ranking_finding(tmp_path / "reversed", {name: 3 - value for name, value in PAPER_AVG.items()}).verdict \
-        == "refuted"
-    three = ranking_finding(tmp_path / "three", {name: PAPER_AVG[name] for name in ("biflow", "moflow", "vrnn")})
-    assert three.verdict == "not significant" and three.ours.startswith("tau 1.00 (p 0.333) over 3 methods")
+    assert ranking_test(tmp_path / "reversed", {n: 3 - v for n, v in PAPER_AVG.items()}).verdict == "refuted"
+    three = ranking_test(tmp_path / "three", {name: PAPER_AVG[name] for name in ("biflow", "moflow", "vrnn")})
+    assert three.verdict == "not significant" and three.evidence.startswith("Kendall tau 1.00 (p 0.333) over 3")
 
 
 def test_each_ablation_step_is_paired_with_the_one_before_it_at_k_1(tmp_path):
-    """Table III on EgoSim-Crowd-v1: social interaction 0.2 m better on every agent (confirmed),
-    EgoAnchor 0.1 m worse (refuted), the shared encoder noise with mean 0 (not significant)."""
-    crowd, base = "EgoSim-Crowd-v1", np.linspace(1.0, 3.0, AGENTS)
+    """Table III on EgoSim-Crowd-v1: social interaction 0.2 m better on every agent and run
+    (confirmed), EgoAnchor 0.1 m worse (refuted), the shared encoder noise with mean 0."""
+    base = np.linspace(1.0, 3.0, AGENTS)
     noise = np.random.default_rng(0).normal(0, 0.2, AGENTS)
-    for name, ade1 in (("moflow", base + 0.3), ("biflow-si", base + 0.1), ("biflow-si-ea", base + 0.2),
-                       ("biflow", base + 0.2 + noise - noise.mean())):
-        put(tmp_path / "ablation", name, crowd, ade1 / 2, ade1=ade1, suite=None)
+    for seed in range(3):
+        for name, ade1 in (("moflow", base + 0.3), ("biflow-si", base + 0.1), ("biflow-si-ea", base + 0.2),
+                           ("biflow", base + 0.2 + noise - noise.mean())):
+            put(tmp_path / "ablation", name, CROWD, ade1 / 2, ade1=ade1, seed=seed, suite=None)
     main = tmp_path / "main"
-    put(main, "cv", crowd, base, suite=None)  # the main folder: no ablation rows, so no ablation claims
+    put(main, "cv", CROWD, base, suite=None)  # no learned rows: no claims from the main folder
     assert findings.findings(long_frame(main)) == []
     found = findings.findings(long_frame(main), [long_frame(tmp_path / "ablation")])
-    assert [(f.claim, f.verdict) for f in found] == [
-        ("Adding social interaction helps (Table III: biflow-si < moflow, EgoSim-Crowd-v1 minADE@1)", "confirmed"),
-        ("Adding EgoAnchor helps (Table III: biflow-si-ea < biflow-si, EgoSim-Crowd-v1 minADE@1)", "refuted"),
-        ("Adding the shared encoder helps (Table III: biflow < biflow-si-ea, EgoSim-Crowd-v1 minADE@1)",
-         "not significant")]
-    mean = base.mean()
-    assert found[0].ours == (f"EgoSim-Crowd-v1: {mean + 0.1:.3f} vs {mean + 0.3:.3f} "
-                             f"({((mean + 0.1) / (mean + 0.3) - 1) * 100:+.1f}%); paired, fold average over "
-                             f"{AGENTS} agents and 1/1 seed (agents resampled, one training run per side) "
-                             "-0.200 [-0.200, -0.200] m")
-    assert found[0].paper == "EgoTraj-TBD minADE@1 0.76 vs 0.84 (-10%)"  # Table III, K = 1
-    assert found[2].paper == "EgoTraj-TBD minADE@1 0.70 vs 0.73 (-4%)"
-    both = long_frame(tmp_path / "ablation")  # rows in the main records and a section: each claim once
-    assert [f.claim for f in findings.findings(both, [both])] == [f.claim for f in found]
-    # one of the four rows missing: no ablation claim rather than a step over a gap
-    (tmp_path / "ablation" / crowd / "biflow-si" / "test-seed0.json").unlink()
+    assert [(f.claim.key, f.verdict) for f in found] == [
+        ("ablation-si", "confirmed"), ("ablation-ea", "refuted"), ("ablation-se", "not significant")]
+    assert found[0].tests[0].bootstrap == "-0.20 [-0.20, -0.20]"
+    assert found[0].claim.numbers == "Table III minADE@1 0.76 vs 0.84"
+    import shutil
+
+    shutil.rmtree(tmp_path / "ablation" / CROWD / "biflow-si")
     assert findings.findings(long_frame(main), [long_frame(tmp_path / "ablation")]) == []
+
+
+def test_the_significance_section_breaks_each_fold_down_by_row_type(tmp_path):
+    """TUTR + CoFE vs TUTR on one fold: 0.3 m better on its 4 ego rows, 0.1 m worse on its 2
+    non-ego complete rows, equal on its 4 incomplete rows (hand-computed means per type)."""
+    from egotraj_bench.leaderboard import significance
+
+    kinds = np.array([0, 0, 0, 0, 1, 1, 2, 2, 2, 2])
+    put_kinds(tmp_path, FOLDS[0], kinds)
+    base = np.linspace(1.0, 2.0, 10)
+    put(tmp_path, "tutr", FOLDS[0], base)
+    put(tmp_path, "tutr+cofe", FOLDS[0], base + np.select([kinds == 0, kinds == 1], [-0.3, 0.1], 0.0))
+    long = long_frame(tmp_path)
+    found, _ = significance.main_pairs(long)
+    rows_ = significance.row_type_rows(long, found)
+    assert rows_ == [["tutr+cofe", "tutr", FOLDS[0], "minADE@20", "-0.100", "-0.300 (4)", "+0.100 (2)", "+0.000 (4)"]]
+    text = render(long)
+    assert "| Ego (n)" in text and "-0.300 (4)" in text

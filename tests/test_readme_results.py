@@ -55,15 +55,20 @@ def test_a_readme_without_markers_is_one_error_saying_what_to_add(tmp_path):
     assert path.read_text() == "# no section\n"  # nothing lost
 
 
-def test_each_claim_shows_our_numbers_and_the_papers_beside_its_verdict():
+def test_the_block_has_the_verdict_table_and_points_to_the_evidence():
+    """One seed per side and no per-agent files: BiFlow ranks first on EgoSim-ETH-v1, but
+    neither test can be made, so nothing is confirmed; the table names each claim's source."""
     records = [ego(name, fold, ade, 0, "cpu") for name, ade in (("biflow", 0.6), ("moflow", 0.7)) for fold in FOLDS]
     text = readme.results_block(long_frame(records))
-    line = next(line for line in text.splitlines() if line.startswith("- BiFlow beats MoFlow on average"))
-    # hand-computed: 0.6 vs 0.7 on every fold -> AVG 0.600 vs 0.700, (0.6 - 0.7) / 0.7 = -14.3%; no per-agent
-    # files, so no paired interval and no verdict either way
-    assert line == ("- BiFlow beats MoFlow on average (EgoSim-ETH-v1 AVG minADE@20): **not significant**. "
-                    "Ours: AVG 0.600 (1) vs 0.700 (1) (-14.3%); no per-agent files for a paired test. "
-                    "Paper: T2FPV-ETH AVG 0.60 vs 0.67 (-10%).")
+    tables = parse_tables(text)
+    header, rows = tables[-1]
+    assert header == ["#", "Claim", "Source", "Suite(s)", "Rows", "Bootstrap", "Seed test", "Verdict"]
+    best = next(row for row in rows if row[1] == "BiFlow is the best method")
+    assert best[2] == "both" and best[7] == "**not measured**"  # EgoSim-Crowd-v1 has no records
+    line = next(row for row in rows if row[0] == best[0] + "a")
+    assert line[3:] == ["ETH-v1", "all", "no per-agent files", "1 seed", "not significant"]
+    assert "LEADERBOARD.md#findings-the-papers-claims-measured-here" in text
+    assert max(len(line) for line in text.splitlines() if line.startswith("|")) <= 140
 
 
 def test_the_ablation_claims_come_from_the_run_files_own_sections():
@@ -73,11 +78,9 @@ def test_the_ablation_claims_come_from_the_run_files_own_sections():
     ablation = long_frame([make_record(name, readme.CROWD, ade, seed=0, **{"minADE@1": 2 * ade})
                            for name, ade in (("moflow", 0.8), ("biflow-si", 0.7), ("biflow-si-ea", 0.65),
                                              ("biflow", 0.6))])
-    assert "- Adding" not in readme.results_block(main)
-    lines = [line for line in readme.results_block(main, sections=[ablation]).splitlines()
-             if line.startswith("- Adding")]
-    # hand-computed minADE@1: 1.4 vs 1.6 = -12.5%; no per-agent files, so not significant
-    assert lines[0] == ("- Adding social interaction helps (Table III: biflow-si < moflow, EgoSim-Crowd-v1 minADE@1): "
-                        "**not significant**. Ours: EgoSim-Crowd-v1: 1.400 vs 1.600 (-12.5%); no per-agent files for "
-                        "a paired test. Paper: EgoTraj-TBD minADE@1 0.76 vs 0.84 (-10%).")
-    assert len(lines) == 3
+    assert "Social interaction helps" not in readme.results_block(main)
+    rows = parse_tables(readme.results_block(main, sections=[ablation]))[-1][1]
+    steps = [row for row in rows if row[1] in ("Social interaction helps", "EgoAnchor helps",
+                                                 "The shared encoder helps")]
+    # one seed per side and no per-agent files: not significant, on EgoSim-Crowd-v1, from Table III (TBD)
+    assert [(row[2], row[3], row[7]) for row in steps] == [("TBD", "Crowd-v1", "**not significant**")] * 3
