@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.metrics import row_kinds
 from egotraj_bench.fileio import atomic_open
+from egotraj_bench.metrics import row_kinds
 
 KINDS = ("ego", "complete", "incomplete")
 KIND_TITLES = {"ego": "ego", "complete": "non-ego complete", "incomplete": "incomplete"}

@@ -409,3 +409,14 @@ def test_the_significance_section_breaks_each_fold_down_by_row_type(tmp_path):
     assert rows_ == [["tutr+cofe", "tutr", FOLDS[0], "minADE@20", "-0.100", "-0.300 (4)", "+0.100 (2)", "+0.000 (4)"]]
     text = render(long)
     assert "| Ego (n)" in text and "-0.300 (4)" in text
+
+
+def test_the_k_table_shows_the_best_classical_predictor_at_k_1(tmp_path):
+    """Kalman 1.8 at K = 1; TUTR 1.7 is below it, BiFlow 1.9 (best at K = 20) is not."""
+    from egotraj_bench.leaderboard import tables
+
+    for name, ade1, ade20 in (("cv", 2.5, 1.6), ("kalman", 1.8, 1.5), ("tutr", 1.7, 0.9), ("biflow", 1.9, 0.8)):
+        put(tmp_path, name, CROWD, np.full(AGENTS, ade20), ade1=np.full(AGENTS, ade1), suite=None)
+    text = tables.k_tables(long_frame(tmp_path))
+    assert text.endswith("K = 1 in context: the best classical predictor is kalman (1.80); 1 of 2 learned rows are "
+                         "below it: tutr 1.70.")
