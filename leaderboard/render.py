@@ -170,7 +170,7 @@ class Section:
             cells = cells[cells["kind"] == "fold"]
             note = tables.k1_note(cells, list(cells["row"]))
             if note:
-                notes.append(f"{bench}: {note[0].lower()}{note[1:]} (classical rows from the main records)")
+                notes.append(f"{bench}, {note.removesuffix('.')} (its classical rows: the main records).")
         return notes
 
     def steps(self) -> list[str]:

@@ -420,3 +420,14 @@ def test_the_k_table_shows_the_best_classical_predictor_at_k_1(tmp_path):
     text = tables.k_tables(long_frame(tmp_path))
     assert text.endswith("K = 1 in context: the best classical predictor is kalman (1.80); 1 of 2 learned rows are "
                          "below it: tutr 1.70.")
+
+
+def test_the_committed_findings_table_fits_140_characters():
+    """Issue 43: the committed Findings section is a narrow verdict table, the evidence a list."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "leaderboard" / "LEADERBOARD.md").read_text()
+    section = text.split("## Findings: the paper's claims, measured here")[1].split("\n## ")[0]
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    assert lines and max(map(len, lines)) <= 140
+    assert "Evidence, numbered as the table:" in section
