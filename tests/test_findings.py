@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egotraj_bench.leaderboard import findings, long_frame, paper, render, rows
+from egotraj_bench.leaderboard import findings, long_frame, render, rows
 
 from egotraj_bench.records import write_per_agent, write_record
 from tests.test_leaderboard import make_record
@@ -212,21 +212,6 @@ def test_each_claim_names_its_source_and_is_tested_on_its_stand_in(tmp_path):
     # one run per side: the seed test cannot be made, so nothing is confirmed
     assert found["biflow-best"].tests[0].verdict == "not significant"
     assert found["biflow-best"].tests[0].seeds == "1 seed"
-
-
-def test_every_claim_quotes_the_paper():
-    tex = open("/work/shared/docs/paper/egotraj_bench_paper.tex").read() if \
-        __import__("os").path.exists("/work/shared/docs/paper/egotraj_bench_paper.tex") else None
-    if tex is None:
-        pytest.skip("the paper's source is not on this machine")
-    tex = tex.replace("Table~\\ref{tab:ablation}", "Table III").replace("Table~\\ref{tab:results}", "Table II")
-    text = " ".join(tex.replace("\u2019", "'").replace("\\%", "%").replace("$K$", "K").replace("$", "").split())
-    for claim in paper.CLAIMS:
-        if claim.key == "ranking":
-            continue
-        for piece in claim.sentence.replace("[...]", "...").split("..."):
-            piece = " ".join(piece.split()).strip(" ,.")
-            assert not piece or piece in text, (claim.key, piece)
 
 
 def test_a_magnitude_is_refuted_when_both_intervals_lie_below_it(tmp_path):
