@@ -135,13 +135,26 @@ def egosim_eth_fold_v1(fold: str, data_dir: str | os.PathLike | None = None, see
                        preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
                        train_fraction: float = 0.15, val_fraction: float = 0.15, workers: int | None = None):
     """Benchmark factory of one EgoSim-ETH v1 fold (see the module docstring)."""
-    from egotraj_bench.benchmarks import Benchmark, eth_ucy_split_files
-
     chosen = resolve_preset(preset, ETH_PRESET, overrides)
     benchmark_id = eth_id_v1(fold)
     fractions = {"train": float(train_fraction), "val": float(val_fraction), "test": 1.0}
     extra = "" if (train_fraction, val_fraction) == (0.15, 0.15) else f"frac{train_fraction:g}-{val_fraction:g}"
     folder = cache_folder(benchmark_id, chosen, seed, extra)
+
+    return eth_fold_benchmark(
+        benchmark_id, fold, chosen, seed, fractions, folder, ETH_SUITE_V1, data_dir, workers,
+        description=f"ETH-UCY fold {FOLDS[fold]} through EgoSim ({chosen.tag}), built as T2FPV-ETH: "
+                    "every agent an observer, test at the Social-GAN size",
+        generation=GENERATION_TIMES[ETH_SUITE_V1])
+
+
+def eth_fold_benchmark(benchmark_id: str, fold: str, chosen: Preset, seed: int, fractions: Mapping[str, float],
+                       folder: Path, suite: str, data_dir: str | os.PathLike | None, workers: int | None, *,
+                       description: str, generation: str | None = None):
+    """The Benchmark of one EgoSim-ETH fold built as T2FPV builds T2FPV-ETH (v1 and v2 differ
+    in their presets and suites only): generated on first use into `folder`, from the fold's
+    ETH-UCY split files, whose checksums each split's sidecar records."""
+    from egotraj_bench.benchmarks import Benchmark, eth_ucy_split_files
 
     def sources_of(split: str) -> dict[str, str]:
         return {f"splits/{fold}/{split}/{f.name}": sha256_of(f) for f in split_files(eth_root(data_dir), fold, split)}
@@ -155,19 +168,17 @@ def egosim_eth_fold_v1(fold: str, data_dir: str | os.PathLike | None = None, see
         write_sizes(folder, parts)
 
     def loader(split: str) -> SceneSet:
-        info = _provenance(chosen, seed, ETH_SUITE_V1, fractions[split])
+        info = _provenance(chosen, seed, suite, fractions[split])
         info["construction"] = "t2fpv"
         return load_cached(folder, split, generate, info, sources_of(split))
 
     return Benchmark(
-        id=benchmark_id,
-        description=f"ETH-UCY fold {FOLDS[fold]} through EgoSim ({chosen.tag}), built as T2FPV-ETH: "
-                    "every agent an observer, test at the Social-GAN size",
-        source="eth_ucy", loader=loader, suite=ETH_SUITE_V1, max_agents=chosen.scenes.max_agents,
+        id=benchmark_id, description=description,
+        source="eth_ucy", loader=loader, suite=suite, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
         sizes=lambda: read_sizes(folder),
         data_files=lambda split: eth_ucy_split_files(data_dir, fold, split), cache_dir=folder,
-        generation=GENERATION_TIMES[ETH_SUITE_V1],
+        generation=generation,
     )
 
 

@@ -40,13 +40,12 @@ from egotraj_bench.egosim.benchmarks import (
     load_cached,
     resolve_preset,
     split_by_time,
-    split_files,
     write_sidecar,
 )
 from egotraj_bench.egosim.benchmarks_v1 import (
     default_workers,
+    eth_fold_benchmark,
     read_sizes,
-    simulate_eth_fold_v1,
     write_sizes,
 )
 from egotraj_bench.errors import DataNotFoundError
@@ -70,36 +69,15 @@ def egosim_eth_fold_v2(fold: str, data_dir: str | os.PathLike | None = None, see
                        preset: str | Preset | None = None, overrides: Mapping[str, Any] | None = None,
                        workers: int | None = None):
     """Benchmark factory of one EgoSim-ETH v2 fold (see the module docstring)."""
-    from egotraj_bench.benchmarks import Benchmark
-
     chosen = resolve_preset(preset, f"t2fpv-v2-{fold}", overrides)
     benchmark_id = eth_id_v2(fold)
     fractions = {"train": 0.15, "val": 0.15, "test": 1.0}
     folder = cache_folder(benchmark_id, chosen, seed)
 
-    def sources_of(split: str) -> dict[str, str]:
-        return {f"splits/{fold}/{split}/{f.name}": sha256_of(f) for f in split_files(eth_root(data_dir), fold, split)}
-
-    def generate() -> None:
-        parts = simulate_eth_fold_v1(eth_root(data_dir), fold, chosen, seed, fractions, workers or default_workers())
-        for split, scenes in parts.items():
-            written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
-            write_sidecar(folder / f"{split}.json", sources_of(split), chosen, seed, output=written)
-        write_sizes(folder, parts)
-
-    def loader(split: str) -> SceneSet:
-        info = _provenance(chosen, seed, ETH_SUITE_V2, fractions[split])
-        info["construction"] = "t2fpv"
-        return load_cached(folder, split, generate, info, sources_of(split))
-
-    return Benchmark(
-        id=benchmark_id,
+    return eth_fold_benchmark(
+        benchmark_id, fold, chosen, seed, fractions, folder, ETH_SUITE_V2, data_dir, workers,
         description=f"ETH-UCY fold {FOLDS[fold]} through EgoSim ({chosen.tag}), built as T2FPV's code builds "
-                    "T2FPV-ETH, noise fitted on train+val to the paper's Table I",
-        source="eth_ucy", loader=loader, suite=ETH_SUITE_V2, max_agents=chosen.scenes.max_agents,
-        options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
-        sizes=lambda: read_sizes(folder),
-    )
+                    "T2FPV-ETH, noise fitted on train+val to the paper's Table I")
 
 
 # --------------------------------------------------------------------------- crowd
