@@ -244,8 +244,9 @@ def save_record(record: dict[str, Any], path: Path, overwrite: bool = False) -> 
         data, record["per_agent"] = per_agent_bytes(arrays, path)
         beside.append((per_agent_path(path), data))
     kinds = record.pop(ROW_KINDS_KEY, None)
-    if arrays and kinds is not None:  # which rows are ego / complete / incomplete (leaderboard/rows.py)
-        from egotraj_bench.leaderboard import rows
+    if arrays and kinds is not None and "scene_limit" not in record:  # which rows are ego / complete /
+        # incomplete (egotraj_bench/rows.py); a smoke run's rows are a part of the split's, never a leaderboard's
+        from egotraj_bench import rows
 
         rows.write_rows(kinds[0], rows.rows_file(path.parent.parent, record["split"], rows.checksum_of(kinds[1])))
     if PREDICTIONS_KEY in record:

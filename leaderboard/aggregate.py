@@ -29,8 +29,6 @@ agents, i.e. the mean over every agent of the suite.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 import re
@@ -42,6 +40,7 @@ from typing import Any
 import pandas as pd
 
 from egotraj_bench.records import RecordError, read_record, record_files, require_results_folder
+from egotraj_bench.rows import digest
 
 NOT_A_SETTING = ("seed", "code_sha256", "package_version", "stratify")
 DATA_FIELDS = ("benchmark", "benchmark_version", "benchmark_options", "data_sha256")
@@ -99,9 +98,7 @@ def _record_from_row(row: dict[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------- identities
-def _digest(value: Any) -> str:
-    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
+_digest = digest  # one canonical digest for the data and setting columns (egotraj_bench.rows)
 
 
 def setting_of(job: dict[str, Any]) -> dict[str, Any]:

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from egotraj_bench.leaderboard import paper, rows
+from egotraj_bench.leaderboard import paper
 from egotraj_bench.leaderboard.aggregate import (
     fold_name,
     registry_members,
@@ -51,6 +51,8 @@ from egotraj_bench.leaderboard.significance import (
     resampled_averages,
     seed_test,
 )
+
+from egotraj_bench import rows
 
 CLEAN_SUITE = "ETH-UCY-v0"
 CLASSICAL = ("cv", "interp-cv", "kalman")

@@ -154,7 +154,7 @@ def _significance(long: pd.DataFrame) -> str:
             lines += ["The same differences by row type (mean of A − B over the fold's rows of each type, their "
                       "number in brackets): *ego* rows are the observers' own, clean, fully valid histories; "
                       "*non-ego complete* rows are seen through the camera with every step valid; *incomplete* rows "
-                      "have at least one invalid step, the only rows CoFE changes (`leaderboard/rows.py`).",
+                      "have at least one invalid step, the only rows CoFE changes (`egotraj_bench/rows.py`).",
                       tables.markdown(significance.ROW_TYPE_HEADER, by_type)]
     if lacking:
         lines.append("Pairs without per-agent files, so no test yet: their records were written before "

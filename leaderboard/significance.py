@@ -211,7 +211,7 @@ def _rows_of(long: pd.DataFrame, name: str) -> pd.DataFrame:
 
 def _read_errors(path: str, sha256: str) -> dict[str, np.ndarray]:
     """A record's per-agent errors, read once per process (its sha256 is part of the key)."""
-    from egotraj_bench.leaderboard.rows import read_errors
+    from egotraj_bench.rows import read_errors
 
     return read_errors(path, sha256)
 
@@ -360,7 +360,7 @@ def own_pairs(long: pd.DataFrame, k: int = 20) -> tuple[list[Comparison], list[s
 def row_type_rows(long: pd.DataFrame, found: list[Comparison]) -> list[list[str]]:
     """Per comparison with known row kinds (`rows.py`): A - B on each row type of the fold,
     with its rows, so an effect that lives on the ego rows (whose histories are clean) shows."""
-    from egotraj_bench.leaderboard import rows
+    from egotraj_bench import rows
 
     out = []
     for c in found:

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egotraj_bench.leaderboard import findings, long_frame, render, rows
+from egotraj_bench.leaderboard import findings, long_frame, render
 
+from egotraj_bench import rows
 from egotraj_bench.records import write_per_agent, write_record
 from tests.test_leaderboard import make_record
 

@@ -18,7 +18,9 @@ confirms it against each record's own `nonego/` metric).
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 import math
 import os
 from functools import lru_cache
@@ -83,11 +85,16 @@ def split_kinds(split_data: Any) -> np.ndarray:
     return row_kinds(split_data.is_ego, split_data.valid)
 
 
+def digest(value: Any) -> str:
+    """12 hex digits of the sha256 of `value` as canonical JSON (the leaderboard's `data` and
+    setting columns use the same, `leaderboard.aggregate`)."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
 def checksum_of(files: dict[str, str]) -> str:
     """The records' `data` column for a split with these file checksums (`aggregate.test_checksum`)."""
-    from egotraj_bench.leaderboard.aggregate import _digest
-
-    return _digest(files)
+    return digest(files)
 
 
 def write_rows_file(bench_folder: str | os.PathLike, benchmark: str, split: str = "test",
