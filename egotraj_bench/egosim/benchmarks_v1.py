@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +68,16 @@ def write_sizes(folder: Path, parts: Mapping[str, SceneSet]) -> None:
                      "non_ego_rows": int((~s.is_ego).sum())} for split, s in parts.items()}
     folder.mkdir(parents=True, exist_ok=True)
     (folder / SIZES_FILE).write_text(json.dumps(sizes, indent=1, sort_keys=True) + "\n")
+
+
+def write_parts(folder: Path, parts: Mapping[str, SceneSet], sources_of: Callable[[str], Mapping[str, str]],
+                preset: Preset, seed: int) -> None:
+    """Every generated split as `<split>.npz` with its sidecar (what it was made from), then
+    the sizes: what each v1/v2 `generate()` writes into its cache folder."""
+    for split, scenes in parts.items():
+        written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
+        write_sidecar(folder / f"{split}.json", sources_of(split), preset, seed, output=written)
+    write_sizes(folder, parts)
 
 
 def read_sizes(folder: Path) -> dict[str, dict[str, int]] | None:
@@ -162,10 +172,7 @@ def eth_fold_benchmark(benchmark_id: str, fold: str, chosen: Preset, seed: int, 
     def generate() -> None:
         parts = simulate_eth_fold_v1(eth_root(data_dir), fold, chosen, seed, fractions,
                                      workers or default_workers())
-        for split, scenes in parts.items():
-            written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
-            write_sidecar(folder / f"{split}.json", sources_of(split), chosen, seed, output=written)
-        write_sizes(folder, parts)
+        write_parts(folder, parts, sources_of, chosen, seed)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, suite, fractions[split])
@@ -307,10 +314,7 @@ def egosim_crowd_v1(seed: int = 0, preset: str | Preset | None = None, overrides
 
     def generate() -> None:
         parts = simulate_crowd_v1(crowd_jobs(chosen, seed, world_seed, steps), workers or default_workers())
-        for split, scenes in parts.items():
-            written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
-            write_sidecar(folder / f"{split}.json", crowd_sources(), chosen, seed, output=written)
-        write_sizes(folder, parts)
+        write_parts(folder, parts, lambda split: crowd_sources(), chosen, seed)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, None, 1.0)

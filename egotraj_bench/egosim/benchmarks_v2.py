@@ -31,7 +31,7 @@ import numpy as np
 
 from egotraj_bench.data.eth_ucy import FOLD_NAMES as FOLDS
 from egotraj_bench.data.eth_ucy import data_root as eth_root
-from egotraj_bench.data.l2 import sha256_of, write_l2
+from egotraj_bench.data.l2 import sha256_of
 from egotraj_bench.data.scenes import SceneSet, concatenate
 from egotraj_bench.egosim.benchmarks import (
     SPLITS,
@@ -40,13 +40,12 @@ from egotraj_bench.egosim.benchmarks import (
     load_cached,
     resolve_preset,
     split_by_time,
-    write_sidecar,
 )
 from egotraj_bench.egosim.benchmarks_v1 import (
     default_workers,
     eth_fold_benchmark,
     read_sizes,
-    write_sizes,
+    write_parts,
 )
 from egotraj_bench.errors import DataNotFoundError
 
@@ -152,10 +151,7 @@ def egosim_crowd_v2(data_dir: str | os.PathLike | None = None, seed: int = 0, pr
 
     def generate() -> None:
         parts = simulate_crowd_v2(eth_root(data_dir), chosen, seed, workers or default_workers())
-        for split, scenes in parts.items():
-            written = write_l2(folder / f"{split}.npz", scenes, allow_empty=True)
-            write_sidecar(folder / f"{split}.json", sources(), chosen, seed, output=written)
-        write_sizes(folder, parts)
+        write_parts(folder, parts, lambda split: sources(), chosen, seed)
 
     def loader(split: str) -> SceneSet:
         info = _provenance(chosen, seed, None, 1.0)
@@ -169,4 +165,6 @@ def egosim_crowd_v2(data_dir: str | os.PathLike | None = None, seed: int = 0, pr
         source="eth_ucy", loader=loader, max_agents=chosen.scenes.max_agents,
         options={"seed": seed, "preset": chosen.name, "overrides": dict(chosen.overrides)},
         sizes=lambda: read_sizes(folder),
+        data_files=lambda split: [eth_root(data_dir) / "raw" / f"{name}.txt" for name in CROWD_FILES],
+        cache_dir=folder,
     )
