@@ -356,12 +356,10 @@ def test_a_predictions_file_that_would_unpack_to_gigabytes_is_refused_before_inf
     """Issue 38.9: `score` reads the zip directory first; a kB-sized file of zeros claiming
     tens of MB is one error, and no member is inflated (it was 1 GB of RSS for 863 kB)."""
     from egotraj_bench.predictions import PredictionsFileError, read_predictions
-    from tests.data.test_l2 import _zero_bomb
+    from tests.data.test_l2 import _zero_bomb, count_inflations
 
     path = _zero_bomb(tmp_path / "preds.npz", "trajectories", 48, shape_tail=(20, 12, 2))
-    calls = []
-    real = np.lib.format.read_array
-    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = count_inflations(monkeypatch)
     with pytest.raises(PredictionsFileError, match=r"preds.npz, key 'trajectories': \d+ packed bytes unpack to "
                                                    r"\d+ \(\d+:1, data packs at most ~30:1\)"):
         read_predictions(path)

@@ -244,9 +244,7 @@ def test_unreadable_files_raise_one_data_format_error(tmp_path, arrays, build, w
 def test_absurd_header_is_refused_before_allocating(tmp_path, monkeypatch):
     path = tmp_path / "huge.npz"
     _npz_with_header(path, "all_obs", (10**12, 8, 7), 2)
-    calls = []
-    real = np.lib.format.read_array
-    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = count_inflations(monkeypatch)
     with pytest.raises(DataFormatError, match="huge.npz, key 'all_obs': the .npy header claims"):
         read_l2(path)
     assert calls == []
@@ -516,13 +514,19 @@ def _zero_bomb(path, key, megabytes, shape_tail=(8, 7)):
     return path
 
 
+def count_inflations(monkeypatch) -> list[int]:
+    """A list that grows by one each time an npz member is inflated (numpy's read_array)."""
+    calls: list[int] = []
+    real = np.lib.format.read_array
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    return calls
+
+
 def test_a_decompression_bomb_is_refused_from_the_zip_directory_before_inflating(tmp_path, monkeypatch):
     """Issue 38.9: 64 MB of zeros packed into ~64 kB; refused without reading the member."""
     path = _zero_bomb(tmp_path / "bomb.npz", "all_obs", 64)
     assert path.stat().st_size < 200_000
-    calls = []
-    real = np.lib.format.read_array
-    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = count_inflations(monkeypatch)
     with pytest.raises(DataFormatError, match=r"bomb.npz, key 'all_obs': \d+ packed bytes unpack to 671089\d\d "
                                               r"\(\d+:1, data packs at most ~30:1\): a decompression bomb"):
         read_l2(path)
