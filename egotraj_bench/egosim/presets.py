@@ -203,15 +203,24 @@ T2FPV_V2_FITTED: dict[str, dict[str, float]] = {
     "eth": {"detector.max_detection_rate": 0.6, "backproject.range_noise": 2.0},
     "hotel": {"detector.max_detection_rate": 0.2, "backproject.range_noise": 1.0781},
     "univ": {"detector.max_detection_rate": 0.2629, "backproject.range_noise": 0.0},
-    "zara1": {"detector.max_detection_rate": 0.6657, "backproject.range_noise": 0.0},
+    # Zara1 (version 2 of its preset): range noise 0 still left the error at 2.08 m against
+    # Table I's 1.23, a floor set by association, not localisation; its last search (same
+    # script, --knobs gate, train+val only) tightened the tracker gate, which fragments tracks,
+    # and widened the camera to the tbd-like 90 degrees, which keeps people in view longer.
+    "zara1": {"detector.max_detection_rate": 0.98, "backproject.range_noise": 0.0,
+              "tracker.max_gate_distance": 1.8, "camera.hfov_deg": 90.0},
     "zara2": {"detector.max_detection_rate": 0.7752, "backproject.range_noise": 0.4702},
 }
+
+
+# A fold's preset version, bumped when its fitted values change (a new cache folder, new data).
+T2FPV_V2_FOLD_VERSION: dict[str, int] = {"zara1": 2}
 
 
 def t2fpv_v2_fold(fold: str) -> Preset:
     """The frozen v2 preset of one EgoSim-ETH fold (`t2fpv-v2-<fold>`)."""
     preset = _with_values(T2FPV_V2, T2FPV_V2_FITTED[fold])
-    return dataclasses.replace(preset, name=f"t2fpv-v2-{fold}",
+    return dataclasses.replace(preset, name=f"t2fpv-v2-{fold}", version=T2FPV_V2_FOLD_VERSION.get(fold, T2FPV_V2.version),
                                description=f"{T2FPV_V2.description}; fitted to Table I's {fold} fold")
 
 

@@ -424,3 +424,18 @@ def test_crowd_v2_is_real_motion_split_in_time(tmp_path, monkeypatch):
     rec = benchmarks_v2.crowd_recording(root, benchmarks_v2.CROWD_FILES[0])
     assert len(rec.observers) > 0 and np.all(np.diff(rec.observers) > 0)
     assert bench.size()["val"]["scenes"] == parts["val"].num_scenes
+
+
+def test_a_refitted_fold_gets_a_new_preset_version_and_cache_folder():
+    """Zara1's preset was refitted (three values changed): a cache generated with the old
+    values must never be read as the new data, so its version (part of the cache path) moved."""
+    from egotraj_bench.egosim.benchmarks import cache_folder
+    from egotraj_bench.egosim.presets import T2FPV_V2, T2FPV_V2_FITTED, T2FPV_V2_FOLD_VERSION, get_preset
+
+    assert T2FPV_V2_FOLD_VERSION == {"zara1": 2}
+    for fold in T2FPV_V2_FITTED:
+        preset = get_preset(f"t2fpv-v2-{fold}")
+        assert preset.tag == f"t2fpv-v2-{fold}-v{T2FPV_V2_FOLD_VERSION.get(fold, T2FPV_V2.version)}"
+    zara1 = get_preset("t2fpv-v2-zara1")
+    assert (zara1.tracker.max_gate_distance, zara1.camera.hfov_deg, zara1.detector.max_detection_rate) == (1.8, 90.0, 0.98)
+    assert cache_folder("EgoSim-ETH-Zara1-v2", zara1, 0).name == "t2fpv-v2-zara1-v2-seed0"
