@@ -126,3 +126,14 @@ cofe_first_valid("vrnn")
 cofe_first_valid("ac-vrnn")
 cofe_first_valid("sgnet")
 cofe_first_valid("tutr")
+
+
+# Budgets defined outside the model modules (the schedule study's, `cpu-v2`): added to a
+# learned class's `budgets` when it loads; their settings enter the identity of their jobs.
+def _install_table_budgets(target: object) -> None:
+    from egotraj_bench.budget_table import install
+
+    install(target)
+
+
+predictor_registry.add_load_hook(_install_table_budgets)

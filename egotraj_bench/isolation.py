@@ -328,6 +328,10 @@ def _build(target: dict[str, Any], config: dict[str, Any]) -> Any:
     factory = _load_target(target)
     if not (isinstance(factory, type) and issubclass(factory, Predictor)):
         raise EgoTrajError(f"{target['target']} is not a Predictor subclass")
+    from egotraj_bench.registry import predictor_registry
+
+    for hook in predictor_registry.load_hooks:  # as the registry's own load runs them (budget_table)
+        hook(factory)
     predictor = factory(**{**target["kwargs"], **config})
     predictor.name = target["name"]
     return predictor

@@ -10,6 +10,9 @@ hashed into `Job.key`) holds every input that can change a number:
 - the benchmark id, version and options (EgoSim seed, preset, overrides), and the sha256 of
   every data file the job reads (the test split, and train/val for learned predictors);
 - split, seed, K list, stratify, and the package version;
+- for a budget of `egotraj_bench.budget_table` (defined outside the model's fingerprinted
+  source), its full resolved settings and that file's sha256 (`budget_settings`); the
+  models' own budgets add nothing, so their jobs keep their keys;
 - the resolved precision of a torch predictor (`fp32` / `bf16`; "auto" is resolved when the
   job is planned and the job runs with the resolved value), only when it is not fp32: bf16
   changes the numbers, and fp32 jobs keep the keys they had before precision was a setting.
@@ -235,10 +238,13 @@ def describe_built(predictor: Any, name: str) -> dict[str, Any]:
     """What planning takes from a built predictor: its resolved config (runtime keys left out),
     kind, batch invariance, precision and code fingerprint; JSON values only, so an isolated
     worker can send them (`egotraj_bench.isolation`)."""
+    from egotraj_bench.budget_table import identities
+
     config = {k: v for k, v in predictor.get_config().items() if k not in RUNTIME_CONFIG}
     return {"config": json.loads(_canonical(config, f"config of predictor {name!r}")),
             "learned": bool(predictor.learned), "batch_invariant": bool(predictor.batch_invariant),
-            "precision": getattr(predictor, "precision", None), "code_sha256": code_fingerprint(predictor)}
+            "precision": getattr(predictor, "precision", None), "code_sha256": code_fingerprint(predictor),
+            "table_budgets": identities(predictor) if predictor.learned else {}}
 
 
 def describe_predictor(name: str, config: dict[str, Any]) -> dict[str, Any]:
@@ -277,6 +283,9 @@ def resolve(job: Job, memo: dict | None = None, facts: dict[str, Any] | None = N
         predictor_config["precision"] = precision  # "auto" as resolved here, wherever the job runs
     if precision not in (None, "fp32"):
         identity["precision"] = precision
+    table_budget = facts.get("table_budgets", {}).get(job.budget) if learned else None
+    if table_budget is not None:  # defined outside the fingerprinted module: its settings are the key's
+        identity["budget_settings"] = table_budget
     return replace(job, identity=identity, learned=learned, predictor_config=predictor_config,
                    budget=job.budget if learned else None)
 

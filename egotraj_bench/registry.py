@@ -87,6 +87,8 @@ class Spec:
     kwargs: dict[str, Any] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
     base_cls: type | None = None
+    hooks: list[Callable[[Any], None]] = field(default_factory=list, repr=False)  # the registry's load hooks
+    hooked: bool = field(default=False, repr=False)
 
     @property
     def name(self) -> str:
@@ -109,6 +111,10 @@ class Spec:
             raise clear from exc
         check_base(self.id, target, self.base_cls)
         self.target = target
+        if not self.hooked:
+            for hook in self.hooks:
+                hook(target)
+            self.hooked = True
         return target
 
 
@@ -132,6 +138,7 @@ class Registry:
         self._entries: dict[str, Spec] = {}
         self._loaders = list(loaders)
         self._loaded = False
+        self.load_hooks: list[Callable[[Any], None]] = []  # called with each target when it first loads
 
     # ------------------------------------------------------------ register
     def register(
@@ -150,7 +157,7 @@ class Registry:
             )
         if not isinstance(target, str):
             check_base(entry_id, target, self.base_cls)
-        entry = Spec(entry_id, target, dict(kwargs or {}), dict(meta), self.base_cls)
+        entry = Spec(entry_id, target, dict(kwargs or {}), dict(meta), self.base_cls, self.load_hooks)
         self._entries[entry_id] = entry
         return entry
 
@@ -161,6 +168,10 @@ class Registry:
         """A function that registers entries on first lookup (built-ins, entry points)."""
         self._loaders.append(loader)
         self._loaded = False
+
+    def add_load_hook(self, hook: Callable[[Any], None]) -> None:
+        """`hook(target)` runs once per id when its target first loads (e.g. `budget_table.install`)."""
+        self.load_hooks.append(hook)
 
     def _ensure_loaded(self) -> None:
         if self._loaded:
