@@ -451,6 +451,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_perf(args: argparse.Namespace) -> int:
+    if args.profile_job:
+        from egotraj_bench.predictors import job_profile
+
+        return job_profile.main(args)
     from egotraj_bench.predictors import perf
 
     return perf.main(args)
@@ -851,6 +855,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model size: the paper budget's (default) or the tiny test budget's")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--profile-job", nargs=2, default=None, metavar=("PREDICTOR", "BENCHMARK"),
+                   help="instead: run one real training job (fresh temporary checkpoints) and print where its "
+                        "wall time went (data, forward, backward, optimizer, validation, checkpoints, ...)")
+    p.add_argument("--budget", default="cpu-converged", help="with --profile-job: the training budget")
+    p.add_argument("--epochs", type=int, default=None, metavar="N", help="with --profile-job: train N epochs")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="with --profile-job: at most N steps per epoch")
+    p.add_argument("--seed", type=int, default=0, help="with --profile-job: the job's seed (default 0)")
     p.set_defaults(func=cmd_perf)
 
     p = sub.add_parser("check", help="validate an L2 npz file or a predictor", parents=[user])
