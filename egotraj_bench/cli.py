@@ -69,6 +69,34 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+BUDGET_COLUMNS = ("epochs", "max_steps_per_epoch", "batch_size", "lr", "min_lr", "warmup_frac", "patience",
+                  "ema_decay", "eval_ema", "val_max_scenes")
+
+
+def cmd_budgets(args: argparse.Namespace) -> int:
+    """Every training budget of the learned predictors: where it is defined and its main settings."""
+    import pandas as pd
+
+    from egotraj_bench.budget_table import NAMES
+    from egotraj_bench.registry import make_predictor, predictor_registry
+
+    names = args.predictors or [n for n in sorted(predictor_registry.ids()) if "+" not in n
+                                and getattr(predictor_registry.spec(n).load(), "learned", False)]
+    rows = []
+    for name in names:
+        predictor = make_predictor(name)
+        budgets = getattr(predictor, "budgets", None)
+        if not predictor.learned or not isinstance(budgets, dict):
+            raise EgoTrajError(f"{name!r} learns nothing, so it has no training budgets")
+        for budget, settings in budgets.items():
+            rows.append({"predictor": name, "budget": budget,
+                         "defined in": "budget_table" if budget in NAMES else type(predictor).__module__.split(".")[-1],
+                         **{k: "" if settings.get(k) is None else settings[k] for k in BUDGET_COLUMNS}})
+    print(pd.DataFrame(rows, dtype=object).to_string(index=False))
+    print("budget_table: egotraj_bench/budget_table.py (its settings and sha256 are part of their jobs' keys)")
+    return 0
+
+
 def _predictor_summary(entry) -> str:
     """The registered summary, else the first line of the class's docstring (a user's
     `--import`ed predictor), else where it comes from; never a class repr."""
@@ -698,6 +726,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all",
                    help="what to list (default: all)")
     p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("budgets", help="list the training budgets of the learned predictors", parents=[user])
+    p.add_argument("predictors", nargs="*", metavar="PREDICTOR", help="learned predictors (default: every base model)")
+    p.set_defaults(func=cmd_budgets)
 
     p = sub.add_parser("download", help="download benchmark data (checksummed)",
                        description="Download data for benchmark ids or sources (eth_ucy, egotraj, t2fpv).")

@@ -241,10 +241,12 @@ def describe_built(predictor: Any, name: str) -> dict[str, Any]:
     from egotraj_bench.budget_table import identities
 
     config = {k: v for k, v in predictor.get_config().items() if k not in RUNTIME_CONFIG}
+    budgets = getattr(predictor, "budgets", None)
     return {"config": json.loads(_canonical(config, f"config of predictor {name!r}")),
             "learned": bool(predictor.learned), "batch_invariant": bool(predictor.batch_invariant),
             "precision": getattr(predictor, "precision", None), "code_sha256": code_fingerprint(predictor),
-            "table_budgets": identities(predictor) if predictor.learned else {}}
+            "table_budgets": identities(predictor) if predictor.learned else {},
+            "budgets": sorted(budgets) if predictor.learned and isinstance(budgets, dict) else None}
 
 
 def describe_predictor(name: str, config: dict[str, Any]) -> dict[str, Any]:
@@ -261,6 +263,10 @@ def resolve(job: Job, memo: dict | None = None, facts: dict[str, Any] | None = N
     semantic_options = {k: v for k, v in job.benchmark_options.items() if k not in LOCATION_OPTIONS}
     options = json.loads(_canonical({**semantic_options, **bench.options}, "benchmark options"))
     learned = facts["learned"]
+    known = facts.get("budgets")
+    if learned and job.budget is not None and known is not None and job.budget not in known:
+        raise PlanError(f"predictor {job.predictor!r} has no budget {job.budget!r}; its budgets: {', '.join(known)} "
+                        "(`egotraj-bench budgets` lists them)")
     splits = [job.split] + (["train", "val"] if learned else [])
     data = {split: split_checksums(job.benchmark, job.benchmark_options, split, memo) for split in splits}
     from egotraj_bench import __version__
