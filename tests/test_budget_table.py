@@ -154,3 +154,17 @@ def test_every_committed_learned_record_keeps_its_job_key(monkeypatch):
         if resolve(job, facts=facts[name]).key != current["job_key"]:
             wrong.append(f"{name} {current['benchmark']} seed {ident['seed']} {ident['budget']}")
     assert checked > 100 and not wrong, (checked, len(wrong), wrong[:5])
+
+
+def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_every_study_budget():
+    from egotraj_bench.leaderboard import runfile
+
+    run = runfile.load(BOARD / "studies" / "schedule" / "runs.toml")
+    budgets = {entry.budget for entry in run.entries}
+    assert budgets == {"cpu-converged", "study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    for entry in run.entries:
+        assert set(LEARNED_BASES) <= set(entry.predictors) and "tutr+cofe" in entry.predictors
+        assert entry.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"] and list(entry.seeds) == [0, 1, 2]
+        for name in entry.predictors:
+            assert entry.budget in make_predictor(name).budgets, (name, entry.budget)
+    assert run.leaderboard is None  # a study, not a leaderboard document
