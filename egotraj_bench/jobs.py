@@ -246,7 +246,7 @@ def describe_built(predictor: Any, name: str) -> dict[str, Any]:
             "learned": bool(predictor.learned), "batch_invariant": bool(predictor.batch_invariant),
             "precision": getattr(predictor, "precision", None), "code_sha256": code_fingerprint(predictor),
             "table_budgets": identities(predictor) if predictor.learned else {},
-            "budgets": sorted(budgets) if predictor.learned and isinstance(budgets, dict) else None}
+            "budgets": sorted(budgets) if predictor.learned and isinstance(budgets, dict) and budgets else None}
 
 
 def describe_predictor(name: str, config: dict[str, Any]) -> dict[str, Any]:

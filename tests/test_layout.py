@@ -34,6 +34,7 @@ ALLOWED_LAZY = {
     ("egotraj_bench.cli", "egotraj_bench.leaderboard.site"),  # `site`: the web site of a results folder
     ("egotraj_bench.cli", "egotraj_bench.predictors.torch_base"),  # --device: resolve it once torch is needed
     ("egotraj_bench.cli", "egotraj_bench.predictors.perf"),  # `perf`: measures the torch models
+    ("egotraj_bench.cli", "egotraj_bench.predictors.job_profile"),  # `perf --profile-job`: one training job
     ("egotraj_bench.cli", "egotraj_bench.predictors.training"),
 }
 
