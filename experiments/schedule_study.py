@@ -137,7 +137,7 @@ BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", 
 
 def write(table: pd.DataFrame, out: Path) -> None:
     """The table between the markers of `out` (the notes around it are kept), or a new file."""
-    block = f"{BEGIN}\n{render(table)}{END}\n"
+    block = f"{BEGIN}\n{render(table)}{END}\n\n"
     text = out.read_text(encoding="utf-8") if out.is_file() else ""
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
