@@ -69,6 +69,34 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+BUDGET_COLUMNS = ("epochs", "max_steps_per_epoch", "batch_size", "lr", "min_lr", "warmup_frac", "patience",
+                  "ema_decay", "eval_ema", "val_max_scenes")
+
+
+def cmd_budgets(args: argparse.Namespace) -> int:
+    """Every training budget of the learned predictors: where it is defined and its main settings."""
+    import pandas as pd
+
+    from egotraj_bench.budget_table import NAMES
+    from egotraj_bench.registry import make_predictor, predictor_registry
+
+    names = args.predictors or [n for n in sorted(predictor_registry.ids()) if "+" not in n
+                                and getattr(predictor_registry.spec(n).load(), "learned", False)]
+    rows = []
+    for name in names:
+        predictor = make_predictor(name)
+        budgets = getattr(predictor, "budgets", None)
+        if not predictor.learned or not isinstance(budgets, dict):
+            raise EgoTrajError(f"{name!r} learns nothing, so it has no training budgets")
+        for budget, settings in budgets.items():
+            rows.append({"predictor": name, "budget": budget,
+                         "defined in": "budget_table" if budget in NAMES else type(predictor).__module__.split(".")[-1],
+                         **{k: "" if settings.get(k) is None else settings[k] for k in BUDGET_COLUMNS}})
+    print(pd.DataFrame(rows, dtype=object).to_string(index=False))
+    print("budget_table: egotraj_bench/budget_table.py (its settings and sha256 are part of their jobs' keys)")
+    return 0
+
+
 def _predictor_summary(entry) -> str:
     """The registered summary, else the first line of the class's docstring (a user's
     `--import`ed predictor), else where it comes from; never a class repr."""
@@ -451,6 +479,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_perf(args: argparse.Namespace) -> int:
+    if args.profile_job:
+        from egotraj_bench.predictors import job_profile
+
+        return job_profile.main(args)
     from egotraj_bench.predictors import perf
 
     return perf.main(args)
@@ -695,6 +727,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what to list (default: all)")
     p.set_defaults(func=cmd_list)
 
+    p = sub.add_parser("budgets", help="list the training budgets of the learned predictors", parents=[user])
+    p.add_argument("predictors", nargs="*", metavar="PREDICTOR", help="learned predictors (default: every base model)")
+    p.set_defaults(func=cmd_budgets)
+
     p = sub.add_parser("download", help="download benchmark data (checksummed)",
                        description="Download data for benchmark ids or sources (eth_ucy, egotraj, t2fpv).")
     p.add_argument("ids", nargs="+", metavar="ID", help="benchmark id (e.g. EgoTraj-TBD-v0) or source name")
@@ -851,6 +887,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model size: the paper budget's (default) or the tiny test budget's")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--profile-job", nargs=2, default=None, metavar=("PREDICTOR", "BENCHMARK"),
+                   help="instead: run one real training job (fresh temporary checkpoints) and print where its "
+                        "wall time went (data, forward, backward, optimizer, validation, checkpoints, ...)")
+    p.add_argument("--budget", default="cpu-converged", help="with --profile-job: the training budget")
+    p.add_argument("--epochs", type=int, default=None, metavar="N", help="with --profile-job: train N epochs")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N",
+                   help="with --profile-job: at most N steps per epoch")
+    p.add_argument("--seed", type=int, default=0, help="with --profile-job: the job's seed (default 0)")
     p.set_defaults(func=cmd_perf)
 
     p = sub.add_parser("check", help="validate an L2 npz file or a predictor", parents=[user])
