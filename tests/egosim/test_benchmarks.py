@@ -430,7 +430,12 @@ def test_a_refitted_fold_gets_a_new_preset_version_and_cache_folder():
     """Zara1's preset was refitted (three values changed): a cache generated with the old
     values must never be read as the new data, so its version (part of the cache path) moved."""
     from egotraj_bench.egosim.benchmarks import cache_folder
-    from egotraj_bench.egosim.presets import T2FPV_V2, T2FPV_V2_FITTED, T2FPV_V2_FOLD_VERSION, get_preset
+    from egotraj_bench.egosim.presets import (
+        T2FPV_V2,
+        T2FPV_V2_FITTED,
+        T2FPV_V2_FOLD_VERSION,
+        get_preset,
+    )
 
     assert T2FPV_V2_FOLD_VERSION == {"zara1": 2}
     for fold in T2FPV_V2_FITTED:
