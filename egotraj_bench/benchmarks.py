@@ -112,8 +112,9 @@ def load(benchmark_id: str, split: str = "test", **options: Any) -> SceneSet:
     return get(benchmark_id, **options).load(split)
 
 
-def list_benchmarks() -> list[str]:
-    return sorted(benchmark_registry.ids())
+def list_benchmarks(sweeps: bool = False) -> list[str]:
+    """The registered ids; the severity sweep levels (`egosim.sweeps`) only with `sweeps=True`."""
+    return sorted(i for i in benchmark_registry.ids() if sweeps or not benchmark_registry.spec(i).metadata.get("sweep"))
 
 
 def is_suite(benchmark_id: str) -> bool:

@@ -126,3 +126,14 @@ cofe_first_valid("vrnn")
 cofe_first_valid("ac-vrnn")
 cofe_first_valid("sgnet")
 cofe_first_valid("tutr")
+
+
+# Severity sweeps of the v2 stand-ins: `<base>.<stage>.x<level>-v0`, one noise stage scaled
+# from off (0) through the preset (1) to 2x (egotraj_bench/egosim/sweeps.py); `list --sweeps`.
+def _register_sweeps() -> None:
+    from egotraj_bench.egosim.sweeps import register_sweeps
+
+    register_sweeps(registry=benchmark_registry)
+
+
+benchmark_registry.add_loader(_register_sweeps)

@@ -55,6 +55,8 @@ def cmd_list(args: argparse.Namespace) -> int:
     from egotraj_bench import benchmarks
     from egotraj_bench.registry import predictor_registry
 
+    if getattr(args, "sweeps", False):
+        return _list_sweeps()
     if args.what in ("all", "benchmarks"):
         print("benchmarks:")
         for bench_id in benchmarks.list_benchmarks():
@@ -66,6 +68,25 @@ def cmd_list(args: argparse.Namespace) -> int:
         print("predictors:")
         for name in sorted(predictor_registry.ids()):
             print(f"  {name:<24} {_predictor_summary(predictor_registry.spec(name))}")
+    return 0
+
+
+def _list_sweeps() -> int:
+    """The severity sweep levels, by base benchmark and stage (what each stage's 0 means)."""
+    from egotraj_bench import benchmarks
+    from egotraj_bench.egosim import sweeps
+
+    print("severity sweeps (<base>.<stage>.x<level>-v0; level 1 is the base's test split):")
+    for base in sweeps.STAND_INS:
+        print(f"  {base}:")
+        for stage, spec in sweeps.STAGES.items():
+            ids = sweeps.listed(sweeps.sweep_id(base, stage, level) for level in sweeps.LEVELS)
+            if not ids:
+                print(f"    {stage:<16} off in this preset (nothing to sweep)")
+                continue
+            ready = sum(benchmarks.get(i).availability() == "ready" for i in ids)
+            print(f"    {stage:<16} {' '.join(ids)}")
+            print(f"    {'':<16} 0: {spec.off}; 2: {spec.double} ({ready} of {len(ids)} generated)")
     return 0
 
 
@@ -113,6 +134,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
 
     options = benchmark_options(args)
+    if args.sweeps is not None:  # extra test sets for one fit: every level of the named stages
+        from egotraj_bench.egosim.sweeps import with_sweeps
+
+        args.benchmarks = with_sweeps(args.benchmarks, args.sweeps)
     selection = dict(
         benchmarks=args.benchmarks if args.benchmarks != ["all"] else "all",
         predictors=args.predictors if args.predictors != ["all"] else "all",
@@ -693,6 +718,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("list", help="list benchmarks and predictors", parents=[user])
     p.add_argument("what", nargs="?", choices=("all", "benchmarks", "predictors"), default="all",
                    help="what to list (default: all)")
+    p.add_argument("--sweeps", action="store_true",
+                   help="list the severity sweep levels of the EgoSim v2 stand-ins instead")
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("download", help="download benchmark data (checksummed)",
@@ -709,6 +736,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default: {' '.join(DEFAULT_BENCHMARKS)})")
     p.add_argument("-p", "--predictors", nargs="+", default=DEFAULT_PREDICTORS, metavar="NAME",
                    help=f"predictor names, or 'all' (default: {' '.join(DEFAULT_PREDICTORS)})")
+    p.add_argument("--sweeps", nargs="*", default=None, metavar="STAGE",
+                   help="also score every severity level of these noise stages (none named: all) of each "
+                        "benchmark, from the same fit: a level's train/val are the base's (`list --sweeps`)")
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default: 0)")
     p.add_argument("--k", nargs="+", type=int, default=[1, 3, 5, 20], help="K values (default: 1 3 5 20)")
     p.add_argument("--split", default="test", choices=SPLITS, help="the split scored (default: test)")

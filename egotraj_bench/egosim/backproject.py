@@ -109,29 +109,42 @@ def no_drift(steps: int, pitch: float) -> Drift:
 def range_noise_draws(step: np.ndarray, person: np.ndarray | None, steps: int, correlation: float,
                       rng: np.random.Generator) -> np.ndarray:
     """Standard normal draws [D]; AR(1) in time per person when `correlation` > 0."""
+    independent, field = range_noise_field(step, person, steps, correlation, rng)
+    if field is None:
+        return independent
+    real = person >= 0
+    return np.where(real, field[step, np.maximum(person, 0)], independent)
+
+
+def range_noise_field(step: np.ndarray, person: np.ndarray | None, steps: int, correlation: float,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+    """The draws behind `range_noise_draws`: one independent normal per detection [D] and,
+    when the noise is correlated, each person's AR(1) series [T, people] (else None)."""
     independent = rng.standard_normal(len(step))
     if person is None or correlation <= 0 or len(step) == 0:
-        return independent
+        return independent, None
     people = int(person.max(initial=-1)) + 1
     shocks = rng.standard_normal((steps, max(people, 1)))
     shocks[1:] *= math.sqrt(1.0 - correlation * correlation)
-    field = lfilter([1.0], [1.0, -correlation], shocks, axis=0)
-    real = person >= 0
-    return np.where(real, field[step, np.maximum(person, 0)], independent)
+    return independent, lfilter([1.0], [1.0, -correlation], shocks, axis=0)
 
 
 def localise(pixels: np.ndarray, step: np.ndarray, position: np.ndarray, heading: np.ndarray,
              camera: Camera, drift: Drift, config: BackprojectConfig,
              rng: np.random.Generator, box_height: np.ndarray | None = None,
-             person: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+             person: np.ndarray | None = None,
+             range_draws: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Ground points [D, 2] and believed distances [D] of bottom-centre `pixels` [D, 2].
 
     `step` [D] indexes the true observer pose (`position` [T, 2], `heading` [T]); the
     believed pose adds the drift. `box_height` [D] (px) feeds the height prior; `person`
     [D] (-1 for false positives) lets the range noise follow each person in time. NaN
-    where the ray misses the ground or goes past `max_range`.
+    where the ray misses the ground or goes past `max_range`. `range_draws` [D]: the range
+    noise's normal draws when given (a severity sweep keeps the base run's), else drawn here.
     """
-    range_draw = range_noise_draws(step, person, len(heading), config.range_noise_correlation, rng)
+    if range_draws is None:
+        range_draws = range_noise_draws(step, person, len(heading), config.range_noise_correlation, rng)
+    range_draw = range_draws
     if len(step) == 0:
         return np.zeros((0, 2)), np.zeros(0)
     believed_position = position[step] + drift.position[step]

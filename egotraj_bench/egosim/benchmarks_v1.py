@@ -88,8 +88,10 @@ def read_sizes(folder: Path) -> dict[str, dict[str, int]] | None:
 
 # ------------------------------------------------------------------------- ETH-UCY
 def simulate_eth_fold_v1(root: Path, fold: str, preset: Preset, seed: int, fractions: Mapping[str, float],
-                         workers: int, splits: tuple[str, ...] = SPLITS) -> dict[str, SceneSet]:
-    """The splits of a fold (default all three), T2FPV's construction, simulated on one process pool."""
+                         workers: int, splits: tuple[str, ...] = SPLITS,
+                         reference: Preset | None = None) -> dict[str, SceneSet]:
+    """The splits of a fold (default all three), T2FPV's construction, simulated on one process pool
+    (`reference`: a severity sweep's base preset, whose random streams are kept)."""
     from egotraj_bench.egosim.construction import (
         balance,
         location_of,
@@ -123,7 +125,7 @@ def simulate_eth_fold_v1(root: Path, fold: str, preset: Preset, seed: int, fract
             for observer in observers:
                 by_observer.setdefault(int(observer), []).append(int(start))
         chunks = max(1, min(2 * workers, len(by_observer) // 8))
-        for job in split_jobs(rec, preset, seed, by_observer, chunks):
+        for job in split_jobs(rec, preset, seed, by_observer, chunks, reference):
             jobs.append(job)
             owner.append(index)
     results = run_jobs(jobs, workers)

@@ -128,6 +128,7 @@ class ObserverJob:
     preset: Preset
     seed: int
     windows: Mapping[int, tuple[int, ...]]  # observer column -> starts
+    reference: Preset | None = None  # a severity sweep's base preset, whose random streams are kept
 
 
 def run_job(job: ObserverJob) -> list[tuple[int, int, SceneRows]]:
@@ -151,7 +152,8 @@ def run_job(job: ObserverJob) -> list[tuple[int, int, SceneRows]]:
     appearance = identity_vectors(recording.num_people, preset.detector.appearance_dim, bodies)
     out = []
     for observer in sorted(job.windows):
-        run = ObserverRun(recording, observer, preset, Stages(), job.seed, radius, height, appearance)
+        run = ObserverRun(recording, observer, preset, Stages(), job.seed, radius, height, appearance,
+                          reference=job.reference)
         for start in sorted(job.windows[observer]):
             scene = run.scene(start, candidates=seen_agents(run, start), keep_alone=True)
             out.append((observer, start, scene))
@@ -159,7 +161,7 @@ def run_job(job: ObserverJob) -> list[tuple[int, int, SceneRows]]:
 
 
 def split_jobs(recording: Recording, preset: Preset, seed: int, windows: Mapping[int, Sequence[int]],
-               chunks: int) -> list[ObserverJob]:
+               chunks: int, reference: Preset | None = None) -> list[ObserverJob]:
     """The observers of a recording in `chunks` jobs of about equal work (window count)."""
     observers = sorted(windows)
     weight = np.cumsum([len(windows[o]) + 20 for o in observers])  # a run costs about 20 windows
@@ -168,7 +170,7 @@ def split_jobs(recording: Recording, preset: Preset, seed: int, windows: Mapping
     for c in range(chunks):
         chosen = [o for o, p in zip(observers, part, strict=True) if p == c]
         if chosen:
-            jobs.append(ObserverJob(recording, preset, seed, {o: tuple(windows[o]) for o in chosen}))
+            jobs.append(ObserverJob(recording, preset, seed, {o: tuple(windows[o]) for o in chosen}, reference))
     return jobs
 
 

@@ -24,7 +24,13 @@ from typing import Any
 import numpy as np
 
 from egotraj_bench.data.scenes import OBS_LEN, SEQ_LEN, SceneSet
-from egotraj_bench.egosim.backproject import believed_camera, localise, no_drift, odometry_drift
+from egotraj_bench.egosim.backproject import (
+    believed_camera,
+    localise,
+    no_drift,
+    odometry_drift,
+    range_noise_field,
+)
 from egotraj_bench.egosim.camera import (
     Camera,
     ImageBoxes,
@@ -209,6 +215,53 @@ def scatter_slots(values: np.ndarray, slot_col: np.ndarray, count: int) -> np.nd
     return dense
 
 
+def copy_generator(rng: np.random.Generator) -> np.random.Generator:
+    """An independent generator in the same state (the same numbers from here on)."""
+    twin = np.random.Generator(type(rng.bit_generator)())
+    twin.bit_generator.state = rng.bit_generator.state
+    return twin
+
+
+def _to_columns(det: Detections, slot_col: np.ndarray) -> Detections:
+    """Detections with slot indices turned into run columns (-1 stays a false positive)."""
+    real = det.person >= 0
+    mapped = np.full(len(det), -1, dtype=np.int64)
+    mapped[real] = slot_col[det.step[real], det.person[real]]
+    return dataclasses.replace(det, person=mapped)
+
+
+def shared_range_draws(det: Detections, reference: Detections, steps: int, correlation: float,
+                       rng: np.random.Generator) -> np.ndarray:
+    """Range-noise draws [D] of `det` that are the `reference` run's wherever it has them.
+
+    The shared stream advances exactly as in the reference run (its detections' draws). A
+    person's correlated series is the reference's; an uncorrelated draw follows its
+    (step, person) detection; false positives take the reference's in order. Draws the
+    reference lacks (a person it never detected, an extra false positive) come from a copy
+    of the stream taken after it, so they never shift anything else.
+    """
+    independent, field = range_noise_field(reference.step, reference.person, steps, correlation, rng)
+    extra = copy_generator(rng)
+    out = extra.standard_normal(len(det))  # the fallback of every detection the reference lacks
+    real = det.person >= 0
+    if field is not None:
+        known = real & (det.person < field.shape[1])
+        out[known] = field[det.step[known], det.person[known]]
+    else:
+        ref_real = np.flatnonzero(reference.person >= 0)
+        lookup = {(int(t), int(p)): i for i, t, p in zip(ref_real, reference.step[ref_real],
+                                                        reference.person[ref_real], strict=True)}
+        for i in np.flatnonzero(real):
+            j = lookup.get((int(det.step[i]), int(det.person[i])))
+            if j is not None:
+                out[i] = independent[j]
+    ref_fake = np.flatnonzero(reference.person < 0)
+    fake = np.flatnonzero(~real)
+    shared = min(len(ref_fake), len(fake))
+    out[fake[:shared]] = independent[ref_fake[:shared]]
+    return out
+
+
 def _mixes_people(source: np.ndarray) -> np.ndarray:
     """[A] whether a row's detections [A, 8] (person columns, < 0: none or false positive)
     come from more than one person: its smallest and largest person differ."""
@@ -222,7 +275,11 @@ class ObserverRun:
     """Everything one observer perceives over its presence, and its scenes."""
 
     def __init__(self, recording: Recording, observer: int, preset: Preset, stages: Stages, seed: int,
-                 radius: np.ndarray, height: np.ndarray, appearance: np.ndarray | None = None):
+                 radius: np.ndarray, height: np.ndarray, appearance: np.ndarray | None = None,
+                 reference: Preset | None = None):
+        """`reference`: the preset whose random streams this run keeps (a severity sweep's
+        base, see `egosim.sweeps`): its detector runs first on the shared stream, this
+        preset's from the same stream state, and the range noise is the reference's."""
         self.recording = recording
         self.observer = observer
         self.preset = preset
@@ -263,20 +320,29 @@ class ObserverRun:
         else:
             vis = everyone_visible(filled)
         slot_looks = None if appearance is None else appearance[self.columns][safe]
-        if stages.detector:
+        reference_det = None
+        if stages.detector and reference is not None:
+            # Common random numbers: the reference's detector advances the shared stream as
+            # the base run does; this preset's detector draws from a copy of the same state.
+            own = copy_generator(rng)
+            reference_vis = vis
+            if stages.visibility and reference.visibility != preset.visibility:
+                reference_vis = compute_visibility(boxes, camera.width, camera.height, reference.visibility,
+                                                   self._obstacle_boxes(camera))
+            reference_det = _to_columns(detect(boxes, reference_vis, camera, self.pose.position, self.pose.heading,
+                                               reference.detector, rng, slot_looks), slot_col)
+            det = detect(boxes, vis, camera, self.pose.position, self.pose.heading, preset.detector, own, slot_looks)
+        elif stages.detector:
             det = detect(boxes, vis, camera, self.pose.position, self.pose.heading, preset.detector, rng, slot_looks)
         else:
             det = perfect_detections(vis, boxes, slot_looks)
-        real = det.person >= 0
-        mapped = np.full(len(det), -1, dtype=np.int64)
-        mapped[real] = slot_col[det.step[real], det.person[real]]
-        det = dataclasses.replace(det, person=mapped)
+        det = _to_columns(det, slot_col)
         self.detections = det
         # Per-person labels back in the dense [T, P] layout.
         self.in_view = scatter_slots(vis.in_view, slot_col, self.people.shape[1])
         self.occluded = scatter_slots(vis.occluded, slot_col, self.people.shape[1])
         self.visible_px = scatter_slots(vis.visible_area, slot_col, self.people.shape[1])
-        ground, distance = self._localise(det, camera, rng)
+        ground, distance = self._localise(det, camera, rng, reference_det)
         assignment = track(det, ground, distance, dt, preset.tracker, perfect_association=not stages.tracker)
         self._dense_tracks(det, ground, assignment.track, assignment.num_tracks)
 
@@ -306,8 +372,10 @@ class ObserverRun:
         return obstacle_boxes(obstacles.circles, obstacles.rectangles, obstacles.circle_height,
                               obstacles.rectangle_height, self.pose.position, self.pose.heading, camera)
 
-    def _localise(self, det: Detections, camera: Camera, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Ground points of the detections; exact where the stage is off or no box exists."""
+    def _localise(self, det: Detections, camera: Camera, rng: np.random.Generator,
+                  reference: Detections | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ground points of the detections; exact where the stage is off or no box exists.
+        With the `reference` run's detections, the range noise draws are the reference's."""
         pose: ObserverPose = self.pose
         true_pos = np.full((len(det), 2), np.nan)
         real = det.person >= 0
@@ -317,9 +385,14 @@ class ObserverRun:
         if self.stages.backproject:
             believed = believed_camera(camera, self.preset.backproject, rng)
             drift = odometry_drift(len(pose.heading), self.recording.dt, camera.pitch, self.preset.backproject, rng)
+            draws = None
+            if reference is not None:
+                draws = shared_range_draws(det, reference, len(pose.heading),
+                                           self.preset.backproject.range_noise_correlation, rng)
             ground, believed_distance = localise(det.bottom_centre, det.step, pose.position, pose.heading,
                                                  believed, drift, self.preset.backproject, rng,
-                                                 box_height=det.box[:, 3] - det.box[:, 1], person=det.person)
+                                                 box_height=det.box[:, 3] - det.box[:, 1], person=det.person,
+                                                 range_draws=draws)
             use = has_box
             true_pos[use] = ground[use]
             distance[use] = believed_distance[use]

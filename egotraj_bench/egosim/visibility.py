@@ -31,6 +31,7 @@ class VisibilityConfig:
     columns: int = 8  # raster cells across a body's image box ...
     rows: int = 16  # ... and down it, for the visible fraction
     occluded_threshold: float = 0.5  # hidden share of the body above which a step is 'occluded'
+    occluder_scale: float = 1.0  # width of the box a nearer person (or obstacle) hides, relative (0: nobody hides anybody)
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,8 +115,13 @@ def _raster(box: np.ndarray, depth: np.ndarray, valid: np.ndarray, width: int, h
     col_pos = x0[..., None] + w[..., None] * ((np.arange(nc) + 0.5) / nc)  # [F, Q, C]
     row_pos = y0[..., None] + h[..., None] * ((np.arange(nr) + 0.5) / nr)  # [F, Q, R]
     nearer = valid[:, None, :] & (depth[:, None, :] < depth[:, :, None])  # [F, i, j]
+    hide_x0, hide_x1 = x0, x1
+    if config.occluder_scale != 1.0:  # a severity sweep: occluders narrower or wider about their centre
+        half, centre = 0.5 * config.occluder_scale * w, 0.5 * (x0 + x1)
+        hide_x0, hide_x1 = centre - half, centre + half
+        nearer = nearer & (config.occluder_scale > 0)
     # inside_x[f, i, c, j]: column c of person i lies in j's x-range (j nearer than i).
-    inside_x = (col_pos[..., None] >= x0[:, None, None, :]) & (col_pos[..., None] <= x1[:, None, None, :])
+    inside_x = (col_pos[..., None] >= hide_x0[:, None, None, :]) & (col_pos[..., None] <= hide_x1[:, None, None, :])
     inside_x &= nearer[:, :, None, :]
     # inside_y[f, i, j, r]: row r of person i lies in j's y-range.
     inside_y = (row_pos[:, :, None, :] >= y0[:, None, :, None]) & (row_pos[:, :, None, :] <= y1[:, None, :, None])
