@@ -207,6 +207,8 @@ def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision
     }
     if predictor.learned and getattr(predictor, "training_summary", None):
         record["training"] = predictor.training_summary
+    if predictor.learned and getattr(benchmark, "training_benchmark", None):
+        record["fit_from"] = fit_source(job, benchmark.training_benchmark)
     if job.stratify and test.strata:
         record["strata"] = accumulator.compute_strata(test.strata)
     record[PER_AGENT_KEY] = per_agent_errors(accumulator)
@@ -215,6 +217,23 @@ def _run_predictor(job: Job, predictor: Any, benchmark: Any, test: Any, revision
         scores = None if any(s is None for _, s in kept) else np.concatenate([s for _, s in kept])
         record[PREDICTIONS_KEY] = (np.concatenate([t for t, _ in kept]), scores, used[job.split])
     return record
+
+
+def fit_source(job: Job, training_benchmark: str) -> dict[str, Any]:
+    """The training job a job on an extra test set (a severity sweep level) reuses: the same
+    predictor, seed and budget on the benchmark whose train/val it was fitted on. Its key is
+    the key of that benchmark's own record; the checkpoint is the same one."""
+    base = resolve(replace(job, benchmark=training_benchmark, identity={}, pending=""))
+    return {"benchmark": training_benchmark, "job_key": base.key,
+            "data_sha256": {split: base.identity["data_sha256"][split] for split in ("train", "val")}}
+
+
+def training_benchmark(benchmark_id: str) -> str:
+    """The benchmark whose train/val a benchmark's jobs fit on (a sweep level: its base)."""
+    from egotraj_bench.egosim.sweeps import parse_sweep_id
+
+    parsed = parse_sweep_id(benchmark_id)
+    return benchmark_id if parsed is None else parsed[0]
 
 
 PER_AGENT_KEY = "_per_agent"  # private: `save_record` moves it into a file beside the JSON
@@ -637,14 +656,19 @@ def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: 
     committed = committed_results()
     frame = plan_frame(learned, folder, estimate_from=[committed] if committed else [])
     known = frame["estimate_s"].dropna()
-    size = f"{len(learned)} training job(s) of {len(todo)} to run: " + (
+    # a sweep level fits on its base's train/val: one fit per (predictor, config, base, seed, budget)
+    fits = {(job.predictor, json.dumps(job.predictor_config, sort_keys=True, default=str),
+             training_benchmark(job.benchmark), job.seed, job.budget) for job in learned}
+    extra = len(learned) - len(fits)
+    size = (f"{len(fits)} training job(s) of {len(todo)} to run"
+            + (f" ({extra} more score extra test sets from those fits)" if extra else "") + ": ") + (
         f"about {known.sum() / 3600:.1f} h of job time by earlier records"
         + (f", {len(learned) - len(known)} without an estimate" if len(known) < len(learned) else "")
         if len(known) else "none with an earlier record to estimate from")
     if folder is None:
         raise PlanError(f"this plan trains models ({size}) but results_dir is not set, so nothing would be saved; "
                         "pass results_dir='results' (reruns then skip finished jobs), or dry_run=True to see the plan")
-    if max_training_jobs is not None and len(learned) > max_training_jobs:
+    if max_training_jobs is not None and len(fits) > max_training_jobs:
         raise PlanError(f"this plan is large ({size}), more than max_training_jobs={max_training_jobs}; pass "
                         "max_training_jobs=None to run it (CLI: --yes), or see it first with dry_run=True "
                         "(CLI: --dry-run); a rerun skips finished jobs")
