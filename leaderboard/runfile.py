@@ -45,8 +45,8 @@ if TYPE_CHECKING:
     from egotraj_bench.leaderboard.render import Section
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
-              "config", "results_dir", "split", "benchmark_options"}
-DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors"} | {"leaderboard", "readme", "site"}
+              "config", "results_dir", "split", "benchmark_options", "sweeps"}
+DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | {"leaderboard", "readme", "site"}
 VARIANT_KEYS = {"base", "config", "summary"}
 
 
@@ -140,12 +140,15 @@ def load(path: str | os.PathLike) -> RunFile:
         if not isinstance(seeds, list) or not seeds \
                 or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
             raise RunFileError(f"{where}: `seeds` must be a non-empty list of integers >= 0")
+        benchmarks = list(values["benchmarks"])
+        if "sweeps" in values:  # extra test sets for one fit: every severity level of these stages
+            benchmarks = _with_sweeps(benchmarks, values["sweeps"], where)
         name = str(values.get("name", f"entry-{index + 1}"))
         if name in names:
             raise RunFileError(f"{where}: two entries are named {name!r}")
         names.add(name)
         entries.append(Entry(
-            name=name, benchmarks=list(values["benchmarks"]), predictors=list(values["predictors"]),
+            name=name, benchmarks=benchmarks, predictors=list(values["predictors"]),
             seeds=list(seeds), results_dir=(root / values.get("results_dir", "results")).resolve(),
             budget=str(values.get("budget", "cpu")), k_list=[int(k) for k in values.get("k_list", [1, 3, 5, 20])],
             stratify=bool(values.get("stratify", False)), precision=values.get("precision"),
@@ -179,6 +182,20 @@ def _check_types(table: dict[str, Any], where: str) -> None:
         if key == "config" and not all(isinstance(v, dict) for v in value.values()):
             raise RunFileError(f"{where}: `config` must map each predictor to a table of its settings, "
                                f"got {value!r}")
+
+
+def _with_sweeps(benchmarks: list[str], stages: Any, where: str) -> list[str]:
+    """`sweeps = "all"` or a list of stage names: each benchmark followed by its sweep levels."""
+    from egotraj_bench.egosim.sweeps import with_sweeps
+
+    if stages == "all":
+        stages = []
+    if not isinstance(stages, list) or not all(isinstance(stage, str) for stage in stages):
+        raise RunFileError(f'{where}: `sweeps` must be "all" or a list of stage names, got {stages!r}')
+    try:
+        return with_sweeps(benchmarks, stages)
+    except EgoTrajError as exc:
+        raise RunFileError(f"{where}: {exc}") from None
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> None:

@@ -591,3 +591,20 @@ def test_a_predictor_that_cannot_be_built_is_one_error_line_and_a_log(isolate, t
     assert "entry 'e': predictor 'build-fails' could not be built (RuntimeError: no weights found)" in err
     log = tmp_path / "results" / "failed" / "build-fails.build.txt"
     assert log.is_file() and "Traceback" in log.read_text() and str(log) in err
+
+
+def test_an_entry_with_sweeps_adds_every_severity_level_after_each_benchmark(tmp_path):
+    """`sweeps`: extra test sets for one fit (issue 41); the committed sweep run file plans."""
+    from egotraj_bench.egosim.sweeps import LEVELS, sweep_id
+
+    path = write(tmp_path / "runs.toml", '[[entry]]\nbenchmarks = ["EgoSim-Crowd-v2"]\npredictors = ["cv"]\n'
+                                         'sweeps = ["occlusion", "miss"]\n')
+    entry = runfile.load(path).entries[0]
+    assert entry.benchmarks == ["EgoSim-Crowd-v2"] + [sweep_id("EgoSim-Crowd-v2", stage, level)
+                                                      for stage in ("occlusion", "miss") for level in LEVELS]
+    bad = write(tmp_path / "bad.toml", '[[entry]]\nbenchmarks = ["EgoSim-Crowd-v2"]\npredictors = ["cv"]\n'
+                                       'sweeps = ["blur"]\n')
+    with pytest.raises(runfile.RunFileError, match="entry 1.*unknown sweep stage blur"):
+        runfile.load(bad)
+    committed = runfile.load(Path(__file__).parents[1] / "leaderboard" / "studies" / "sweeps" / "runs.toml")
+    assert len(committed.entries[0].benchmarks) == 2 + 6 * len(LEVELS) + 7 * len(LEVELS)
