@@ -348,3 +348,28 @@ def listed(ids: Iterable[str]) -> list[str]:
 
 __all__ = ["LEVELS", "STAGES", "STAND_INS", "SweepBenchmark", "SweepStage", "is_active", "is_sweep", "level_preset",
            "parse_sweep_id", "simulate_test", "stage_values", "sweep_benchmark", "sweep_id", "sweep_ids"]
+
+
+def row_keys(scenes: SceneSet) -> np.ndarray:
+    """[rows] uint64: who a test row is, the same at every level of a sweep.
+
+    A row is one person in one window of one observer; its clean 20 steps (`all_pred`: the
+    clean past and future, which no noise stage touches) and its agent id name it, and its
+    observer's clean path (the scene's ego row) names the observer. Levels keep or drop
+    rows (a person seen 3 times or not), so paired comparisons match rows by these keys.
+    """
+    import hashlib
+
+    from egotraj_bench.data.scenes import COL_ID
+
+    clean = np.ascontiguousarray(np.asarray(scenes.all_pred[..., :2], dtype=np.float64))
+    ids = np.asarray(scenes.all_obs[:, 0, COL_ID], dtype=np.float64)
+    ego = np.zeros(len(clean), dtype=np.int64)
+    for start, end in np.asarray(scenes.seq_start_end):
+        rows = np.arange(start, end)
+        ego[rows] = rows[np.asarray(scenes.is_ego)[rows]][-1] if np.asarray(scenes.is_ego)[rows].any() else start
+    keys = np.empty(len(clean), dtype=np.uint64)
+    for i in range(len(clean)):
+        digest = hashlib.blake2b(clean[i].tobytes() + ids[i].tobytes() + clean[ego[i]].tobytes(), digest_size=8)
+        keys[i] = np.frombuffer(digest.digest(), dtype=np.uint64)[0]
+    return keys

@@ -1,0 +1,253 @@
+"""Robustness curves: error against the severity of one EgoSim noise stage at a time.
+
+Records of severity sweep levels (`<base>.<stage>.x<level>-v0`, `egotraj_bench.egosim.sweeps`)
+give, per stand-in, a figure (`draw_sweep`: one panel per stage and K, minADE against the
+level, one line per predictor in the leaderboard's visual language, `figures.style_of`, with
+its seed std as a band) and a sensitivity table (`sensitivities`: the error at 2x minus the
+error at 0, per predictor and stage, with a paired 95% bootstrap interval over the test
+rows both levels kept and, for learned predictors, their seeds, `significance.resampled_averages`).
+
+A level keeps its own rows (a stage that hides people drops rows), so the curve's points are
+each level's record (all of its rows), while a sensitivity pairs the rows the two levels
+share, matched by `egosim.sweeps.row_keys` saved beside the records (`write_row_keys`).
+
+`python -m egotraj_bench.leaderboard.sweeps FOLDER` renders a folder of sweep records:
+`sweeps_<base>.png` and `SWEEPS.md` beside them.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from egotraj_bench.leaderboard.aggregate import read_folder
+from egotraj_bench.leaderboard.figures import WIDTH_IN, _line, _pyplot, _save, style_of
+from egotraj_bench.leaderboard.significance import (
+    CONFIDENCE,
+    CompareError,
+    per_agent_errors,
+    resampled_averages,
+)
+
+from egotraj_bench.egosim.sweeps import LEVELS, STAGES, parse_sweep_id
+from egotraj_bench.rows import digest
+
+ROW_KEYS_DIR = "row_keys"  # beside the records: one `<test data digest>.npy` per sweep test split
+METRICS = ("minADE@20", "minADE@1")
+LOW, HIGH = 0.0, 2.0  # the sensitivity: error at HIGH minus error at LOW
+
+
+def sweep_frame(long: pd.DataFrame) -> pd.DataFrame:
+    """The records of sweep levels, with `base`, `stage` and `level` columns (level 1 is its
+    own record: the base's test split under the sweep's id)."""
+    parsed = [parse_sweep_id(b) for b in long["benchmark"]]
+    levels = long[[p is not None for p in parsed]].copy()
+    levels["base"] = [p[0] for p in parsed if p is not None]
+    levels["stage"] = [p[1] for p in parsed if p is not None]
+    levels["level"] = [p[2] for p in parsed if p is not None]
+    return levels.reset_index(drop=True)
+
+
+def curve_cells(frame: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:
+    """Per (base, stage, level, row): the mean over seeds of each metric, its seed std (NaN
+    for one seed) and the seed count."""
+    keys = ["base", "stage", "level", "row", "predictor", "order"]
+    grouped = frame.groupby(keys, sort=True)
+    cells = grouped[list(metrics)].mean()
+    spread = grouped[list(metrics)].std(ddof=1).add_suffix(" std")
+    seeds = grouped["seed"].nunique().rename("seeds")
+    return pd.concat([cells, spread, seeds], axis=1).reset_index()
+
+
+def _rows(cells: pd.DataFrame) -> list[str]:
+    firsts = cells.drop_duplicates("row").set_index("row")["order"]
+    return sorted(firsts.index, key=lambda row: (firsts[row], row))
+
+
+def draw_sweep(frame: pd.DataFrame, base: str, path: Path, metrics: Sequence[str] = METRICS) -> Path:
+    """One stand-in's figure: a column per stage, a row per metric, minADE against the level."""
+    cells = curve_cells(frame[frame["base"] == base], metrics)
+    if cells.empty:
+        raise CompareError(f"no sweep records of {base}")
+    stages = [s for s in STAGES if s in set(cells["stage"])]
+    styles = style_of(frame)
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(metrics), len(stages), figsize=(WIDTH_IN, 2.3 * len(metrics) + 1.2),
+                             squeeze=False, sharex=True)
+    rows = _rows(cells)
+    for column, stage in enumerate(stages):
+        part = cells[cells["stage"] == stage]
+        for line, metric in enumerate(metrics):
+            ax = axes[line][column]
+            for row in rows:
+                mine = part[part["row"] == row].sort_values("level")
+                if mine.empty:
+                    continue
+                band = mine[f"{metric} std"].to_numpy(float) if (mine["seeds"] > 1).any() else None
+                _line(ax, mine["level"].to_numpy(float), mine[metric].to_numpy(float), styles[row],
+                      row if (line, column) == (0, 0) else None, band)
+            ax.axvline(1.0, color="grey", linewidth=0.8, linestyle=":")
+            ax.set_xticks(list(LEVELS))
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=7)
+            if line == 0:
+                ax.set_title(stage.replace("_", " "), fontsize=9)
+            if column == 0:
+                ax.set_ylabel(f"{metric} (m)", fontsize=8)
+            if line == len(metrics) - 1:
+                ax.set_xlabel("severity (x preset)", fontsize=8)
+    fig.suptitle(f"{base}: one noise stage at a time, 0 = off, 1 = preset (dotted), 2 = twice; every other stage "
+                 "at the preset\nband: seed std where a point pools seeds; colour = predictor family, as in the "
+                 "leaderboard's figures", fontsize=9)
+    fig.legend(fontsize=7, loc="lower center", ncol=min(len(rows), 8), bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.05, 1, 0.93))
+    return _save(fig, path)
+
+
+@dataclass
+class Sensitivity:
+    """One predictor's error at level HIGH minus at LOW of one stage, paired over rows."""
+
+    base: str
+    row: str
+    stage: str
+    metric: str
+    agents: int  # rows both levels kept
+    share: float  # of the rows either level has
+    seeds: int
+    at_low: float  # paired rows only
+    at_high: float
+    diff: float
+    low: float
+    high: float
+
+
+def write_row_keys(folder: str | os.PathLike, benchmarks: Sequence[str]) -> list[Path]:
+    """Save the row keys of each benchmark's test split beside the records (named by the
+    split's checksum, as the records name it), so sensitivities render from the folder alone."""
+    from egotraj_bench import benchmarks as bench_mod
+    from egotraj_bench.egosim.sweeps import row_keys
+
+    out = []
+    target = Path(folder) / ROW_KEYS_DIR
+    target.mkdir(parents=True, exist_ok=True)
+    for benchmark in benchmarks:
+        scenes = bench_mod.get(benchmark).load("test")
+        path = target / f"{digest(dict(scenes.provenance['sha256']))}.npy"  # the records' `data` column
+        if not path.is_file():
+            np.save(path, row_keys(scenes))
+        out.append(path)
+    return out
+
+
+def read_row_keys(folder: str | os.PathLike) -> dict[str, np.ndarray]:
+    """test data digest (the records' `data`) -> the row keys of that test split."""
+    target = Path(folder) / ROW_KEYS_DIR
+    return {path.stem: np.load(path) for path in sorted(target.glob("*.npy"))} if target.is_dir() else {}
+
+
+def _cell(frame: pd.DataFrame, base: str, row: str, stage: str, level: float) -> pd.DataFrame:
+    return frame[(frame["base"] == base) & (frame["row"] == row) & (frame["stage"] == stage)
+                 & (frame["level"] == level)].sort_values("seed")
+
+
+def sensitivities(frame: pd.DataFrame, keys: Mapping[str, np.ndarray], metrics: Sequence[str] = METRICS,
+                  confidence: float = CONFIDENCE) -> list[Sensitivity]:
+    """Every (base, predictor, stage) with records at both LOW and HIGH, per metric.
+
+    Rows are matched by key; seeds must match (the same training runs, scored twice), and
+    are resampled together with the rows (one group: a sweep reuses the base's fit)."""
+    out = []
+    for (base, row, stage), _ in frame.groupby(["base", "row", "stage"], sort=True):
+        low_cell, high_cell = (_cell(frame, base, row, stage, level) for level in (LOW, HIGH))
+        if low_cell.empty or high_cell.empty:
+            continue
+        if list(low_cell["seed"]) != list(high_cell["seed"]):
+            raise CompareError(f"{row} on {base} {stage}: seeds {list(low_cell['seed'])} at {LOW:g} but "
+                               f"{list(high_cell['seed'])} at {HIGH:g}; a paired interval needs the same seeds")
+        data = (str(low_cell["data"].iloc[0]), str(high_cell["data"].iloc[0]))
+        missing = [d for d in data if d not in keys]
+        if missing:
+            raise CompareError(f"no row keys of test split {missing[0]} ({row} on {base} {stage}); "
+                               f"write them with write_row_keys")
+        key_low, key_high = keys[data[0]], keys[data[1]]
+        shared, at_low, at_high = np.intersect1d(key_low, key_high, assume_unique=True, return_indices=True)
+        share = len(shared) / max(len(np.union1d(key_low, key_high)), 1)
+        for metric in metrics:
+            errors_low = per_agent_errors(low_cell, metric)[:, at_low]
+            errors_high = per_agent_errors(high_cell, metric)[:, at_high]
+            replicates = resampled_averages([{"high": errors_high, "low": errors_low}],
+                                            groups={"high": row, "low": row})
+            gap = replicates["high"] - replicates["low"]
+            low, high = np.quantile(gap, [(1 - confidence) / 2, (1 + confidence) / 2])
+            out.append(Sensitivity(base, row, stage, metric, len(shared), share, len(low_cell),
+                                   float(errors_low.mean()), float(errors_high.mean()),
+                                   float(errors_high.mean() - errors_low.mean()), float(low), float(high)))
+    return out
+
+
+SENSITIVITY_HEADER = ["Stand-in", "Predictor", "Stage", "Metric", "Rows paired (share)", "Seeds",
+                      f"at {LOW:g}", f"at {HIGH:g}", f"{HIGH:g}x − {LOW:g} [95% CI] (m)"]
+
+
+def sensitivity_rows(found: Sequence[Sensitivity]) -> list[list[str]]:
+    return [[s.base, s.row, s.stage, s.metric, f"{s.agents:,} ({s.share:.0%})", str(s.seeds), f"{s.at_low:.3f}",
+             f"{s.at_high:.3f}", f"{s.diff:+.3f} [{s.low:+.3f}, {s.high:+.3f}]"] for s in found]
+
+
+def sensitivity_table(found: Sequence[Sensitivity]) -> str:
+    from tabulate import tabulate
+
+    return tabulate(sensitivity_rows(found), headers=SENSITIVITY_HEADER, tablefmt="github", disable_numparse=True)
+
+
+def ranked(found: Sequence[Sensitivity], metric: str = "minADE@20") -> list[Sensitivity]:
+    """The sensitivities of one metric, strongest (largest 2x - 0 gap) first."""
+    return sorted((s for s in found if s.metric == metric), key=lambda s: -s.diff)
+
+
+def render(folder: str | os.PathLike) -> list[Path]:
+    """The figure of every stand-in with sweep records in `folder`, and SWEEPS.md (the table)."""
+    from egotraj_bench.leaderboard.aggregate import long_frame
+
+    folder = Path(folder)
+    frame = sweep_frame(long_frame(read_folder(folder)))
+    if frame.empty:
+        raise CompareError(f"no sweep records in {folder}")
+    written = [draw_sweep(frame, base, folder / f"sweeps_{base}.png") for base in sorted(frame["base"].unique())]
+    found = sensitivities(frame, read_row_keys(folder))
+    strongest = ranked(found)
+    lines = ["# Robustness curves: one EgoSim noise stage at a time", "",
+             f"Rendered from the records in this folder by `python -m egotraj_bench.leaderboard.sweeps {folder}`. "
+             f"Sensitivity = error at {HIGH:g}x the preset minus at {LOW:g} (the stage off), over the test rows both "
+             "levels kept (matched by their clean trajectory), 95% paired bootstrap interval over those rows "
+             "(and seeds, where a predictor has several).", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in written] + [""]
+    lines += ["## Sensitivities, strongest first (minADE@20)", "", sensitivity_table(strongest), "",
+              "## Every sensitivity", "", sensitivity_table(found), ""]
+    table = folder / "SWEEPS.md"
+    table.write_text("\n".join(lines), encoding="utf-8")
+    return [*written, table]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) != 1:
+        print("usage: python -m egotraj_bench.leaderboard.sweeps FOLDER", file=sys.stderr)
+        return 2
+    try:
+        for path in render(args[0]):
+            print(path)
+    except CompareError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
