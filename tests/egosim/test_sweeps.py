@@ -87,13 +87,15 @@ def test_the_base_as_its_own_reference_changes_nothing(hall, name):
     np.testing.assert_array_equal(plain.track_source, kept.track_source)
 
 
-@pytest.mark.parametrize("name", PRESETS)
+@pytest.mark.parametrize("name", [*PRESETS, "uncorrelated"])
 @pytest.mark.parametrize("stage", ["miss", "false_positives", "occlusion"])
 def test_a_detector_stage_at_zero_keeps_every_other_stages_draws(hall, name, stage):
     """Level 0 of a stage that changes what is detected: the detections both runs share
     have the same boxes and are localised to the same ground points (same calibration,
-    drift and range noise draws), and the level only adds or removes detections."""
-    preset = get_preset(name)
+    drift and range noise draws), and the level only adds or removes detections.
+    "uncorrelated": range noise drawn per detection, not per person series."""
+    preset = get_preset("t2fpv-v2-zara2", **{"backproject.range_noise_correlation": 0.0}) \
+        if name == "uncorrelated" else get_preset(name)
     base = observe(hall, preset, reference=preset)
     level = observe(hall, sweeps.level_preset(preset, stage, 0.0), reference=preset)
     shared = set(real(base)) & set(real(level))
