@@ -219,3 +219,16 @@ def test_level_one_of_an_eth_fold_is_its_test_split_byte_for_byte(data_root, tmp
     assert sha256_of(paths[0]) == sha256_of(paths[1]) != sha256_of(paths[2])
     # the T2FPV construction keeps every observer scene: same scenes, clean futures, ego rows
     assert half.num_scenes == base.num_scenes
+
+
+def test_list_shows_the_sweeps_only_when_asked(capsys):
+    from egotraj_bench.cli import main
+
+    assert main(["list", "benchmarks"]) == 0
+    assert ".x1.5-v0" not in capsys.readouterr().out
+    assert main(["list", "--sweeps"]) == 0
+    out = capsys.readouterr().out
+    assert "EgoSim-Crowd-v2.occlusion.x0-v0" in out and "EgoSim-ETH-Zara2-v2.range_noise.x2-v0" in out
+    crowd = out.split("EgoSim-ETH-ETH-v2:")[0]
+    assert "range_noise      off in this preset (nothing to sweep)" in crowd
+    assert "0: nearer people and obstacles hide nobody" in crowd
