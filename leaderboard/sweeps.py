@@ -12,7 +12,8 @@ each level's record (all of its rows), while a sensitivity pairs the rows the tw
 share, matched by `egosim.sweeps.row_keys` saved beside the records (`write_row_keys`).
 
 `python -m egotraj_bench.leaderboard.sweeps FOLDER` renders a folder of sweep records:
-`sweeps_<base>.png` and `SWEEPS.md` beside them.
+`sweeps_<base>.png` and `SWEEPS.md` beside them (`--write-row-keys` first saves the row keys
+of the levels 0 and 2 the records scored, from the generated test splits).
 """
 
 from __future__ import annotations
@@ -102,10 +103,11 @@ def draw_sweep(frame: pd.DataFrame, base: str, path: Path, metrics: Sequence[str
             if line == len(metrics) - 1:
                 ax.set_xlabel("severity (x preset)", fontsize=8)
     fig.suptitle(f"{base}: one noise stage at a time, 0 = off, 1 = preset (dotted), 2 = twice; every other stage "
-                 "at the preset\nband: seed std where a point pools seeds; colour = predictor family, as in the "
-                 "leaderboard's figures", fontsize=9)
+                 "at the preset\neach point is its level's record over the rows that level keeps (hiding and missing "
+                 "people drop rows; the paired table compares the same rows)\nband: seed std where a point pools "
+                 "seeds; colour = predictor family, as in the leaderboard's figures", fontsize=9)
     fig.legend(fontsize=7, loc="lower center", ncol=min(len(rows), 8), bbox_to_anchor=(0.5, -0.02))
-    fig.tight_layout(rect=(0, 0.05, 1, 0.93))
+    fig.tight_layout(rect=(0, 0.05, 1, 0.91))
     return _save(fig, path)
 
 
@@ -235,12 +237,26 @@ def render(folder: str | os.PathLike) -> list[Path]:
     return [*written, table]
 
 
+def keys_needed(folder: str | os.PathLike) -> list[str]:
+    """The sweep benchmarks of the folder's records whose row keys a sensitivity reads (LOW and HIGH)."""
+    from egotraj_bench.leaderboard.aggregate import long_frame
+
+    frame = sweep_frame(long_frame(read_folder(folder)))
+    return sorted(set(frame.loc[frame["level"].isin((LOW, HIGH)), "benchmark"]))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    write_keys = "--write-row-keys" in args
+    args = [a for a in args if a != "--write-row-keys"]
     if len(args) != 1:
-        print("usage: python -m egotraj_bench.leaderboard.sweeps FOLDER", file=sys.stderr)
+        print("usage: python -m egotraj_bench.leaderboard.sweeps FOLDER [--write-row-keys]  (the keys are read "
+              "from the generated test splits, so writing them needs the data; rendering does not)", file=sys.stderr)
         return 2
     try:
+        if write_keys:
+            for path in write_row_keys(args[0], keys_needed(args[0])):
+                print(path)
         for path in render(args[0]):
             print(path)
     except CompareError as exc:
