@@ -175,6 +175,13 @@ def simulate_recording(recording: Recording, preset: Preset, seed: int, stages: 
         count = int(round(keep_fraction * len(windows)))
         chosen = np.sort(rng.choice(len(windows), size=count, replace=False))
         windows = [windows[i] for i in chosen]
+    return simulate_windows(recording, windows, preset, seed, stages)
+
+
+def simulate_windows(recording: Recording, windows: list[tuple[int, int]], preset: Preset, seed: int,
+                     stages: Stages, reference: Preset | None = None) -> list[tuple[int, int, SceneRows]]:
+    """(observer, start, scene) of the given (observer, start) windows of one recording, one
+    observer run per observer; `reference` is the stream reference of a severity sweep."""
     bodies = stream(seed, recording.name, _STREAM_BODIES)
     radius, height = body_sizes(recording.num_people, preset.body, bodies)
     appearance = identity_vectors(recording.num_people, preset.detector.appearance_dim, bodies)
@@ -183,7 +190,7 @@ def simulate_recording(recording: Recording, preset: Preset, seed: int, stages: 
         by_observer.setdefault(observer, []).append(start)
     out = []
     for observer, starts in by_observer.items():
-        run = ObserverRun(recording, observer, preset, stages, seed, radius, height, appearance)
+        run = ObserverRun(recording, observer, preset, stages, seed, radius, height, appearance, reference=reference)
         for start in starts:
             scene = run.scene(start)
             if scene is not None:

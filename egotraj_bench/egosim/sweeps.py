@@ -177,15 +177,11 @@ def _crowd_test_job(job: _CrowdTestJob) -> list[tuple[int, int, Any]]:
     """(start, observer, scene) of one UCY recording's test windows (the last 20% of its time)."""
     from egotraj_bench.egosim.benchmarks import split_by_time
     from egotraj_bench.egosim.benchmarks_v2 import crowd_recording
-    from egotraj_bench.egosim.camera import body_sizes
     from egotraj_bench.egosim.pipeline import (
-        _STREAM_BODIES,
-        ObserverRun,
         Stages,
         candidate_windows,
-        identity_vectors,
         observer_mode,
-        stream,
+        simulate_windows,
     )
 
     recording = crowd_recording(job.root, job.name)
@@ -194,21 +190,8 @@ def _crowd_test_job(job: _CrowdTestJob) -> list[tuple[int, int, Any]]:
     starts = [start for _, start in windows]
     test = set(split_by_time(np.asarray(starts, dtype=int), recording.num_steps)["test"].tolist())
     windows = [w for i, w in enumerate(windows) if i in test]
-    bodies = stream(job.seed, recording.name, _STREAM_BODIES)
-    radius, height = body_sizes(recording.num_people, preset.body, bodies)
-    appearance = identity_vectors(recording.num_people, preset.detector.appearance_dim, bodies)
-    by_observer: dict[int, list[int]] = {}
-    for observer, start in windows:
-        by_observer.setdefault(observer, []).append(start)
-    out = []
-    for observer, chosen in by_observer.items():
-        run = ObserverRun(recording, observer, preset, Stages(), job.seed, radius, height, appearance,
-                          reference=job.reference)
-        for start in chosen:
-            scene = run.scene(start)
-            if scene is not None:
-                out.append((start, observer, scene))
-    return sorted(out, key=lambda r: r[:2])
+    out = simulate_windows(recording, windows, preset, job.seed, Stages(), reference=job.reference)
+    return sorted(((start, observer, scene) for observer, start, scene in out), key=lambda r: r[:2])
 
 
 def _crowd_v2_test(root: Path, preset: Preset, reference: Preset, seed: int, workers: int,
