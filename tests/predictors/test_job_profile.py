@@ -33,13 +33,18 @@ def test_a_tiny_job_is_split_into_every_part_that_adds_up_to_its_wall_time(folde
 
 
 def test_the_profile_leaves_nothing_patched_and_writes_no_cache_checkpoint(folder_benchmark, tmp_path):
+    def cached() -> set:  # the test session's cache is shared: other tests' checkpoints may be there
+        root = training.checkpoint_root()
+        return set(root.rglob("*")) if root.exists() else set()
+
     before = (torch.Tensor.backward, torch.nn.utils.clip_grad_norm_, training.fit_predictor,
               training.make_optimizer, training.atomic_torch_save, training.checkpoint_root, training.EMA.update)
+    files = cached()
     job_profile.profile_job("vrnn", folder_benchmark, budget="test")
     after = (torch.Tensor.backward, torch.nn.utils.clip_grad_norm_, training.fit_predictor,
              training.make_optimizer, training.atomic_torch_save, training.checkpoint_root, training.EMA.update)
     assert after == before
-    assert not training.checkpoint_root().exists()  # a fresh temporary folder, not the shared cache
+    assert cached() == files  # a fresh temporary folder, nothing written to the shared cache
 
 
 def test_the_profile_command_prints_the_split_and_the_machine(folder_benchmark, capsys):
