@@ -228,12 +228,11 @@ def fit_source(job: Job, training_benchmark: str) -> dict[str, Any]:
             "data_sha256": {split: base.identity["data_sha256"][split] for split in ("train", "val")}}
 
 
-def training_benchmark(benchmark_id: str) -> str:
-    """The benchmark whose train/val a benchmark's jobs fit on (a sweep level: its base)."""
-    from egotraj_bench.egosim.sweeps import parse_sweep_id
-
-    parsed = parse_sweep_id(benchmark_id)
-    return benchmark_id if parsed is None else parsed[0]
+def training_benchmark(job: Job) -> str:
+    """The benchmark whose train/val a job fits on: its own, or the one its benchmark names
+    (a sweep level's `training_benchmark`, its base), as `_run_predictor` records it."""
+    benchmark = bench_mod.get(job.benchmark, **job.benchmark_options)
+    return getattr(benchmark, "training_benchmark", None) or job.benchmark
 
 
 PER_AGENT_KEY = "_per_agent"  # private: `save_record` moves it into a file beside the JSON
@@ -658,7 +657,7 @@ def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: 
     known = frame["estimate_s"].dropna()
     # a sweep level fits on its base's train/val: one fit per (predictor, config, base, seed, budget)
     fits = {(job.predictor, json.dumps(job.predictor_config, sort_keys=True, default=str),
-             training_benchmark(job.benchmark), job.seed, job.budget) for job in learned}
+             training_benchmark(job), job.seed, job.budget) for job in learned}
     extra = len(learned) - len(fits)
     size = (f"{len(fits)} training job(s) of {len(todo)} to run"
             + (f" ({extra} more score extra test sets from those fits)" if extra else "") + ": ") + (
