@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import torch
 from egotraj_bench.predictors import training
@@ -84,24 +85,14 @@ class Timers:
             yield item
 
 
-class Patches:
-    """Attributes replaced for the profile and put back afterwards (also on an error)."""
-
-    def __init__(self) -> None:
-        self.saved: list[tuple[Any, str, Any, bool]] = []
+class Patches(contextlib.ExitStack):
+    """Attributes replaced for the profile (`mock.patch.object`), put back on `restore` (also on an error)."""
 
     def set(self, owner: Any, name: str, value: Any) -> None:
-        had = name in vars(owner)  # else an inherited attribute: deleting ours uncovers it again
-        self.saved.append((owner, name, getattr(owner, name, None), had))
-        setattr(owner, name, value)
+        self.enter_context(mock.patch.object(owner, name, value))
 
     def restore(self) -> None:
-        for owner, name, value, had in reversed(self.saved):
-            if had:
-                setattr(owner, name, value)
-            else:
-                delattr(owner, name)
-        self.saved.clear()
+        self.close()
 
 
 def instrument(predictor: TorchPredictor, timers: Timers, patches: Patches) -> None:
