@@ -142,9 +142,8 @@ def localise(pixels: np.ndarray, step: np.ndarray, position: np.ndarray, heading
     where the ray misses the ground or goes past `max_range`. `range_draws` [D]: the range
     noise's normal draws when given (a severity sweep keeps the base run's), else drawn here.
     """
-    if range_draws is None:
-        range_draws = range_noise_draws(step, person, len(heading), config.range_noise_correlation, rng)
-    range_draw = range_draws
+    range_draw = range_draws if range_draws is not None else \
+        range_noise_draws(step, person, len(heading), config.range_noise_correlation, rng)
     if len(step) == 0:
         return np.zeros((0, 2)), np.zeros(0)
     believed_position = position[step] + drift.position[step]

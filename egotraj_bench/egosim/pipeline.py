@@ -15,6 +15,7 @@ on which other recordings or observers were simulated, or in which order.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import zlib
 from collections.abc import Sequence
@@ -222,13 +223,6 @@ def scatter_slots(values: np.ndarray, slot_col: np.ndarray, count: int) -> np.nd
     return dense
 
 
-def copy_generator(rng: np.random.Generator) -> np.random.Generator:
-    """An independent generator in the same state (the same numbers from here on)."""
-    twin = np.random.Generator(type(rng.bit_generator)())
-    twin.bit_generator.state = rng.bit_generator.state
-    return twin
-
-
 def _to_columns(det: Detections, slot_col: np.ndarray) -> Detections:
     """Detections with slot indices turned into run columns (-1 stays a false positive)."""
     real = det.person >= 0
@@ -248,7 +242,7 @@ def shared_range_draws(det: Detections, reference: Detections, steps: int, corre
     of the stream taken after it, so they never shift anything else.
     """
     independent, field = range_noise_field(reference.step, reference.person, steps, correlation, rng)
-    extra = copy_generator(rng)
+    extra = copy.deepcopy(rng)  # an independent twin: the same numbers from here on
     out = extra.standard_normal(len(det))  # the fallback of every detection the reference lacks
     real = det.person >= 0
     if field is not None:
@@ -331,7 +325,7 @@ class ObserverRun:
         if stages.detector and reference is not None:
             # Common random numbers: the reference's detector advances the shared stream as
             # the base run does; this preset's detector draws from a copy of the same state.
-            own = copy_generator(rng)
+            own = copy.deepcopy(rng)
             reference_vis = vis
             if stages.visibility and reference.visibility != preset.visibility:
                 reference_vis = compute_visibility(boxes, camera.width, camera.height, reference.visibility,
