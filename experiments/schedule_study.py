@@ -4,11 +4,20 @@
     python experiments/schedule_study.py --estimate   # job-time estimate of the whole run file
 
 Records: leaderboard/studies/schedule/results (run file beside them; budgets in
-egotraj_bench/budget_table.py). Per family, benchmark and budget: the best validation minADE@20
-(the epoch the trainer kept) and the test minADE@20, mean and seed std (ddof 1) over the seeds
-there, epochs and steps trained, training wall time (training + validation, the trainer's clock)
-and job wall time (`elapsed_s`), and the 1-minute load at the start and end of each job from
-`loads.csv` (written by the pilot's driver; a job missing there shows no load).
+egotraj_bench/budget_table.py), and as the `cpu-converged` arm the leaderboard's committed
+records of the same jobs (leaderboard/results, seeds 0-2, labelled "(committed)"; the old `cpu`
+records of clean ETH-UCY Hotel too, the clean-data target). Per family, benchmark and budget: the
+best validation minADE@20 (the epoch the trainer kept) and the test minADE@20, mean and seed std
+(ddof 1) over the seeds there, epochs and steps trained, training wall time (training +
+validation, the trainer's clock) and job wall time (`elapsed_s`), and the 1-minute load during
+each job: the mean of `load-samples.csv` (one sample per 30 s, written by a sampler beside the
+run) over the job's window, else the start and end of `loads.csv` (the pilot's driver).
+
+The targets table compares each fixed-schedule budget with the long reference and the
+committed `cpu-converged` arm, family by family, on the issue's terms: test minADE@20 within
+3% of `study-long`, seed std at most half of cpu-converged's (VRNN/AC-VRNN), steps and
+training seconds as a share of cpu-converged's. The choice itself is made on validation
+(the `val` columns), never on test.
 
 The estimate: for every job of the run file, the median `elapsed_s` of the committed
 `cpu-converged` records of its predictor and benchmark (leaderboard/results), scaled by the
@@ -32,7 +41,13 @@ ROOT = Path(__file__).resolve().parents[1]
 STUDY = ROOT / "leaderboard" / "studies" / "schedule"
 OUT = ROOT / "experiments" / "schedule-study.md"
 COMMITTED = ROOT / "leaderboard" / "results"
-BUDGET_ORDER = ("cpu-converged", "study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long", "cpu-v2")
+COMMITTED_TAG = " (committed)"
+BASELINE = "cpu-converged" + COMMITTED_TAG
+BUDGET_ORDER = ("cpu" + COMMITTED_TAG, BASELINE, "cpu-converged", "study-cosine", "study-cosine-ema",
+                "study-cosine-fullval", "study-long", "cpu-v2")
+FIXED = ("study-cosine", "study-cosine-ema", "study-cosine-fullval", "cpu-v2")  # fixed-length schedules
+REFERENCE = "study-long"
+BASE_SEEDS = (0, 1, 2)
 METRIC = "minADE@20"
 
 
@@ -46,6 +61,46 @@ def records(folder: Path) -> list[dict[str, Any]]:
         if isinstance(record, dict) and "metrics" in record:
             found.append(record)
     return found
+
+
+def study_scope(run_file: Path = STUDY / "runs.toml") -> set[tuple[str, str]]:
+    """The (predictor, benchmark) pairs the study's run file names (tomllib: no registry needed)."""
+    import tomllib
+
+    entries = tomllib.loads(run_file.read_text(encoding="utf-8")).get("entry", [])
+    return {(p, b) for e in entries for p in e.get("predictors", []) for b in e.get("benchmarks", [])}
+
+
+def committed_arm(folder: Path = COMMITTED, run_file: Path = STUDY / "runs.toml") -> list[dict[str, Any]]:
+    """The leaderboard's records of the study's jobs under the modules' own budgets (seeds 0-2):
+    the `cpu-converged` arm, and the old `cpu` ones, relabelled "<budget> (committed)"."""
+    scope = study_scope(run_file)
+    arm = []
+    for record in records(folder):
+        if ((record["predictor"], record["benchmark"]) in scope
+                and record["budget"] in ("cpu", "cpu-converged") and record["seed"] in BASE_SEEDS
+                and record.get("split", "test") == "test"):
+            arm.append({**record, "budget": record["budget"] + COMMITTED_TAG, "training": record.get("training") or {}})
+    return arm
+
+
+def load_samples(path: Path) -> pd.DataFrame:
+    """The sampler's (utc, load1) rows, times as UTC timestamps; empty without the file."""
+    if not path.is_file():
+        return pd.DataFrame({"utc": pd.Series([], dtype="datetime64[ns, UTC]"), "load1": []})
+    frame = pd.read_csv(path)
+    frame["utc"] = pd.to_datetime(frame["utc"], utc=True)
+    return frame
+
+
+def window_load(samples: pd.DataFrame, record: dict[str, Any]) -> float | None:
+    """Mean sampled load over a job's run: from `created` minus `elapsed_s` to `created`."""
+    if samples.empty or "created" not in record:
+        return None
+    end = pd.Timestamp(record["created"])
+    start = end - pd.Timedelta(seconds=float(record["elapsed_s"]))
+    inside = samples[(samples["utc"] >= start) & (samples["utc"] <= end)]["load1"]
+    return float(inside.mean()) if len(inside) else None
 
 
 def loads(path: Path) -> dict[tuple[str, str, str, int], tuple[float, float]]:
@@ -70,10 +125,34 @@ def mean_std(values: list[float]) -> str:
     return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
-def study_table(found: list[dict[str, Any]], load_of: dict) -> pd.DataFrame:
+def _job(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    return record["predictor"], record["benchmark"], record["budget"], record["seed"]
+
+
+def test_records(found: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in found if r.get("split", "test") == "test"]
+
+
+def val_scores(found: list[dict[str, Any]]) -> dict[tuple[str, str, str, int], float]:
+    """(predictor, benchmark, budget, seed) -> minADE@20 of the kept model on the whole val split
+    (the val-split records: the same training job's checkpoint, scored alike for every budget)."""
+    return {_job(r): float(r["metrics"][METRIC]) for r in found if r.get("split") == "val"}
+
+
+def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> str:
+    """One job's load: the sampled mean over its window, else the driver's start-end pair."""
+    sampled = window_load(samples, record)
+    if sampled is not None:
+        return f"{sampled:.1f}"
+    pair = load_of.get((record["predictor"], record["benchmark"], record["budget"], record["seed"]))
+    return f"{pair[0]:.1f}-{pair[1]:.1f}" if pair else "-"
+
+
+def study_table(found: list[dict[str, Any]], load_of: dict, samples: pd.DataFrame | None = None) -> pd.DataFrame:
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
-    for record in found:
+    for record in test_records(found):
         groups[(record["predictor"], record["benchmark"], record["budget"])].append(record)
+    full_val = val_scores(found)
     rows = []
     order = {b: i for i, b in enumerate(BUDGET_ORDER)}
     for (predictor, benchmark, budget), group in sorted(groups.items(),
@@ -81,18 +160,66 @@ def study_table(found: list[dict[str, Any]], load_of: dict) -> pd.DataFrame:
         group.sort(key=lambda r: r["seed"])
         training = [r["training"] for r in group]
         vals = [v for v in (best_val(t) for t in training) if v is not None]
-        job_loads = [load_of[(predictor, benchmark, budget, r["seed"])] for r in group
-                     if (predictor, benchmark, budget, r["seed"]) in load_of]
+        job_loads = [job_load(r, load_of, load_samples(Path("-")) if samples is None else samples) for r in group]
         rows.append({
             "predictor": predictor, "benchmark": benchmark, "budget": budget,
             "seeds": ",".join(str(r["seed"]) for r in group),
             f"val {METRIC}": mean_std(vals),
+            f"full-val {METRIC}": mean_std([full_val[_job(r)] for r in group if _job(r) in full_val]),
             f"test {METRIC}": mean_std([float(r["metrics"][METRIC]) for r in group]),
-            "epochs (best)": " ".join(f"{t['epochs_run']}({t['best_epoch']})" for t in training),
-            "steps": " ".join(str(t["steps"]) for t in training),
-            "train s": " ".join(f"{t['seconds']:.0f}" for t in training),
+            "epochs (best)": " ".join(f"{t.get('epochs_run', '-')}({t.get('best_epoch', '-')})" for t in training),
+            "steps": " ".join(str(t.get("steps", "-")) for t in training),
+            "train s": " ".join(f"{t['seconds']:.0f}" if "seconds" in t else "-" for t in training),
             "job s": " ".join(f"{r['elapsed_s']:.0f}" for r in group),
-            "load start-end": " ".join(f"{a:.1f}-{b:.1f}" for a, b in job_loads) or "-",
+            "load": " ".join(job_loads) if any(x != "-" for x in job_loads) else "-",
+        })
+    return pd.DataFrame(rows)
+
+
+def _stats(group: list[dict[str, Any]]) -> dict[str, float]:
+    test = [float(r["metrics"][METRIC]) for r in group]
+    vals = [v for v in (best_val(r["training"]) for r in group) if v is not None]
+    return {"n": len(group), "test": statistics.mean(test), "std": statistics.stdev(test) if len(test) > 1 else float("nan"),
+            "val": statistics.mean(vals) if vals else float("nan"),
+            "steps": statistics.mean(r["training"]["steps"] for r in group),
+            "train_s": statistics.mean(r["training"]["seconds"] for r in group)}
+
+
+def targets_table(found: list[dict[str, Any]]) -> pd.DataFrame:
+    """Per family, benchmark and fixed-schedule budget: the issue's targets against the long
+    reference and the committed cpu-converged arm, on the seeds each has (n in the columns).
+    `val vs base` compares the trainer's validation on the same fixed subset (fullval's is on
+    every val scene, so it is left out), a minimum over the validated epochs and so biased low the
+    more epochs a budget validates; `full-val` scores every kept model alike on the whole val
+    split (the val-split records), the selection criterion across budgets. Steps and train-s
+    ratios are per-seed means (train s at other loads)."""
+    full_val = val_scores(found)
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+    for record in test_records(found):
+        if record["seed"] in BASE_SEEDS:
+            groups[(record["predictor"], record["benchmark"], record["budget"])].append(record)
+    rows = []
+    for (predictor, benchmark, budget), group in sorted(groups.items()):
+        if budget not in FIXED:
+            continue
+        own = _stats(group)
+        base = groups.get((predictor, benchmark, BASELINE))
+        ref = groups.get((predictor, benchmark, REFERENCE))
+        b = _stats(base) if base else None
+        r = _stats(ref) if ref else None
+        rows.append({
+            "predictor": predictor, "benchmark": benchmark, "budget": budget,
+            "n (base, ref)": f"{own['n']} ({b['n'] if b else 0}, {r['n'] if r else 0})",
+            f"test {METRIC}": f"{own['test']:.3f} ± {own['std']:.3f}" if own["n"] > 1 else f"{own['test']:.3f}",
+            "base": f"{b['test']:.3f} ± {b['std']:.3f}" if b else "-",
+            "long ref": f"{r['test']:.3f}" if r else "-",
+            "vs ref": f"{100 * (own['test'] / r['test'] - 1):+.1f}%" if r else "-",
+            "std / base std": f"{own['std'] / b['std']:.2f}" if b and own["n"] > 1 and b["n"] > 1 else "-",
+            "val vs base": (f"{100 * (own['val'] / b['val'] - 1):+.1f}%"
+                            if b and budget != "study-cosine-fullval" else "-"),
+            f"full-val {METRIC}": mean_std([full_val[_job(x)] for x in group if _job(x) in full_val]),
+            "steps / base": f"{own['steps'] / b['steps']:.2f}" if b else "-",
+            "train s / base": f"{own['train_s'] / b['train_s']:.2f}" if b else "-",
         })
     return pd.DataFrame(rows)
 
@@ -135,9 +262,9 @@ def estimate() -> pd.DataFrame:
 BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", "<!-- end of study table -->"
 
 
-def write(table: pd.DataFrame, out: Path) -> None:
-    """The table between the markers of `out` (the notes around it are kept), or a new file."""
-    block = f"{BEGIN}\n{render(table)}{END}\n\n"
+def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None) -> None:
+    """The tables between the markers of `out` (the notes around it are kept), or a new file."""
+    block = f"{BEGIN}\n{render(table, targets)}{END}\n\n"
     text = out.read_text(encoding="utf-8") if out.is_file() else ""
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
@@ -147,16 +274,24 @@ def write(table: pd.DataFrame, out: Path) -> None:
     out.write_text(text, encoding="utf-8")
 
 
-def render(table: pd.DataFrame) -> str:
+def render(table: pd.DataFrame, targets: pd.DataFrame | None = None) -> str:
     lines = ["Rendered by `python experiments/schedule_study.py` from the records in "
-             "leaderboard/studies/schedule/results (budgets: egotraj_bench/budget_table.py). val = the "
-             "validation minADE@20 of the epoch the trainer kept; mean ± seed std (ddof 1) where there are "
-             "several seeds; epochs (best), steps, training seconds, job seconds and the 1-minute load at the "
-             "start and end of each job are per seed.", ""]
+             "leaderboard/studies/schedule/results and, for the rows marked (committed), the leaderboard's "
+             "records of the same jobs in leaderboard/results (budgets: egotraj_bench/budget_table.py). "
+             "val = the validation minADE@20 of the epoch the trainer kept; mean ± seed std (ddof 1) where "
+             "there are several seeds; epochs (best), steps, training seconds, job seconds and the 1-minute "
+             "load during each job (sampled mean, or start-end) are per seed.", ""]
     if table.empty:
         lines.append("No study records yet.")
     else:
         lines.append(table.to_markdown(index=False))
+    if targets is not None and not targets.empty:
+        lines += ["", "**Targets** (seeds 0-2; base = cpu-converged (committed), long ref = study-long; "
+                  "vs ref: test minADE@20 over the long reference's, target within +3%; std / base std: target "
+                  "at most 0.5 for VRNN/AC-VRNN; val vs base: the trainer's validation on the same subset "
+                  "(biased low by selection, the more the more epochs are validated); full-val: every kept model "
+                  "on the whole val split, the selection criterion across budgets; steps / base and train s / base: the compute, target at most 0.5 in wall time):", "",
+                  targets.to_markdown(index=False)]
     return "\n".join(lines) + "\n"
 
 
@@ -168,8 +303,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.estimate:
         print(estimate().to_string(index=False))
         return 0
-    table = study_table(records(STUDY / "results"), loads(STUDY / "loads.csv"))
-    write(table, args.out)
+    found = records(STUDY / "results") + committed_arm()
+    table = study_table(found, loads(STUDY / "loads.csv"), load_samples(STUDY / "load-samples.csv"))
+    targets = targets_table(found)
+    write(table, args.out, targets)
     print(table.to_string(index=False) if not table.empty else "no study records yet")
     print(f"wrote {args.out}")
     return 0
