@@ -14,6 +14,13 @@ share, matched by `egosim.sweeps.row_keys` saved beside the records (`write_row_
 `python -m egotraj_bench.leaderboard.sweeps FOLDER` renders a folder of sweep records:
 `sweeps_<base>.png` and `SWEEPS.md` beside them (`--write-row-keys` first saves the row keys
 of the levels 0 and 2 the records scored, from the generated test splits).
+
+Findings (`SWEEP_CLAIMS`, `gain_changes`): how one method's gain over its reference changes
+from the stage off to 2x, (reference - method at 2x) - (the same at 0) on the rows the two
+levels share, so a claim such as "CoFE's gain grows with the miss rate" is tested on the
+stage it names, paired over rows, with training runs as the unit where there are seeds
+(a Welch test of the two predictors' per-seed sensitivities: each seed is one training run
+scored at both levels).
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from egotraj_bench.leaderboard.figures import WIDTH_IN, _line, _pyplot, _save, s
 from egotraj_bench.leaderboard.significance import (
     CONFIDENCE,
     CompareError,
+    SeedTest,
+    difference_seed_test,
     per_agent_errors,
     resampled_averages,
 )
@@ -166,20 +175,12 @@ def sensitivities(frame: pd.DataFrame, keys: Mapping[str, np.ndarray], metrics: 
     are resampled together with the rows (one group: a sweep reuses the base's fit)."""
     out = []
     for (base, row, stage), _ in frame.groupby(["base", "row", "stage"], sort=True):
-        low_cell, high_cell = (_cell(frame, base, row, stage, level) for level in (LOW, HIGH))
-        if low_cell.empty or high_cell.empty:
+        paired = _paired_levels(frame, keys, base, row, stage)
+        if paired is None:
             continue
-        if list(low_cell["seed"]) != list(high_cell["seed"]):
-            raise CompareError(f"{row} on {base} {stage}: seeds {list(low_cell['seed'])} at {LOW:g} but "
-                               f"{list(high_cell['seed'])} at {HIGH:g}; a paired interval needs the same seeds")
-        data = (str(low_cell["data"].iloc[0]), str(high_cell["data"].iloc[0]))
-        missing = [d for d in data if d not in keys]
-        if missing:
-            raise CompareError(f"no row keys of test split {missing[0]} ({row} on {base} {stage}); "
-                               f"write them with write_row_keys")
-        key_low, key_high = keys[data[0]], keys[data[1]]
-        shared, at_low, at_high = np.intersect1d(key_low, key_high, assume_unique=True, return_indices=True)
-        share = len(shared) / max(len(np.union1d(key_low, key_high)), 1)
+        low_cell, high_cell, at_low, at_high = paired
+        either = len(keys[str(low_cell["data"].iloc[0])]) + len(keys[str(high_cell["data"].iloc[0])]) - len(at_low)
+        share = len(at_low) / max(either, 1)
         for metric in metrics:
             errors_low = per_agent_errors(low_cell, metric)[:, at_low]
             errors_high = per_agent_errors(high_cell, metric)[:, at_high]
@@ -187,10 +188,149 @@ def sensitivities(frame: pd.DataFrame, keys: Mapping[str, np.ndarray], metrics: 
                                             groups={"high": row, "low": row})
             gap = replicates["high"] - replicates["low"]
             low, high = np.quantile(gap, [(1 - confidence) / 2, (1 + confidence) / 2])
-            out.append(Sensitivity(base, row, stage, metric, len(shared), share, len(low_cell),
+            out.append(Sensitivity(base, row, stage, metric, len(at_low), share, len(low_cell),
                                    float(errors_low.mean()), float(errors_high.mean()),
                                    float(errors_high.mean() - errors_low.mean()), float(low), float(high)))
     return out
+
+
+@dataclass(frozen=True)
+class GainClaim:
+    """A claim about a sweep: `method`'s gain over `reference` grows from the stage off to 2x
+    (`grows=True`), or does not change (`grows=False`)."""
+
+    method: str
+    reference: str
+    stage: str
+    grows: bool
+    text: str
+
+
+# Stated before the learned sweeps were run, from what each stage does to a history (docs/egosim.md):
+# gap filling should pay more the more gaps there are; a filter should pay more the noisier the
+# boxes; CoFE corrects missing and displaced points, so its gain should grow with misses and
+# hiding but not with the small per-box localisation noise (the issue's example).
+SWEEP_CLAIMS: tuple[GainClaim, ...] = (
+    GainClaim("interp-cv", "cv", "occlusion", True, "Interpolating the history's gaps helps CV more the more people are hidden"),
+    GainClaim("interp-cv", "cv", "miss", True, "Interpolating the history's gaps helps CV more the more detections are missed"),
+    GainClaim("kalman", "cv", "box_noise", True, "A Kalman filter's gain over CV grows with the box localisation noise"),
+    GainClaim("kalman", "cv", "perspective", True, "A Kalman filter's gain over CV grows with the calibration error"),
+    GainClaim("moflow+cofe", "moflow", "miss", True, "CoFE's gain (on MoFlow) grows with the miss rate"),
+    GainClaim("moflow+cofe", "moflow", "occlusion", True, "CoFE's gain (on MoFlow) grows with occlusion"),
+    GainClaim("moflow+cofe", "moflow", "box_noise", False, "CoFE's gain (on MoFlow) does not grow with the box localisation noise"),
+    GainClaim("biflow", "moflow", "miss", True, "BiFlow's gain over MoFlow grows with the miss rate"),
+)
+
+
+@dataclass
+class GainChange:
+    """(reference - method) at HIGH minus at LOW on the rows both levels kept, one stand-in."""
+
+    claim: GainClaim
+    base: str
+    metric: str
+    agents: int
+    seeds: tuple[int, int]  # method's, reference's
+    gain_low: float
+    gain_high: float
+    change: float
+    low: float
+    high: float
+    seed: SeedTest | None  # Welch test over the per-seed sensitivities; None for one seed each
+
+    @property
+    def verdict(self) -> str:
+        interval_clear = not self.low <= 0 <= self.high
+        seed_clear = self.seed is None or (self.seed.excludes_zero and self.seed.p < 0.05)
+        if self.claim.grows:
+            if interval_clear and seed_clear:
+                return "confirmed" if self.change > 0 else "refuted (the gain shrinks)"
+            return "not shown (0 is inside)" if not interval_clear else "not significant over seeds"
+        if interval_clear and seed_clear:
+            return f"refuted (the gain {'grows' if self.change > 0 else 'shrinks'})"
+        return "consistent (no change detected)"
+
+
+def match_rows(keys_low: np.ndarray, keys_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the rows two levels share, matched by row key. Rows with the same key in one
+    split (a standing person seen by a standing observer in several windows: their clean steps
+    and the observer's clean path are identical; 123 of EgoSim-ETH-Hotel-v2's 1,180 test rows)
+    are told apart by their order in the split, the n-th such row of one level pairing the n-th
+    of the other."""
+    frames = []
+    for keys in (keys_low, keys_high):
+        frame = pd.DataFrame({"key": np.asarray(keys, dtype=np.uint64)})
+        frame["occurrence"] = frame.groupby("key").cumcount()
+        frame["index"] = np.arange(len(frame))
+        frames.append(frame)
+    both = frames[0].merge(frames[1], on=["key", "occurrence"], suffixes=("_low", "_high")).sort_values("index_low")
+    return both["index_low"].to_numpy(), both["index_high"].to_numpy()
+
+
+def _paired_levels(frame: pd.DataFrame, keys: Mapping[str, np.ndarray], base: str, row: str, stage: str
+                   ) -> tuple[pd.DataFrame, pd.DataFrame, np.ndarray, np.ndarray] | None:
+    """One row's LOW and HIGH cells with the indices of the rows both levels kept (None if a level is missing)."""
+    low_cell, high_cell = (_cell(frame, base, row, stage, level) for level in (LOW, HIGH))
+    if low_cell.empty or high_cell.empty:
+        return None
+    if list(low_cell["seed"]) != list(high_cell["seed"]):
+        raise CompareError(f"{row} on {base} {stage}: seeds {list(low_cell['seed'])} at {LOW:g} but "
+                           f"{list(high_cell['seed'])} at {HIGH:g}; a paired interval needs the same seeds")
+    data = (str(low_cell["data"].iloc[0]), str(high_cell["data"].iloc[0]))
+    missing = [d for d in data if d not in keys]
+    if missing:
+        raise CompareError(f"no row keys of test split {missing[0]} ({row} on {base} {stage}); "
+                           f"write them with write_row_keys")
+    at_low, at_high = match_rows(keys[data[0]], keys[data[1]])
+    return low_cell, high_cell, at_low, at_high
+
+
+def gain_changes(frame: pd.DataFrame, keys: Mapping[str, np.ndarray], claims: Sequence[GainClaim] = SWEEP_CLAIMS,
+                 metrics: Sequence[str] = METRICS, confidence: float = CONFIDENCE) -> list[GainChange]:
+    """Every claim on every stand-in with both predictors at both levels of its stage. The
+    bootstrap draws the shared rows once for the four arrays and each predictor's seeds once
+    for its two levels (the same training runs); the seed test compares the predictors'
+    per-seed sensitivities (its own level 2 minus level 0 per training run)."""
+    out = []
+    for base in sorted(frame["base"].unique()):
+        for claim in claims:
+            method = _paired_levels(frame, keys, base, claim.method, claim.stage)
+            reference = _paired_levels(frame, keys, base, claim.reference, claim.stage)
+            if method is None or reference is None:
+                continue
+            for level, (m, r) in enumerate(zip(method[:2], reference[:2], strict=True)):
+                if str(m["data"].iloc[0]) != str(r["data"].iloc[0]):
+                    raise CompareError(f"{claim.method} and {claim.reference} on {base} {claim.stage} "
+                                       f"x{(LOW, HIGH)[level]:g} scored other test splits")
+            _, _, at_low, at_high = method
+            for metric in metrics:
+                arrays = {f"{who} {name}": per_agent_errors(cell, metric)[:, index]
+                          for who, found in (("m", method), ("r", reference))
+                          for name, cell, index in (("low", found[0], at_low), ("high", found[1], at_high))}
+                replicates = resampled_averages([arrays], groups={name: name.split()[0] for name in arrays})
+                change = (replicates["r high"] - replicates["m high"]) - (replicates["r low"] - replicates["m low"])
+                low, high = np.quantile(change, [(1 - confidence) / 2, (1 + confidence) / 2])
+                means = {name: float(a.mean()) for name, a in arrays.items()}
+                per_seed = {who: (arrays[f"{who} high"] - arrays[f"{who} low"]).mean(axis=1) for who in ("m", "r")}
+                seed = (difference_seed_test(per_seed["r"], per_seed["m"])
+                        if min(len(per_seed["m"]), len(per_seed["r"])) > 1 else None)
+                gain_low, gain_high = means["r low"] - means["m low"], means["r high"] - means["m high"]
+                out.append(GainChange(claim, base, metric, len(at_low), (len(per_seed["m"]), len(per_seed["r"])),
+                                      gain_low, gain_high, gain_high - gain_low, float(low), float(high), seed))
+    return out
+
+
+GAIN_HEADER = ["Claim", "Stand-in", "Metric", "Rows paired", "Seeds", f"gain at {LOW:g}", f"gain at {HIGH:g}",
+               "change [95% CI] (m)", "seed test", "Verdict"]
+
+
+def gain_table(found: Sequence[GainChange]) -> str:
+    from tabulate import tabulate
+
+    rows = [[g.claim.text, g.base, g.metric, f"{g.agents:,}", "{} / {}".format(*g.seeds), f"{g.gain_low:+.3f}",
+             f"{g.gain_high:+.3f}", f"{g.change:+.3f} [{g.low:+.3f}, {g.high:+.3f}]",
+             g.seed.text() if g.seed is not None else "-", g.verdict] for g in found]
+    return tabulate(rows, headers=GAIN_HEADER, tablefmt="github", disable_numparse=True)
 
 
 SENSITIVITY_HEADER = ["Stand-in", "Predictor", "Stage", "Metric", "Rows paired (share)", "Seeds",
@@ -230,7 +370,16 @@ def render(folder: str | os.PathLike) -> list[Path]:
              "levels kept (matched by their clean trajectory), 95% paired bootstrap interval over those rows "
              "(and seeds, where a predictor has several).", ""]
     lines += [f"![{p.stem}]({p.name})" for p in written] + [""]
-    lines += ["## Sensitivities, strongest first (minADE@20)", "", sensitivity_table(strongest), "",
+    changes = [g for g in gain_changes(frame, read_row_keys(folder)) if g.metric == "minADE@20"]
+    lines += ["## Findings: whose gain grows with which stage (minADE@20)", "",
+              f"Each claim (`leaderboard/sweeps.py` `SWEEP_CLAIMS`, stated before the runs) on every stand-in "
+              f"with both predictors swept: the method's gain over its reference, (reference − method) on the "
+              f"rows levels {LOW:g} and {HIGH:g} both kept, at {HIGH:g}x minus at {LOW:g}; 95% paired bootstrap "
+              "interval over those rows and each predictor's seeds, and, where both have several seeds, a Welch "
+              "test of their per-seed sensitivities (training runs as the unit). Claims whose predictors have "
+              "no sweep records here are not listed.", "",
+              gain_table(changes) if changes else "No claim has both of its predictors swept yet.", "",
+              "## Sensitivities, strongest first (minADE@20)", "", sensitivity_table(strongest), "",
               "## Every sensitivity", "", sensitivity_table(found), ""]
     table = folder / "SWEEPS.md"
     table.write_text("\n".join(lines), encoding="utf-8")

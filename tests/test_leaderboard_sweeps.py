@@ -103,3 +103,59 @@ def test_render_writes_the_figure_and_the_table(folder):
 def test_the_command_says_what_is_wrong_in_one_line(tmp_path, capsys):
     assert board.main([str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("error: no sweep records in")
+
+
+def test_a_gain_change_is_the_difference_of_two_paired_sensitivities(folder):
+    """kalman errs +0.1 m at 2x on the shared rows where cv errs +0.5 m, so its gain over cv
+    grows by 0.4 m exactly (both deterministic: a degenerate interval, no seed test); vrnn's
+    two seeds err +0.3 and +0.7 m, so its gain over cv changes by 0 on average, and its seeds
+    give the interval its width."""
+    errors = np.linspace(0.2, 2.0, 50)
+    add(folder, "kalman", 0.0, errors, np.arange(50))
+    add(folder, "kalman", 2.0, np.concatenate([errors[10:] + 0.1, np.full(10, 50.0)]), np.arange(10, 60))
+    frame = board.sweep_frame(long_frame(read_folder(folder)))
+    claims = (board.GainClaim("kalman", "cv", "miss", True, "kalman gains"),
+              board.GainClaim("vrnn", "cv", "miss", True, "vrnn gains"),
+              board.GainClaim("vrnn", "cv", "miss", False, "vrnn flat"),
+              board.GainClaim("kalman", "cv", "miss", False, "kalman flat"),
+              board.GainClaim("kalman", "cv", "occlusion", True, "not swept"))
+    found = {(g.claim.text, g.metric): g for g in board.gain_changes(frame, board.read_row_keys(folder), claims)}
+    assert {text for text, _ in found} == {"kalman gains", "vrnn gains", "vrnn flat", "kalman flat"}  # no occlusion
+    kalman = found[("kalman gains", "minADE@20")]
+    assert kalman.agents == 40 and kalman.seeds == (1, 1) and kalman.seed is None
+    assert (kalman.gain_low, kalman.gain_high) == pytest.approx((0.0, 0.4), abs=1e-9)
+    assert (kalman.change, kalman.low, kalman.high) == pytest.approx((0.4, 0.4, 0.4), abs=1e-9)
+    assert kalman.verdict == "confirmed"
+    assert found[("kalman flat", "minADE@20")].verdict == "refuted (the gain grows)"
+    assert found[("kalman gains", "minADE@1")].change == pytest.approx(0.8, abs=1e-9)  # minADE@1 is twice minADE@20
+    vrnn = found[("vrnn gains", "minADE@20")]
+    assert vrnn.seeds == (2, 1) and vrnn.seed is None  # cv has one seed: no seed-level test
+    assert vrnn.change == pytest.approx(0.0, abs=1e-9) and vrnn.low < 0 < vrnn.high
+    assert vrnn.verdict == "not shown (0 is inside)"
+    flat = found[("vrnn flat", "minADE@20")]
+    assert (flat.low, flat.high) == (vrnn.low, vrnn.high), (flat.low, flat.high, vrnn.low, vrnn.high)
+    assert flat.verdict == "consistent (no change detected)"
+
+
+def test_a_gain_change_tests_seeds_as_the_unit_when_both_have_several(folder):
+    """Two seeded predictors: the seed test is Welch's over their per-seed sensitivities."""
+    errors = np.linspace(0.2, 2.0, 50)
+    for seed, shift in ((0, 0.0), (1, 0.1)):
+        add(folder, "tutr", 0.0, errors, np.arange(50), seed=seed)
+        add(folder, "tutr", 2.0, np.concatenate([errors[10:] + shift, np.full(10, 50.0)]), np.arange(10, 60), seed=seed)
+    frame = board.sweep_frame(long_frame(read_folder(folder)))
+    claim = board.GainClaim("tutr", "vrnn", "miss", True, "tutr over vrnn")
+    (change,) = [g for g in board.gain_changes(frame, board.read_row_keys(folder), (claim,)) if g.metric == "minADE@20"]
+    assert change.seeds == (2, 2)
+    assert change.change == pytest.approx(0.5 - 0.05, abs=1e-9)  # vrnn's mean sensitivity minus tutr's
+    from scipy import stats
+    welch = stats.ttest_ind([0.3, 0.7], [0.0, 0.1], equal_var=False)
+    assert change.seed.estimate == pytest.approx(0.45) and change.seed.p == pytest.approx(welch.pvalue)
+
+
+def test_rows_with_the_same_key_pair_in_order_of_occurrence():
+    """A standing person seen by a standing observer in several windows has one key per
+    window: the n-th such row of one level pairs the n-th of the other (np.intersect1d with
+    assume_unique would have paired by a wrong index)."""
+    low, high = board.match_rows(np.array([5, 7, 5, 9], np.uint64), np.array([7, 5, 5, 5, 1], np.uint64))
+    assert low.tolist() == [0, 1, 2] and high.tolist() == [1, 0, 2]
