@@ -259,12 +259,34 @@ def estimate() -> pd.DataFrame:
     return pd.concat([frame, pd.DataFrame([total])], ignore_index=True)
 
 
+def walltime_table(found: list[dict[str, Any]], samples: pd.DataFrame) -> pd.DataFrame:
+    """The side-by-side run (walltime.toml): per family, each budget's training and job seconds,
+    its mean sampled load, and cpu-v2's share of cpu-converged's training seconds (target <= 0.5)."""
+    by: dict[tuple[str, str], dict[str, Any]] = {}
+    for record in test_records(found):
+        by[(record["predictor"], record["budget"])] = record
+    rows = []
+    for predictor in sorted({p for p, _ in by}):
+        base, new = by.get((predictor, "cpu-converged")), by.get((predictor, "cpu-v2"))
+        row: dict[str, Any] = {"predictor": predictor}
+        for label, record in (("cpu-converged", base), ("cpu-v2", new)):
+            load = window_load(samples, record) if record else None
+            row[f"{label} train s (job s)"] = (f"{record['training']['seconds']:.0f} ({record['elapsed_s']:.0f})"
+                                               if record else "-")
+            row[f"{label} load"] = f"{load:.1f}" if load is not None else "-"
+        row["train s ratio"] = (f"{new['training']['seconds'] / base['training']['seconds']:.2f}"
+                                if base and new else "-")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", "<!-- end of study table -->"
 
 
-def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None) -> None:
+def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None,
+          walltime: pd.DataFrame | None = None) -> None:
     """The tables between the markers of `out` (the notes around it are kept), or a new file."""
-    block = f"{BEGIN}\n{render(table, targets)}{END}\n\n"
+    block = f"{BEGIN}\n{render(table, targets, walltime)}{END}\n\n"
     text = out.read_text(encoding="utf-8") if out.is_file() else ""
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
@@ -274,7 +296,7 @@ def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None) -
     out.write_text(text, encoding="utf-8")
 
 
-def render(table: pd.DataFrame, targets: pd.DataFrame | None = None) -> str:
+def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: pd.DataFrame | None = None) -> str:
     lines = ["Rendered by `python experiments/schedule_study.py` from the records in "
              "leaderboard/studies/schedule/results and, for the rows marked (committed), the leaderboard's "
              "records of the same jobs in leaderboard/results (budgets: egotraj_bench/budget_table.py). "
@@ -292,6 +314,11 @@ def render(table: pd.DataFrame, targets: pd.DataFrame | None = None) -> str:
                   "(biased low by selection, the more the more epochs are validated); full-val: every kept model "
                   "on the whole val split, the selection criterion across budgets; steps / base and train s / base: the compute, target at most 0.5 in wall time):", "",
                   targets.to_markdown(index=False)]
+    lines += ["", "**Wall time side by side** (leaderboard/studies/schedule/walltime.toml: seed 0 on "
+              "EgoSim-ETH-Hotel-v1, each family's two jobs run together on 2 workers; load = the sampled "
+              "1-minute load over each job):", ""]
+    lines.append(walltime.to_markdown(index=False) if walltime is not None and not walltime.empty
+                 else "Not run yet (it waits for `cpu-v2` to be chosen).")
     return "\n".join(lines) + "\n"
 
 
@@ -306,7 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     found = records(STUDY / "results") + committed_arm()
     table = study_table(found, loads(STUDY / "loads.csv"), load_samples(STUDY / "load-samples.csv"))
     targets = targets_table(found)
-    write(table, args.out, targets)
+    samples = load_samples(STUDY / "load-samples.csv")
+    walltime = walltime_table(records(STUDY / "walltime"), samples) if (STUDY / "walltime").is_dir() else None
+    write(table, args.out, targets, walltime)
     print(table.to_string(index=False) if not table.empty else "no study records yet")
     print(f"wrote {args.out}")
     return 0

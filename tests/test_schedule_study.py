@@ -1,0 +1,52 @@
+"""The schedule study's table script (experiments/schedule_study.py) on hand-made records:
+the per-job load window, the targets against the long reference and the committed arm, and
+val-split records kept out of the test statistics."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "schedule_study.py"
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("schedule_study", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def record(budget, seed, test, steps, seconds, val_curve=(1.0,), split="test", created="2026-12-24T12:10:00Z"):
+    return {"predictor": "vrnn", "benchmark": "EgoSim-ETH-Hotel-v1", "budget": budget, "seed": seed, "split": split,
+            "metrics": {"minADE@20": test}, "elapsed_s": 600.0, "created": created,
+            "training": {"steps": steps, "seconds": seconds, "epochs_run": len(val_curve), "best_epoch": 1,
+                         "val_curve": list(val_curve)}}
+
+
+def test_a_jobs_load_is_the_mean_of_the_samples_inside_its_window(study):
+    samples = pd.DataFrame({"utc": pd.to_datetime(["2026-12-24T11:59:00Z", "2026-12-24T12:01:00Z",
+                                                   "2026-12-24T12:09:00Z", "2026-12-24T12:11:00Z"], utc=True),
+                            "load1": [9.0, 2.0, 4.0, 9.0]})
+    # elapsed 600 s ending 12:10: the window is 12:00-12:10, so the samples at 12:01 and 12:09
+    assert study.window_load(samples, record("study-cosine", 0, 1.0, 750, 100)) == pytest.approx(3.0)
+    assert study.window_load(samples, record("study-cosine", 0, 1.0, 750, 100, created="2026-12-24T14:00:00Z")) is None
+
+
+def test_the_targets_compare_with_the_long_reference_and_the_committed_arm(study):
+    base = [record(study.BASELINE, s, t, 1500, 400, (2.0,)) for s, t in ((0, 1.0), (1, 1.2), (2, 1.4))]
+    cosine = [record("study-cosine", s, t, 750, 100, (2.2,)) for s, t in ((0, 1.05), (1, 1.1), (2, 1.15))]
+    long = [record("study-long", s, 1.0, 3000, 400) for s in (0, 1, 2)]
+    val = [record("study-cosine", s, 9.0, 750, 100, split="val") for s in (0, 1, 2)]  # a whole-val-split score
+    (row,) = study.targets_table(base + cosine + long + val).to_dict("records")
+    assert row["budget"] == "study-cosine" and row["n (base, ref)"] == "3 (3, 3)"
+    assert row["test minADE@20"] == "1.100 ± 0.050"  # the val-split records' 9.0 are not test numbers
+    assert row["vs ref"] == "+10.0%"
+    assert row["std / base std"] == "0.25"  # 0.05 / 0.2
+    assert row["val vs base"] == "+10.0%"  # 2.2 against 2.0
+    assert row["full-val minADE@20"] == "9.000 ± 0.000"
+    assert (row["steps / base"], row["train s / base"]) == ("0.50", "0.25")
