@@ -3,9 +3,11 @@
 A model module's own budgets (`paper`, `cpu`, `cpu-converged`, `test`) are part of its source,
 which the job key's code fingerprint hashes, so editing one re-keys its jobs. A budget defined
 here is not in that source; so a job that uses one carries, in its identity, the budget's full
-resolved settings and the sha256 of this file (`jobs.resolve`, `identity["budget_settings"]`):
-editing a row (or anything here) gives new jobs, never a reused record. Jobs of the modules'
-own budgets carry no such entry and keep their keys byte for byte.
+resolved settings and the sha256 of every row of that budget name, every family's and the CoFE
+stage's (`rows_sha256`; `jobs.resolve`, `identity["budget_settings"]`): editing a row of a
+budget gives that budget's jobs new keys, never a reused record, while adding a budget (or
+editing another) leaves them alone. Jobs of the modules' own budgets carry no such entry and
+keep their keys byte for byte.
 
 Each row derives one budget of one model family from a budget of its module, named by the
 class's `name`, with some settings changed. `install(cls)` adds a class's rows to its
@@ -23,7 +25,10 @@ The study (issue 40, experiments/schedule-study.md) compares, per family, `cpu-c
   official BiFlow code trains);
 - `study-cosine-fullval`: the same as `study-cosine`, validated on every val scene (less
   noise from the subset; the sampling noise is already fixed: `val_seed` reseeds it);
-- `study-long`: `study-cosine` with 4x the half-epochs, the reference of where a family converges.
+- `study-long`: `study-cosine` with 4x the half-epochs, the reference of where a family converges;
+- `study-cosine-2x`: `study-cosine` with 2x the half-epochs, about cpu-converged's median, for the
+  families whose 1x run stays far above cpu-converged (SGNet, the flows: their val curves still
+  fall when the cosine reaches its floor).
 
 `cpu-v2` is a CANDIDATE, defined as `study-cosine-ema`, so the study's runs can be planned
 under the name the leaderboard would use; it is not chosen until the study's table says so.
@@ -36,7 +41,6 @@ import hashlib
 import json
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 FAMILIES = ("vrnn", "ac-vrnn", "sgnet", "tutr", "moflow", "biflow")
@@ -65,6 +69,7 @@ EPOCHS = {"vrnn": 10, "ac-vrnn": 10, "sgnet": 12, "tutr": 10, "moflow": 14, "bif
 # The floor: 1/100 of each family's LR (2e-3 for the VRNNs, 1e-3 for the others).
 FLOOR = {"vrnn": 2e-5, "ac-vrnn": 2e-5, "sgnet": 1e-5, "tutr": 1e-5, "moflow": 1e-5, "biflow": 1e-5}
 LONG = 4  # study-long: this many times the half-epochs of study-cosine
+DOUBLE = 2  # study-cosine-2x
 
 
 def _rows() -> tuple[BudgetRow, ...]:
@@ -76,6 +81,7 @@ def _rows() -> tuple[BudgetRow, ...]:
             BudgetRow("study-cosine-ema", family, BASE, {**cosine, **EMA}),
             BudgetRow("study-cosine-fullval", family, BASE, {**cosine, "val_max_scenes": None}),
             BudgetRow("study-long", family, BASE, {**cosine, "epochs": LONG * EPOCHS[family]}),
+            BudgetRow("study-cosine-2x", family, BASE, {**cosine, "epochs": DOUBLE * EPOCHS[family]}),
             BudgetRow("cpu-v2", family, BASE, {**cosine, **EMA}),  # candidate (module docstring)
         ]
     # CoFE's `pre` mode (MoFlow/BiFlow + CoFE) trains its CoFE stage with the same budget name;
@@ -92,9 +98,12 @@ class BudgetTableError(ValueError):
     """A row that cannot be installed (unknown base, or a clash with a module's own budget)."""
 
 
-def source_sha256() -> str:
-    """sha256 of this file: part of the identity of every job of a budget defined here."""
-    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+def rows_sha256(budget: str) -> str:
+    """sha256 of every row of one budget name (family, base and changes, in table order): part
+    of the identity of that budget's jobs, so an edit of any of its rows re-keys them, the CoFE
+    stage's included (a wrapper's own `budgets` do not show its stage's settings)."""
+    rows = [{"family": r.family, "base": r.base, "changes": r.changes} for r in BUDGETS if r.budget == budget]
+    return hashlib.sha256(_canonical(rows).encode()).hexdigest()
 
 
 def settings_of(row: BudgetRow, budgets: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -133,12 +142,11 @@ def _install_class(cls: Any) -> None:
 
 def identities(predictor: Any) -> dict[str, dict[str, Any]]:
     """For every budget of this table that `predictor` has: what enters its jobs' identity
-    (the budget's settings as the predictor resolves them, and this file's sha256)."""
+    (the budget's settings as the predictor resolves them, and the sha256 of the budget's rows)."""
     budgets = getattr(predictor, "budgets", None)
     if not isinstance(budgets, dict):
         return {}
-    digest = source_sha256()
-    return {name: {"settings": json.loads(_canonical(budgets[name])), "table_sha256": digest}
+    return {name: {"settings": json.loads(_canonical(budgets[name])), "rows_sha256": rows_sha256(name)}
             for name in NAMES if name in budgets}
 
 
@@ -149,5 +157,5 @@ def describe(budget: str) -> str:
                      for row in rows)
 
 
-def _canonical(settings: dict[str, Any]) -> str:
+def _canonical(settings: Any) -> str:
     return json.dumps(settings, sort_keys=True, default=str)

@@ -95,7 +95,7 @@ def cmd_budgets(args: argparse.Namespace) -> int:
                          "defined in": "budget_table" if budget in NAMES else type(predictor).__module__.split(".")[-1],
                          **{k: "" if settings.get(k) is None else settings[k] for k in BUDGET_COLUMNS}})
     print(pd.DataFrame(rows, dtype=object).to_string(index=False))
-    print("budget_table: egotraj_bench/budget_table.py (its settings and sha256 are part of their jobs' keys)")
+    print("budget_table: egotraj_bench/budget_table.py (a budget's settings and the sha256 of its rows are part of its jobs' keys)")
     return 0
 
 

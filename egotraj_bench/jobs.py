@@ -11,8 +11,8 @@ hashed into `Job.key`) holds every input that can change a number:
   every data file the job reads (the test split, and train/val for learned predictors);
 - split, seed, K list, stratify, and the package version;
 - for a budget of `egotraj_bench.budget_table` (defined outside the model's fingerprinted
-  source), its full resolved settings and that file's sha256 (`budget_settings`); the
-  models' own budgets add nothing, so their jobs keep their keys;
+  source), its full resolved settings and the sha256 of that budget's rows
+  (`budget_settings`); the models' own budgets add nothing, so their jobs keep their keys;
 - the resolved precision of a torch predictor (`fp32` / `bf16`; "auto" is resolved when the
   job is planned and the job runs with the resolved value), only when it is not fp32: bf16
   changes the numbers, and fp32 jobs keep the keys they had before precision was a setting.

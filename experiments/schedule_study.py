@@ -51,16 +51,33 @@ BASE_SEEDS = (0, 1, 2)
 METRIC = "minADE@20"
 
 
-def records(folder: Path) -> list[dict[str, Any]]:
-    """The result records under a folder (superseded ones left out)."""
+def records(folder: Path, superseded: bool = False) -> list[dict[str, Any]]:
+    """The result records under a folder: the current ones, or (`superseded`) those moved aside."""
     found = []
     for path in sorted(folder.rglob("*.json")):
-        if "superseded" in path.parts:
+        if ("superseded" in path.parts) != superseded or "failed" in path.parts:
             continue
         record = json.loads(path.read_text())
         if isinstance(record, dict) and "metrics" in record:
             found.append(record)
     return found
+
+
+def with_training_time(found: list[dict[str, Any]], moved: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A record rescored from a cached checkpoint (a re-keyed job: prediction only) keeps its
+    training run's `elapsed_s` and `created`, from the record it superseded with the same run
+    (same training seconds and curve), so job seconds and load are those of the training."""
+    runs = {(_job(r), r.get("split", "test"), r["training"].get("seconds"), tuple(r["training"].get("val_curve") or ())): r
+            for r in moved if r.get("training")}
+    out = []
+    for record in found:
+        training = record.get("training") or {}
+        original = runs.get((_job(record), record.get("split", "test"), training.get("seconds"),
+                             tuple(training.get("val_curve") or ())))
+        if original is not None and original["elapsed_s"] > record["elapsed_s"]:
+            record = {**record, "elapsed_s": original["elapsed_s"], "created": original["created"], "rescored": True}
+        out.append(record)
+    return out
 
 
 def study_scope(run_file: Path = STUDY / "runs.toml") -> set[tuple[str, str]]:
@@ -140,12 +157,12 @@ def val_scores(found: list[dict[str, Any]]) -> dict[tuple[str, str, str, int], f
 
 
 def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> str:
-    """One job's load: the sampled mean over its window, else the driver's start-end pair."""
-    sampled = window_load(samples, record)
-    if sampled is not None:
-        return f"{sampled:.1f}"
+    """One job's load: the pilot driver's start-end pair, else the sampled mean over its window."""
     pair = load_of.get((record["predictor"], record["benchmark"], record["budget"], record["seed"]))
-    return f"{pair[0]:.1f}-{pair[1]:.1f}" if pair else "-"
+    if pair:
+        return f"{pair[0]:.1f}-{pair[1]:.1f}"
+    sampled = window_load(samples, record)
+    return f"{sampled:.1f}" if sampled is not None else "-"
 
 
 def study_table(found: list[dict[str, Any]], load_of: dict, samples: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -330,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.estimate:
         print(estimate().to_string(index=False))
         return 0
-    found = records(STUDY / "results") + committed_arm()
+    found = with_training_time(records(STUDY / "results"), records(STUDY / "results", superseded=True)) + committed_arm()
     table = study_table(found, loads(STUDY / "loads.csv"), load_samples(STUDY / "load-samples.csv"))
     targets = targets_table(found)
     samples = load_samples(STUDY / "load-samples.csv")

@@ -1,6 +1,6 @@
 """Budgets defined outside the model modules (egotraj_bench/budget_table.py): every learned family
-has them, their jobs' identity holds their settings and the table's sha256 (so an edit re-keys
-them), the modules' own budgets and every committed record keep their keys, bad budgets are refused."""
+has them, their jobs' identity holds their settings and the sha256 of their budget's rows (so an
+edit of a row re-keys that budget, and adding a budget re-keys nothing), the modules' own budgets and every committed record keep their keys, bad budgets are refused."""
 
 from __future__ import annotations
 
@@ -29,15 +29,17 @@ def tbd(tmp_path):
     return {"data_dir": str(write_tbd(tmp_path / "egotraj", num_scenes=4))}
 
 
-def table_sha() -> str:
-    return hashlib.sha256((Path(jobs.__file__).parent / "budget_table.py").read_bytes()).hexdigest()
+def rows_sha(budget: str) -> str:
+    """The sha256 of a budget's rows, computed here from the table's rows as plain JSON."""
+    rows = [{"family": r.family, "base": r.base, "changes": r.changes} for r in budget_table.BUDGETS if r.budget == budget]
+    return hashlib.sha256(json.dumps(rows, sort_keys=True).encode()).hexdigest()
 
 
 @pytest.mark.parametrize("name", [*LEARNED_BASES, "tutr+cofe", "moflow+cofe"])
 def test_every_learned_family_has_every_table_budget_as_its_base_with_the_rows_changes(name):
     budgets = make_predictor(name).budgets
     base = budgets["cpu-converged"]
-    for budget in ("study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long", "cpu-v2"):
+    for budget in ("study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long", "study-cosine-2x", "cpu-v2"):
         got = budgets[budget]
         assert got["patience"] is None and got["plateau_patience"] is None and got["min_improvement"] == 0.0
         assert got["warmup_frac"] == 0.05 and got["min_lr"] == pytest.approx(base["lr"] / 100)
@@ -45,6 +47,7 @@ def test_every_learned_family_has_every_table_budget_as_its_base_with_the_rows_c
         for key in ("batch_size", "lr", "max_steps_per_epoch", "model", "clip_norm", "weight_decay"):
             assert got.get(key) == base.get(key), (budget, key)
     assert budgets["study-long"]["epochs"] == 4 * budgets["study-cosine"]["epochs"]
+    assert budgets["study-cosine-2x"]["epochs"] == 2 * budgets["study-cosine"]["epochs"]
     assert budgets["study-cosine-ema"]["eval_ema"] is True and budgets["study-cosine-ema"]["ema_decay"] == 0.995
     assert budgets["study-cosine-fullval"]["val_max_scenes"] is None
     assert budgets["study-cosine"]["val_max_scenes"] == base["val_max_scenes"]
@@ -57,11 +60,12 @@ def test_the_cofe_stage_of_the_pre_mode_keeps_todays_schedule_under_a_table_budg
     assert CoFEModule.budgets["study-cosine"] == CoFEModule.budgets["cpu-converged"]  # not the paper fallback
 
 
-def test_a_table_budget_puts_its_settings_and_the_tables_sha256_into_the_job_identity(tbd):
+def test_a_table_budget_puts_its_settings_and_its_rows_sha256_into_the_job_identity(tbd):
     job = resolve(Job("moflow", TBD, budget="study-cosine", benchmark_options=tbd))
     settings = json.loads(json.dumps(make_predictor("moflow").budgets["study-cosine"], sort_keys=True))
     assert job.identity["budget"] == "study-cosine"
-    assert job.identity["budget_settings"] == {"settings": settings, "table_sha256": table_sha()}
+    assert job.identity["budget_settings"] == {"settings": settings, "rows_sha256": rows_sha("study-cosine")}
+    assert rows_sha("study-cosine") != rows_sha("study-cosine-ema")
     assert job.key != resolve(Job("moflow", TBD, budget="cpu-converged", benchmark_options=tbd)).key
 
 
@@ -71,7 +75,7 @@ def test_the_modules_own_budgets_add_nothing_to_the_identity(tbd, budget):
     assert "budget_settings" not in identity and identity["budget"] == budget
 
 
-def test_editing_a_table_budget_or_the_table_changes_its_job_key(tbd, monkeypatch):
+def test_editing_a_budgets_rows_changes_its_job_key_and_nothing_else_does(tbd, monkeypatch):
     before = resolve(Job("tutr", TBD, budget="study-cosine", benchmark_options=tbd)).key
     budgets = make_predictor("tutr").budgets
     monkeypatch.setitem(budgets, "study-cosine", {**budgets["study-cosine"], "epochs": 11})
@@ -79,8 +83,17 @@ def test_editing_a_table_budget_or_the_table_changes_its_job_key(tbd, monkeypatc
     assert edited != before
     monkeypatch.undo()
     assert resolve(Job("tutr", TBD, budget="study-cosine", benchmark_options=tbd)).key == before
-    monkeypatch.setattr(budget_table, "source_sha256", lambda: "0" * 64)  # any other edit of the file
+    # another family's row of the same budget (its settings are not tutr's): still a new key
+    rows = tuple(BudgetRow(r.budget, r.family, r.base, {**r.changes, "epochs": 99})
+                 if (r.budget, r.family) == ("study-cosine", "sgnet") else r for r in budget_table.BUDGETS)
+    monkeypatch.setattr(budget_table, "BUDGETS", rows)
     assert resolve(Job("tutr", TBD, budget="study-cosine", benchmark_options=tbd)).key != before
+    monkeypatch.undo()
+    # a new budget, or an edit of another budget's rows: the same key
+    rows = (*(BudgetRow(r.budget, r.family, r.base, {**r.changes, "epochs": 99}) if r.budget == "study-long" else r
+              for r in budget_table.BUDGETS), BudgetRow("study-new", "tutr", "cpu-converged", {"epochs": 3}))
+    monkeypatch.setattr(budget_table, "BUDGETS", rows)
+    assert resolve(Job("tutr", TBD, budget="study-cosine", benchmark_options=tbd)).key == before
 
 
 def test_an_isolated_plan_gives_a_table_budget_the_same_identity(tbd):
@@ -160,11 +173,16 @@ def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_
     from egotraj_bench.leaderboard import runfile
 
     run = runfile.load(BOARD / "studies" / "schedule" / "runs.toml")
-    budgets = {entry.budget for entry in run.entries}
-    assert budgets == {"cpu-converged", "study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    main = [e for e in run.entries if e.split == "test" and e.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"]]
+    full = {e.budget for e in main if set(LEARNED_BASES) <= set(e.predictors) and "tutr+cofe" in e.predictors}
+    assert full == {"study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    trained = {(e.budget, p) for e in main for p in e.predictors}
     for entry in run.entries:
-        assert set(LEARNED_BASES) <= set(entry.predictors) and "tutr+cofe" in entry.predictors
-        assert entry.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"] and list(entry.seeds) == [0, 1, 2]
+        assert list(entry.seeds) == [0, 1, 2]
         for name in entry.predictors:
             assert entry.budget in make_predictor(name).budgets, (name, entry.budget)
+        if entry.split == "val":  # a whole-val-split score of a model the file also trains and tests
+            assert {(entry.budget, p) for p in entry.predictors} <= trained, entry.name
+    clean = [e for e in run.entries if e.benchmarks == ["ETH-UCY-Hotel-v0"]]
+    assert {e.budget for e in clean} >= {"study-cosine"} and all(e.predictors == ["vrnn", "ac-vrnn"] for e in clean)
     assert run.leaderboard is None  # a study, not a leaderboard document

@@ -50,3 +50,15 @@ def test_the_targets_compare_with_the_long_reference_and_the_committed_arm(study
     assert row["val vs base"] == "+10.0%"  # 2.2 against 2.0
     assert row["full-val minADE@20"] == "9.000 ± 0.000"
     assert (row["steps / base"], row["train s / base"]) == ("0.50", "0.25")
+
+
+def test_a_rescored_record_keeps_the_time_and_window_of_its_training_run(study):
+    """A re-keyed job reloads its cached checkpoint and only predicts: its job seconds and
+    load window are those of the superseded record of the same training run."""
+    trained = record("study-cosine", 0, 1.0, 750, 100, (1.3, 1.2), created="2026-12-24T12:10:00Z")
+    rescored = {**trained, "elapsed_s": 30.0, "created": "2026-12-24T19:50:00Z"}
+    other_run = {**trained, "training": {**trained["training"], "seconds": 99}}  # another run: not matched
+    (kept,) = study.with_training_time([rescored], [other_run, trained])
+    assert (kept["elapsed_s"], kept["created"], kept["rescored"]) == (600.0, "2026-12-24T12:10:00Z", True)
+    (alone,) = study.with_training_time([rescored], [other_run])
+    assert alone["elapsed_s"] == 30.0 and "rescored" not in alone
