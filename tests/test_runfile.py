@@ -607,4 +607,5 @@ def test_an_entry_with_sweeps_adds_every_severity_level_after_each_benchmark(tmp
     with pytest.raises(runfile.RunFileError, match="entry 1.*unknown sweep stage blur"):
         runfile.load(bad)
     committed = runfile.load(Path(__file__).parents[1] / "leaderboard" / "studies" / "sweeps" / "runs.toml")
-    assert len(committed.entries[0].benchmarks) == 2 + 6 * len(LEVELS) + 7 * len(LEVELS)
+    # the crowd (6 stages: its preset has no range noise), Zara2 and Hotel (7 each), each after its base
+    assert len(committed.entries[0].benchmarks) == 3 + 6 * len(LEVELS) + 2 * 7 * len(LEVELS)
