@@ -46,7 +46,9 @@ if TYPE_CHECKING:
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options", "sweeps"}
-DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | {"leaderboard", "readme", "site"}
+FILE_KEYS = ("leaderboard", "readme", "site", "order")  # [defaults] keys of the whole file, not of an entry
+DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | set(FILE_KEYS)
+ORDERS = ("seeds", "entries")  # `run_order`
 VARIANT_KEYS = {"base", "config", "summary"}
 
 
@@ -88,6 +90,7 @@ class RunFile:
     leaderboard: Path | None
     readme: Path | None = None  # a README whose results section is rewritten with the leaderboard
     site: Path | None = None  # a folder the leaderboard's static web site is written to (leaderboard/site.py)
+    order: str = "seeds"  # `run_order`: "seeds" or "entries"
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -131,7 +134,7 @@ def load(path: str | os.PathLike) -> RunFile:
         where = f"{path} entry {index + 1}" + (f" ({raw['name']!r})" if "name" in raw else "")
         _check_keys(raw, ENTRY_KEYS, where)
         _check_types(raw, where)
-        values = {**{k: v for k, v in defaults.items() if k not in ("leaderboard", "readme", "site")}, **raw}
+        values = {**{k: v for k, v in defaults.items() if k not in FILE_KEYS}, **raw}
         for key in ("benchmarks", "predictors"):
             if not isinstance(values.get(key), list) or not values[key] \
                     or not all(isinstance(v, str) for v in values[key]):
@@ -155,7 +158,12 @@ def load(path: str | os.PathLike) -> RunFile:
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {}))))
     board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
-    return RunFile(path=path, entries=entries, variants=dict(variants),
+    order = defaults.get("order", "seeds")
+    if order not in ORDERS:
+        raise RunFileError(f'{path} [defaults]: `order` must be "seeds" (every entry\'s first seed before any '
+                           f'second one, the default) or "entries" (each entry\'s seeds before the next entry), '
+                           f"got {order!r}")
+    return RunFile(path=path, entries=entries, variants=dict(variants), order=order,
                    leaderboard=(root / board).resolve() if board else None,
                    readme=(root / readme).resolve() if readme else None,
                    site=(root / site).resolve() if site else None)
@@ -403,7 +411,11 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
 def run_order(run_file: RunFile) -> list[tuple[int, Entry]]:
     """(seed, entry) batches, seed by seed across the whole file: every entry's first seed
     before any second one, so a run stopped part-way leaves a complete one-seed leaderboard
-    (every suite, every finding) rather than three seeds of the first entry and nothing else."""
+    (every suite, every finding) rather than three seeds of the first entry and nothing else.
+    With `order = "entries"` (a study whose entries are ranked by what they decide: the
+    schedule study's cheap arms before its 4x reference), entry by entry, each one's seeds in order."""
+    if run_file.order == "entries":
+        return [(seed, entry) for entry in run_file.entries for seed in sorted(set(entry.seeds))]
     seeds = sorted({s for e in run_file.entries for s in e.seeds})
     return [(seed, entry) for seed in seeds for entry in run_file.entries if seed in entry.seeds]
 

@@ -132,6 +132,27 @@ def test_a_run_goes_seed_by_seed_across_entries_so_a_stopped_run_leaves_whole_su
     assert calls == [(main, [0], [1, 3, 5, 20]), (more_k, [0], [1, 10]), (main, [1], [1, 3, 5, 20])]
 
 
+def test_a_study_can_go_entry_by_entry_instead(run_toml, monkeypatch):
+    """`order = "entries"`: each entry's seeds before the next entry (a study ranks its entries)."""
+    calls = []
+    real = runfile.evaluate
+
+    def spy(benchmarks, predictors, seeds, k_list=None, **kwargs):
+        calls.append((tuple(predictors), list(seeds)))
+        return real(benchmarks, predictors, seeds, k_list=k_list, **kwargs)
+
+    run_toml.write_text(run_toml.read_text().replace("[defaults]\n", '[defaults]\norder = "entries"\n'))
+    monkeypatch.setattr(runfile, "evaluate", spy)
+    run = runfile.load(run_toml)
+    assert run.order == "entries" and all(not hasattr(e, "order") for e in run.entries)
+    runfile.run(run, progress=False, render=False)
+    main = ("cv", "still", "still-far")
+    assert calls == [(main, [0]), (main, [1]), (("cv",), [0])]
+    run_toml.write_text(run_toml.read_text().replace('order = "entries"', 'order = "random"'))
+    with pytest.raises(runfile.RunFileError, match='`order` must be "seeds"'):
+        runfile.load(run_toml)
+
+
 def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path):
     from egotraj_bench.leaderboard import readme
 
