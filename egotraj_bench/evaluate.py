@@ -344,7 +344,10 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     benchmark, then its suite (its sibling folds), with the same budget ("same budget"),
     then with another ("other budget"); only then other suites ("other suite"), whose data
     can be several times larger or smaller (a clean ETH-UCY fold trains on ~6x the rows of its
-    simulated ego-view twin, which outweighs a longer schedule). (None, None) without any."""
+    simulated ego-view twin, which outweighs a longer schedule). A learned record whose job found
+    its trained checkpoint in the cache (its training seconds exceed its elapsed time: it only
+    predicted) counts as its training seconds plus that time, what the job costs when it trains.
+    (None, None) without any."""
     if folder is None:
         return None, None
     suite = bench_mod.suite_of(job.benchmark)
@@ -355,6 +358,9 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
         except RecordError:
             continue
         value = record.get("elapsed_s") if isinstance(record, dict) else None
+        trained = (record.get("training") or {}).get("seconds") if isinstance(record, dict) else None
+        if isinstance(value, (int, float)) and isinstance(trained, (int, float)) and trained > value:
+            value = trained + value  # a cache hit: the training ran in an earlier job
         if isinstance(value, (int, float)):
             here = path.parent.parent.name == job.benchmark
             near = here or (suite is not None and record.get("suite") == suite)

@@ -432,6 +432,20 @@ def test_estimates_prefer_the_benchmark_and_its_suite_then_the_budget(tmp_path):
     assert estimate(lone, tmp_path) == (675.0, "other suite")  # median of 50, 650, 700, 850
 
 
+def test_a_record_that_loaded_its_checkpoint_estimates_what_training_costs(tmp_path):
+    """A job that found its trained checkpoint in the cache only predicted (60 s of 900 s of
+    training): as an estimate for a job that trains, it counts 960 s, not 60 s."""
+    from egotraj_bench.evaluate import estimate
+
+    folder = tmp_path / "EgoSim-Crowd-v1" / "sgnet"
+    folder.mkdir(parents=True)
+    job = Job("sgnet", "EgoSim-Crowd-v1", budget="study-cosine")
+    for name, elapsed, trained in (("a", 60.0, 900.0), ("b", 1000.0, 900.0)):
+        (folder / f"{name}.json").write_text(json.dumps({"budget": "study-cosine", "suite": "EgoSim-Crowd-v1",
+                                                         "elapsed_s": elapsed, "training": {"seconds": trained}}))
+    assert estimate(job, tmp_path) == (980.0, "same budget")  # median of 960 and 1000
+
+
 # ------------------------------------------------------------------ what the console and records say
 def test_the_console_says_what_ran_what_was_skipped_and_what_failed(tbd_options, tmp_path, temporary_predictor,
                                                                      capsys):
