@@ -279,6 +279,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"\n{int(plan['jobs'].sum())} job(s) planned, {int(plan['done'].sum())} done, "
           f"{int(plan['to run'].sum())} to run ({int(plan['stale'].sum())} stale); about {total:.1f} h "
           f"of job time{wall} for those with an estimate, {int(plan['unestimated'].sum())} without")
+    if summary["frozen"]:
+        print(f"frozen (history: rendered, never run): {', '.join(summary['frozen'])}")
     if replay is not None and args.time_limit is not None:
         within = runfile.simulate(summary["planned"], run_file, workers, args.time_limit)
         print(f"within --time-limit ({args.time_limit / 3600:.2f} h): {within['started']} job(s) would start, "

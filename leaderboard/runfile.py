@@ -14,6 +14,11 @@ its new record is written, the stale record moves to `<results>/superseded/` (sa
 console, never deleted), so the leaderboard shows one record per setting and seed, from the
 current code and data. A record of other data moves aside when the run starts, before any job:
 a column compares one data version, so it could not be shown beside the first new record.
+
+Frozen entries. `frozen = true` (on an entry, or in `[defaults]` for a whole file) keeps an
+entry's records as history: it is rendered as before, but never planned, run or moved aside,
+so a leaderboard whose code has moved on (a new trainer, a new budget) keeps the numbers its
+older code made, each record naming that code, instead of retraining them.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ if TYPE_CHECKING:
     from egotraj_bench.leaderboard.render import Section
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
-              "config", "results_dir", "split", "benchmark_options", "sweeps"}
+              "config", "results_dir", "split", "benchmark_options", "sweeps", "frozen"}
 FILE_KEYS = ("leaderboard", "readme", "site", "order")  # [defaults] keys of the whole file, not of an entry
 DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | set(FILE_KEYS)
 ORDERS = ("seeds", "entries")  # `run_order`
@@ -72,6 +77,7 @@ class Entry:
     config: dict[str, dict[str, Any]] = field(default_factory=dict)
     split: str = "test"
     benchmark_options: dict[str, Any] = field(default_factory=dict)
+    frozen: bool = False  # history: rendered, never planned or run (module docstring)
 
     def predictor_config(self, isolate: bool = False) -> dict[str, dict[str, Any]]:
         """Per-predictor config, with the entry's precision given to every learned one (as
@@ -156,7 +162,7 @@ def load(path: str | os.PathLike) -> RunFile:
             budget=str(values.get("budget", "cpu")), k_list=[int(k) for k in values.get("k_list", [1, 3, 5, 20])],
             stratify=bool(values.get("stratify", False)), precision=values.get("precision"),
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
-            benchmark_options=dict(values.get("benchmark_options", {}))))
+            benchmark_options=dict(values.get("benchmark_options", {})), frozen=bool(values.get("frozen", False))))
     board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
     order = defaults.get("order", "seeds")
     if order not in ORDERS:
@@ -180,8 +186,8 @@ def _check_types(table: dict[str, Any], where: str) -> None:
         if key in TEXT_KEYS and (not isinstance(value, str) or not value.strip()):
             what = "a file or folder path" if key in ("results_dir", "leaderboard", "readme") else "a string"
             raise RunFileError(f"{where}: `{key}` must be {what} (a non-empty string in quotes), got {value!r}")
-        if key == "stratify" and not isinstance(value, bool):
-            raise RunFileError(f"{where}: `stratify` must be true or false (unquoted), got {value!r}")
+        if key in ("stratify", "frozen") and not isinstance(value, bool):
+            raise RunFileError(f"{where}: `{key}` must be true or false (unquoted), got {value!r}")
         if key == "k_list" and (not isinstance(value, list) or not value or not all(
                 isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in value)):
             raise RunFileError(f"{where}: `k_list` must be a non-empty list of integers >= 1, got {value!r}")
@@ -238,11 +244,13 @@ class PlannedJob:
 
 
 def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool = False) -> list[PlannedJob]:
-    """Every job of every entry (the first entry wins a duplicate), with its status."""
+    """Every job of every entry that is not frozen (the first entry wins a duplicate), with its status."""
     register_variants(run)
     planned: list[PlannedJob] = []
     seen: set[str] = set()
     for entry in run.entries:
+        if entry.frozen:
+            continue
         try:
             jobs = plan_jobs(entry.benchmarks, entry.predictors, entry.seeds, split=entry.split,
                              k_list=entry.k_list, budget=entry.budget, predictor_config=entry.predictor_config(isolate),
@@ -371,7 +379,8 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
     isolate = executor == "ray" if isolate is None else isolate  # as evaluate's default
     planned = plan(run_file, shard, isolate)  # isolated: the predictors are built in a worker here too
     table = plan_table(planned, run_file)
-    summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": []}
+    summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": [],
+                               "frozen": [entry.name for entry in run_file.entries if entry.frozen]}
     if dry_run:
         summary["planned"] = planned  # for `todo_table`
         return summary

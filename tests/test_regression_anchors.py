@@ -174,7 +174,7 @@ def test_every_predictor_of_the_run_file_keeps_the_code_fingerprint_of_its_commi
             record = json.loads(path.read_text())
             committed.setdefault(record["predictor"], set()).add(record["job"]["code_sha256"])
     stale = {}
-    for entry in run.entries:
+    for entry in (e for e in run.entries if not e.frozen):  # a frozen entry keeps its older code's records
         for name in entry.predictors:
             got = describe_predictor(name, entry.predictor_config().get(name, {}))["code_sha256"]
             if got not in committed.get(name, set()):

@@ -153,6 +153,26 @@ def test_a_study_can_go_entry_by_entry_instead(run_toml, monkeypatch):
         runfile.load(run_toml)
 
 
+def test_a_frozen_entry_keeps_its_records_of_older_code_and_is_never_run(run_toml, still, tmp_path, capsys):
+    """History: after a code change, a frozen entry's records stay where they are (not stale,
+    not moved aside, not rerun) and are still rendered; the other entries rerun as usual."""
+    runfile.run(runfile.load(run_toml), progress=False)
+    before = sorted((tmp_path / "out").rglob("*.json"))
+    still.write_text(SOURCE + "\n# edited: a new code fingerprint\n")  # its records are now of older code
+    run_toml.write_text(run_toml.read_text().replace('name = "main"\n', 'name = "main"\nfrozen = true\n'))
+    run = runfile.load(run_toml)
+    assert [e.frozen for e in run.entries] == [True, False]
+    summary = runfile.run(run, progress=False)
+    assert summary["frozen"] == ["main"] and summary["plan"]["entry"].tolist() == ["more-k"]
+    assert summary["superseded"] == [] and sorted((tmp_path / "out").rglob("*.json")) == before
+    assert "still-far" in (tmp_path / "BOARD.md").read_text()  # rendered from its records as before
+    assert main(["run", str(run_toml), "--dry-run"]) == 0
+    assert "frozen (history: rendered, never run): main" in capsys.readouterr().out
+    run_toml.write_text(run_toml.read_text().replace("frozen = true", 'frozen = "yes"'))
+    with pytest.raises(runfile.RunFileError, match="`frozen` must be true or false"):
+        runfile.load(run_toml)
+
+
 def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path):
     from egotraj_bench.leaderboard import readme
 
