@@ -206,7 +206,8 @@ class GainClaim:
     text: str
 
 
-# Stated before the learned sweeps were run, from what each stage does to a history (docs/egosim.md):
+# Stated before any gain change was computed (the classical sensitivities had been seen; no
+# learned sweep is run yet), from what each stage does to a history (docs/egosim.md):
 # gap filling should pay more the more gaps there are; a filter should pay more the noisier the
 # boxes; CoFE corrects missing and displaced points, so its gain should grow with misses and
 # hiding but not with the small per-box localisation noise (the example).
@@ -372,12 +373,14 @@ def render(folder: str | os.PathLike) -> list[Path]:
     lines += [f"![{p.stem}]({p.name})" for p in written] + [""]
     changes = [g for g in gain_changes(frame, read_row_keys(folder)) if g.metric == "minADE@20"]
     lines += ["## Findings: whose gain grows with which stage (minADE@20)", "",
-              f"Each claim (`leaderboard/sweeps.py` `SWEEP_CLAIMS`, stated before the runs) on every stand-in "
+              f"Each claim (`leaderboard/sweeps.py` `SWEEP_CLAIMS`, stated before any gain change was computed) "
+              f"on every stand-in "
               f"with both predictors swept: the method's gain over its reference, (reference − method) on the "
               f"rows levels {LOW:g} and {HIGH:g} both kept, at {HIGH:g}x minus at {LOW:g}; 95% paired bootstrap "
               "interval over those rows and each predictor's seeds, and, where both have several seeds, a Welch "
               "test of their per-seed sensitivities (training runs as the unit). Claims whose predictors have "
-              "no sweep records here are not listed.", "",
+              "no sweep records here are not listed. Each row is one test at 95%; with this many rows, about one "
+              "in twenty true-null rows would read as significant by chance.", "",
               gain_table(changes) if changes else "No claim has both of its predictors swept yet.", "",
               "## Sensitivities, strongest first (minADE@20)", "", sensitivity_table(strongest), "",
               "## Every sensitivity", "", sensitivity_table(found), ""]
