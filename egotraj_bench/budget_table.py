@@ -26,9 +26,9 @@ The study (issue 40, experiments/schedule-study.md) compares, per family, `cpu-c
 - `study-cosine-fullval`: the same as `study-cosine`, validated on every val scene (less
   noise from the subset; the sampling noise is already fixed: `val_seed` reseeds it);
 - `study-long`: `study-cosine` with 4x the half-epochs, the reference of where a family converges;
-- `study-cosine-2x`: `study-cosine` with 2x the half-epochs, about cpu-converged's median, for the
-  families whose 1x run stays far above cpu-converged (SGNet, the flows: their val curves still
-  fall when the cosine reaches its floor).
+- `study-cosine-2x`: `study-cosine` with 2x the half-epochs, about cpu-converged's median (the 1x
+  run stays far above cpu-converged for most families on one benchmark or both: their val curves
+  still fall when the cosine reaches its floor).
 
 `cpu-v2` is a CANDIDATE, defined as `study-cosine-ema`, so the study's runs can be planned
 under the name the leaderboard would use; it is not chosen until the study's table says so.
