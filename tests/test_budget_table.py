@@ -175,7 +175,7 @@ def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_
     run = runfile.load(BOARD / "studies" / "schedule" / "runs.toml")
     main = [e for e in run.entries if e.split == "test" and e.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"]]
     full = {e.budget for e in main if set(LEARNED_BASES) <= set(e.predictors) and "tutr+cofe" in e.predictors}
-    assert full == {"study-cosine", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-cosine-fullval", "study-long"}
     trained = {(e.budget, p) for e in main for p in e.predictors}
     for entry in run.entries:
         assert list(entry.seeds) == [0, 1, 2]
