@@ -1,6 +1,6 @@
 """The schedule study's table (issue 40), rendered from its records into experiments/schedule-study.md.
 
-    python experiments/schedule_study.py              # write experiments/schedule-study.md
+    python experiments/schedule_study.py              # write experiments/schedule-study.md and its curves figure
     python experiments/schedule_study.py --estimate   # job-time estimate of the whole run file
 
 Records: leaderboard/studies/schedule/results (run file beside them; budgets in
@@ -297,6 +297,55 @@ def walltime_table(found: list[dict[str, Any]], samples: pd.DataFrame) -> pd.Dat
     return pd.DataFrame(rows)
 
 
+CURVES = ROOT / "experiments" / "schedule-curves.png"
+CURVE_BUDGETS = {BASELINE: ("#4d4d4d", "-"), "study-cosine": ("#1f77b4", "-"), "study-cosine-2x": ("#2ca02c", "-"),
+                 "study-cosine-ema": ("#1f77b4", ":"), "study-long": ("#d62728", "-")}
+
+
+def draw_curves(found: list[dict[str, Any]], path: Path = CURVES) -> Path | None:
+    """Validation curves against training steps, one panel per family and benchmark, every seed
+    of each budget (the trainer's val minADE@20 on the fixed subset, comparable across these
+    budgets; fullval's is on every val scene and left out): where a schedule stops improving."""
+    from egotraj_bench.leaderboard.figures import WIDTH_IN, _pyplot, _save
+
+    curves = [r for r in test_records(found) if r["budget"] in CURVE_BUDGETS and (r.get("training") or {}).get("val_curve")]
+    panels = sorted({(r["predictor"], r["benchmark"]) for r in curves})
+    if not panels:
+        return None
+    plt = _pyplot()
+    columns = 4
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(WIDTH_IN, 2.4 * rows + 0.8), squeeze=False)
+    for ax, (predictor, benchmark) in zip(axes.flat, panels, strict=False):
+        for budget, (color, style) in CURVE_BUDGETS.items():
+            mine = [r for r in curves if (r["predictor"], r["benchmark"], r["budget"]) == (predictor, benchmark, budget)]
+            for i, record in enumerate(sorted(mine, key=lambda r: r["seed"])):
+                training = record["training"]
+                per_epoch = training["steps"] / max(training["epochs_run"], 1)
+                steps = [per_epoch * (e + 1) for e in range(len(training["val_curve"]))]
+                ax.plot(steps, training["val_curve"], color=color, linestyle=style, linewidth=0.9, alpha=0.8,
+                        label=budget if i == 0 else None)
+                best = training.get("best_epoch")
+                if best:
+                    ax.plot(steps[best - 1], training["val_curve"][best - 1], marker="o", color=color, markersize=3)
+        ax.set_title(f"{predictor}, {benchmark.replace('EgoSim-', '')}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    handles, labels = [], []
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(handle)
+                labels.append(label)
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=len(labels), bbox_to_anchor=(0.5, -0.01))
+    fig.suptitle("Validation minADE@20 (fixed subset) against training steps, every seed; dot = the epoch kept",
+                 fontsize=9)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    return _save(fig, path)
+
+
 BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", "<!-- end of study table -->"
 
 
@@ -353,6 +402,9 @@ def main(argv: list[str] | None = None) -> int:
     samples = load_samples(STUDY / "load-samples.csv")
     walltime = walltime_table(records(STUDY / "walltime"), samples) if (STUDY / "walltime").is_dir() else None
     write(table, args.out, targets, walltime)
+    figure = draw_curves(found)
+    if figure is not None:
+        print(f"wrote {figure}")
     print(table.to_string(index=False) if not table.empty else "no study records yet")
     print(f"wrote {args.out}")
     return 0
