@@ -166,6 +166,7 @@ def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> st
 
 
 def study_table(found: list[dict[str, Any]], load_of: dict, samples: pd.DataFrame | None = None) -> pd.DataFrame:
+    samples = load_samples(STUDY / "no-samples") if samples is None else samples  # no file: an empty frame
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
     for record in test_records(found):
         groups[(record["predictor"], record["benchmark"], record["budget"])].append(record)
@@ -177,7 +178,7 @@ def study_table(found: list[dict[str, Any]], load_of: dict, samples: pd.DataFram
         group.sort(key=lambda r: r["seed"])
         training = [r["training"] for r in group]
         vals = [v for v in (best_val(t) for t in training) if v is not None]
-        job_loads = [job_load(r, load_of, load_samples(Path("-")) if samples is None else samples) for r in group]
+        job_loads = [job_load(r, load_of, samples) for r in group]
         rows.append({
             "predictor": predictor, "benchmark": benchmark, "budget": budget,
             "seeds": ",".join(str(r["seed"]) for r in group),
