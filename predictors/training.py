@@ -70,6 +70,10 @@ class TrainConfig:
     val_batch_size: int = 32
     val_max_scenes: int | None = None  # validate on a fixed random subset of this many scenes
     val_seed: int = 0  # validation noise is reseeded every epoch, so selection is reproducible
+    # Validate only the last `val_last_frac` of a fixed schedule's epochs (None: every epoch).
+    # Validation draws from no stream training uses, so the weights trained are the same; only
+    # the kept epoch can differ, where the best validated one fell before the window.
+    val_last_frac: float | None = None
     select_metric: str = "minADE@20"
     num_threads: int | None = None  # torch.set_num_threads; None keeps torch's default
     # Early stopping (`converged` budgets): stop after `patience` validated epochs without a
@@ -90,6 +94,20 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown training settings {unknown}; known: {sorted(known)}")
         return cls(**values)
+
+    def __post_init__(self) -> None:
+        if self.val_last_frac is not None:
+            if not 0.0 < self.val_last_frac <= 1.0:
+                raise ValueError(f"val_last_frac must be in (0, 1], got {self.val_last_frac}")
+            if self.patience:
+                raise ValueError("val_last_frac needs a fixed schedule: early stopping (patience) "
+                                 "decides on every epoch's validation")
+
+    def first_validated_epoch(self) -> int:
+        """The first epoch validated: 1, or the start of the last `val_last_frac` of them."""
+        if self.val_last_frac is None:
+            return 1
+        return max(1, self.epochs - math.ceil(self.val_last_frac * self.epochs) + 1)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -420,14 +438,16 @@ def fit_predictor(
                                lr_scale=plateau.lr_scale)
             step += row["steps"]
             row = {"epoch": epoch, **row}
-            if val_set is not None:
+            validated = val_set is not None and epoch >= config.first_validated_epoch()
+            if validated:
                 started = time.perf_counter()
                 with _weights(model, ema if config.eval_ema else None):
                     scores = predictor.validate(val_set, seed=config.val_seed, batch_size=config.val_batch_size)
                 row.update({f"val_{k}": v for k, v in scores.items()})
                 row["val_time_s"] = round(time.perf_counter() - started, 3)
             metric = row.get(f"val_{config.select_metric}", -float(epoch))  # no val: keep the last
-            row["best"] = bool(metric < best["metric"])
+            # an epoch before the validation window is never kept over a validated one
+            row["best"] = bool(metric < best["metric"]) and (validated or val_set is None)
             plateau.update(row.get(f"val_{config.select_metric}"), config)
             if row["best"]:
                 best = {"metric": float(metric), "epoch": epoch}

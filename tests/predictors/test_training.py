@@ -438,3 +438,71 @@ def test_validating_with_ema_weights_keeps_the_ema_weights_as_the_best(tmp_path)
     in_memory = MoFlow(**TINY).fit(train, val, seed=1, progress=False, **settings_)
     for key, value in on_disk.model.state_dict().items():
         assert torch.allclose(in_memory.model.state_dict()[key], value), key
+
+
+# ------------------------------------------------------------ validating the last part only
+@pytest.mark.parametrize(("epochs", "frac", "first"), [(10, 0.5, 6), (10, 0.25, 8), (3, 0.1, 3), (4, 1.0, 1)])
+def test_the_validation_window_starts_where_the_last_fraction_of_epochs_does(epochs, frac, first):
+    assert training.TrainConfig(epochs=epochs, val_last_frac=frac).first_validated_epoch() == first
+    assert training.TrainConfig(epochs=epochs).first_validated_epoch() == 1
+
+
+@pytest.mark.parametrize("bad", [{"val_last_frac": 0.0}, {"val_last_frac": 1.5},
+                                 {"val_last_frac": 0.5, "patience": 6}])
+def test_a_validation_window_outside_a_fixed_schedule_is_refused(bad):
+    with pytest.raises(ValueError, match="val_last_frac"):
+        training.TrainConfig(epochs=4, **bad)
+
+
+def test_validating_only_the_last_epochs_trains_the_same_weights_and_keeps_a_validated_epoch(data, monkeypatch,
+                                                                                            tmp_path):
+    """Kills: a window that still validates early epochs, skipped epochs kept as the best (their
+    placeholder metric is -epoch), or validation that moves the training streams. Epochs 3-4 of 4
+    are validated; the scripted metric makes epoch 3 the best; the last weights equal those of a
+    run that validates every epoch, and a run killed after epoch 2 resumes to the same end."""
+    train, val = data
+    settings_ = {"epochs": 4, "max_steps_per_epoch": 2, "batch_size": 8, "val_max_scenes": None,
+                 "patience": None, "plateau_patience": None}
+
+    def scripted(model, metrics, seen):
+        values = iter(metrics)
+
+        def validate(scenes, seed=0, batch_size=64):
+            seen.append(len(seen))
+            return {"minADE@20": next(values)}
+        monkeypatch.setattr(model, "validate", validate)
+
+    every, seen_every = MoFlow(**TINY), []
+    scripted(every, [5.0, 4.0, 1.0, 2.0], seen_every)
+    every.fit(train, val, seed=0, progress=False, use_cache=False, **settings_)
+    window, seen_window = MoFlow(**TINY), []
+    scripted(window, [1.0, 2.0], seen_window)
+    window.fit(train, val, seed=0, checkpoint_dir=tmp_path / "w", progress=False, val_last_frac=0.5, **settings_)
+    assert len(seen_every) == 4 and len(seen_window) == 2
+    assert [row["best"] for row in window.training_log] == [False, False, True, False]
+    assert ["val_minADE@20" in row for row in window.training_log] == [False, False, True, True]
+    last = torch.load(tmp_path / "w" / training.LAST, weights_only=False)["model"]
+    every_last = MoFlow(**TINY)
+    scripted(every_last, [5.0, 4.0, 3.0, 0.5], [])
+    every_last.fit(train, val, seed=0, progress=False, use_cache=False, **settings_)  # keeps epoch 4
+    for key, value in every_last.model.state_dict().items():
+        assert torch.equal(last[key], value), key
+    assert torch.load(tmp_path / "w" / training.BEST, weights_only=False)["epoch"] == 3
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_two(epoch, row):
+        if epoch == 2:
+            raise Killed
+    resumed = MoFlow(**TINY)
+    scripted(resumed, [1.0, 2.0], [])
+    with pytest.raises(Killed):
+        resumed.fit(train, val, seed=0, checkpoint_dir=tmp_path / "r", progress=False, val_last_frac=0.5,
+                    on_epoch_end=kill_after_two, **settings_)
+    again = MoFlow(**TINY)
+    scripted(again, [1.0, 2.0], [])
+    again.fit(train, val, seed=0, checkpoint_dir=tmp_path / "r", progress=False, val_last_frac=0.5, **settings_)
+    resumed_last = torch.load(tmp_path / "r" / training.LAST, weights_only=False)["model"]
+    for key, value in last.items():
+        assert torch.equal(resumed_last[key], value), key
