@@ -19,10 +19,13 @@ and the test-set checkpoint choice (docs/predictors.md#tutr); we select on val.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import math
 from typing import Any, ClassVar
 
 import numpy as np
+import scipy
 import torch
 import torch.nn.functional as F
 from egotraj_bench.predictors.recurrent_common import (
@@ -36,7 +39,9 @@ from egotraj_bench.predictors.training import converged
 from scipy.cluster.vq import kmeans2
 from torch import nn
 
+from egotraj_bench import settings
 from egotraj_bench.data.scenes import OBS_LEN, PRED_LEN, SceneSet
+from egotraj_bench.fileio import atomic_write_bytes
 
 # Per-fold settings of the official configs (docs/predictors.md#tutr). Unknown folds use "default".
 FOLD_MODES = {"eth": 50, "hotel": 90, "univ": 50, "zara1": 70, "zara2": 50, "sdd": 100, "default": 50}
@@ -92,6 +97,32 @@ def motion_modes(history: np.ndarray, future: np.ndarray, num_modes: int, segmen
     count = min(num_modes, len(data))
     centres, _ = kmeans2(data, count, iter=iterations, minit="++", seed=np.random.default_rng(seed))
     return centres.reshape(count, PRED_LEN, 2).astype(np.float32)
+
+
+def memoised_motion_modes(history: np.ndarray, future: np.ndarray, num_modes: int, segments: bool,
+                          smooth: int, seed: int, iterations: int) -> np.ndarray:
+    """`motion_modes`, computed once per training split and settings. Every seed and budget of
+    a benchmark clusters the same futures with the same seeded K-means (16% of a TUTR job's
+    wall time), so the centres are kept under the cache (`tutr-modes/`), keyed by the arrays'
+    bytes, the settings and the numpy/scipy versions; an unreadable file is recomputed."""
+    history, future = np.ascontiguousarray(history), np.ascontiguousarray(future)
+    digest = hashlib.sha256()
+    for array in (history, future):
+        digest.update(f"{array.dtype.str}{array.shape}".encode())
+        digest.update(array.tobytes())
+    digest.update(repr((num_modes, segments, smooth, seed, iterations, np.__version__, scipy.__version__)).encode())
+    path = settings.cache_root() / "tutr-modes" / f"{digest.hexdigest()}.npy"
+    try:
+        centres = np.load(path, allow_pickle=False)
+        if centres.dtype == np.float32 and centres.ndim == 3 and centres.shape[1:] == (PRED_LEN, 2):
+            return centres
+    except (OSError, ValueError, EOFError):
+        pass  # missing or damaged: recompute
+    centres = motion_modes(history, future, num_modes, segments, smooth, seed, iterations)
+    buffer = io.BytesIO()
+    np.save(buffer, centres, allow_pickle=False)
+    atomic_write_bytes(path, buffer.getvalue())
+    return centres
 
 
 # ---------------------------------------------------------------------------- layers
@@ -306,7 +337,7 @@ class TUTR(SequencePredictor):
 
     def make_model(self, train: SceneSet | None, config: dict[str, Any]) -> nn.Module:
         if train is not None:
-            self.extra["modes"] = motion_modes(
+            self.extra["modes"] = memoised_motion_modes(
                 np.asarray(train.history), np.asarray(train.future), int(config["num_modes"]),
                 bool(config["segments"]), int(config["smooth_window"]), int(config["kmeans_seed"]),
                 int(config["kmeans_iter"]))

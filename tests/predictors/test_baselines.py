@@ -217,6 +217,39 @@ def test_tutr_modes_fold_settings_and_scores():
     assert np.all(np.diff(pred.scores, axis=1) <= 1e-9)  # ranked by score
 
 
+def test_tutr_modes_are_clustered_once_per_split_and_settings(tmp_path, monkeypatch):
+    """Kills: a memo that returns another split's or another setting's centres, one that keeps
+    clustering (no saving), or one that trusts a damaged file. The memo's centres equal a
+    fresh `motion_modes` to the bit; a second call does not cluster; other futures or another
+    mode count cluster anew; a truncated file is recomputed and rewritten."""
+    from egotraj_bench.predictors import tutr
+
+    monkeypatch.setenv("EGOTRAJ_BENCH_CACHE", str(tmp_path))
+    scenes, other = synthetic_scenes(10, seed=7), synthetic_scenes(10, seed=9)
+    args = (12, True, 3, 1, 5)
+    fresh = tutr.motion_modes(scenes.history, scenes.future, *args)
+    calls = []
+    real = tutr.motion_modes
+    monkeypatch.setattr(tutr, "motion_modes", lambda *a, **k: calls.append(a) or real(*a, **k))
+    first = tutr.memoised_motion_modes(scenes.history, scenes.future, *args)
+    again = tutr.memoised_motion_modes(scenes.history, scenes.future, *args)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first, fresh)
+    np.testing.assert_array_equal(again, fresh)
+    np.testing.assert_array_equal(tutr.memoised_motion_modes(other.history, other.future, *args),
+                                  real(other.history, other.future, *args))
+    assert tutr.memoised_motion_modes(scenes.history, scenes.future, 8, True, 3, 1, 5).shape == (8, 12, 2)
+    assert len(calls) == 3
+    files = sorted((tmp_path / "tutr-modes").glob("*.npy"))
+    assert len(files) == 3
+    for path in files:
+        path.write_bytes(path.read_bytes()[:40])
+    np.testing.assert_array_equal(tutr.memoised_motion_modes(scenes.history, scenes.future, *args), fresh)
+    assert len(calls) == 4
+    np.testing.assert_array_equal(tutr.memoised_motion_modes(scenes.history, scenes.future, *args), fresh)
+    assert len(calls) == 4
+
+
 def test_tutr_best_of_k_regression_is_the_min_over_the_top_scored_modes():
     """best_of_k regresses the best of the K top-scored modes: on one batch with the same
     weights, the loss can only fall as K grows (top-1 within top-5 within all modes), the
