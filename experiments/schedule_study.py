@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 from collections import defaultdict
@@ -43,9 +44,9 @@ OUT = ROOT / "experiments" / "schedule-study.md"
 COMMITTED = ROOT / "leaderboard" / "results"
 COMMITTED_TAG = " (committed)"
 BASELINE = "cpu-converged" + COMMITTED_TAG
-BUDGET_ORDER = ("cpu" + COMMITTED_TAG, BASELINE, "cpu-converged", "study-cosine", "study-cosine-ema",
-                "study-cosine-fullval", "study-long", "cpu-v2")
-FIXED = ("study-cosine", "study-cosine-ema", "study-cosine-fullval", "cpu-v2")  # fixed-length schedules
+BUDGET_ORDER = ("cpu" + COMMITTED_TAG, BASELINE, "cpu-converged", "study-cosine", "study-cosine-2x",
+                "study-cosine-ema", "study-cosine-fullval", "study-long", "cpu-v2")
+FIXED = ("study-cosine", "study-cosine-2x", "study-cosine-ema", "study-cosine-fullval", "cpu-v2")  # fixed lengths
 REFERENCE = "study-long"
 BASE_SEEDS = (0, 1, 2)
 METRIC = "minADE@20"
@@ -242,6 +243,78 @@ def targets_table(found: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+# The rule that chooses cpu-v2 (experiments/schedule-study.md, "How cpu-v2 is chosen"; fixed
+# before any whole-val score was read): on the whole-val minADE@20, mean of seeds 0-2.
+SHORT, DOUBLE, SHORT_EMA = "study-cosine", "study-cosine-2x", "study-cosine-ema"
+LENGTH_TOLERANCE = 0.03  # 1x is kept if within 3% of 2x on every benchmark
+WINDOWS = (0.2, 0.3, 0.5)  # val_last_frac candidates, smallest first
+WINDOW_TOLERANCE = 0.01  # the window's best epoch within 1% of the whole curve's best, in every run
+ARM_LABEL = {SHORT: "1x", DOUBLE: "2x", SHORT_EMA: "1x EMA"}
+
+
+def window_start(epochs: int, frac: float) -> int:
+    """The first validated epoch of `val_last_frac` (as the v2 trainer computes it)."""
+    return max(1, epochs - math.ceil(frac * epochs) + 1)
+
+
+def window_choice(curves: list[list[float | None]]) -> float | None:
+    """The smallest window under which every run's best validated epoch stays within 1% of the
+    best of its whole curve; None when none does (validate every epoch)."""
+    for frac in WINDOWS:
+        if all(min(v for v in curve[window_start(len(curve), frac) - 1:] if v is not None)
+               <= (1 + WINDOW_TOLERANCE) * min(v for v in curve if v is not None) for curve in curves):
+            return frac
+    return None
+
+
+def choice_table(found: list[dict[str, Any]], benchmarks: tuple[str, ...] = ("EgoSim-ETH-Hotel-v1",
+                                                                              "EgoSim-Crowd-v1")) -> pd.DataFrame:
+    """Per family: the whole-val means of 1x, 2x and 1x+EMA on each benchmark and the rule's
+    choice. A decision waits while its arms lack a seed's val-split record: the length and the
+    validation window need 1x and 2x, EMA needs 1x EMA too."""
+    full_val = val_scores(found)
+    curves = {_job(r): r["training"].get("val_curve") or [] for r in test_records(found)}
+    rows = []
+    for predictor in sorted({r["predictor"] for r in found if r["budget"] == SHORT}):
+        row: dict[str, Any] = {"predictor": predictor}
+        means: dict[tuple[str, str], float] = {}
+        missing = []
+        for budget in (SHORT, DOUBLE, SHORT_EMA):
+            for bench in benchmarks:
+                scores = [full_val.get((predictor, bench, budget, s)) for s in BASE_SEEDS]
+                label = f"{ARM_LABEL[budget]} {bench.split('-')[-2]}"
+                if None in scores:
+                    missing.append(label)
+                    row[label] = "-"
+                    continue
+                means[(budget, bench)] = statistics.mean(scores)
+                row[label] = f"{means[(budget, bench)]:.3f}"
+        waiting = "no whole-val records yet: " + ", ".join(missing)
+        if any(k not in means for k in [(SHORT, b) for b in benchmarks] + [(DOUBLE, b) for b in benchmarks]):
+            row.update({"length": "waiting", "EMA": "waiting", "val_last_frac": "waiting", "why": waiting})
+            rows.append(row)
+            continue
+        short_ok = all(means[(SHORT, b)] <= (1 + LENGTH_TOLERANCE) * means[(DOUBLE, b)] for b in benchmarks)
+        length = SHORT if short_ok else DOUBLE
+        gaps = ", ".join(f"{b.split('-')[-2]} {100 * (means[(SHORT, b)] / means[(DOUBLE, b)] - 1):+.1f}%"
+                         for b in benchmarks)
+        chosen = [curves[(predictor, b, length, s)] for b in benchmarks for s in BASE_SEEDS
+                  if curves.get((predictor, b, length, s))]
+        frac = window_choice(chosen) if len(chosen) == len(benchmarks) * len(BASE_SEEDS) else None
+        why = f"1x vs 2x on whole val: {gaps}"
+        if all((SHORT_EMA, b) in means for b in benchmarks):
+            ema = all(means[(SHORT_EMA, b)] < means[(SHORT, b)] for b in benchmarks)
+            row["EMA"] = "yes" if ema else "no"
+            why += "; EMA measured at 1x only" if ema and not short_ok else ""
+        else:
+            row["EMA"] = "waiting"
+            why += "; " + waiting
+        row.update({"length": "1x" if short_ok else "2x", "val_last_frac": "-" if frac is None else f"{frac:g}",
+                    "why": why})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def estimate() -> pd.DataFrame:
     """Hours of job time per entry of the study's run file, from the committed cpu-converged records."""
     from egotraj_bench.leaderboard import runfile
@@ -351,9 +424,9 @@ BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", 
 
 
 def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None,
-          walltime: pd.DataFrame | None = None) -> None:
+          walltime: pd.DataFrame | None = None, choice: pd.DataFrame | None = None) -> None:
     """The tables between the markers of `out` (the notes around it are kept), or a new file."""
-    block = f"{BEGIN}\n{render(table, targets, walltime)}{END}\n\n"
+    block = f"{BEGIN}\n{render(table, targets, walltime, choice)}{END}\n\n"
     text = out.read_text(encoding="utf-8") if out.is_file() else ""
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
@@ -363,7 +436,8 @@ def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None,
     out.write_text(text, encoding="utf-8")
 
 
-def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: pd.DataFrame | None = None) -> str:
+def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: pd.DataFrame | None = None,
+           choice: pd.DataFrame | None = None) -> str:
     lines = ["Rendered by `python experiments/schedule_study.py` from the records in "
              "leaderboard/studies/schedule/results and, for the rows marked (committed), the leaderboard's "
              "records of the same jobs in leaderboard/results (budgets: egotraj_bench/budget_table.py). "
@@ -381,6 +455,11 @@ def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: p
                   "(biased low by selection, the more the more epochs are validated); full-val: every kept model "
                   "on the whole val split, the selection criterion across budgets; steps / base and train s / base: the compute, target at most 0.5 in wall time):", "",
                   targets.to_markdown(index=False)]
+    if choice is not None and not choice.empty:
+        lines += ["", "**The choice of cpu-v2** (the rule of \"How cpu-v2 is chosen\"; whole-val minADE@20, mean "
+                  "of seeds 0-2, per arm and benchmark; length 1x if within 3% of 2x on both, EMA if below the "
+                  "raw weights on both, val_last_frac the smallest window keeping every run within 1% of its "
+                  "curve's best):", "", choice.to_markdown(index=False)]
     lines += ["", "**Wall time side by side** (leaderboard/studies/schedule/walltime.toml: seed 0 on "
               "EgoSim-ETH-Hotel-v1, each family's two jobs run together on 2 workers; load = the sampled "
               "1-minute load over each job):", ""]
@@ -402,7 +481,8 @@ def main(argv: list[str] | None = None) -> int:
     targets = targets_table(found)
     samples = load_samples(STUDY / "load-samples.csv")
     walltime = walltime_table(records(STUDY / "walltime"), samples) if (STUDY / "walltime").is_dir() else None
-    write(table, args.out, targets, walltime)
+    choice = choice_table(found)
+    write(table, args.out, targets, walltime, choice)
     figure = draw_curves(found)
     if figure is not None:
         print(f"wrote {figure}")

@@ -62,3 +62,54 @@ def test_a_rescored_record_keeps_the_time_and_window_of_its_training_run(study):
     assert (kept["elapsed_s"], kept["created"], kept["rescored"]) == (600.0, "2026-12-24T12:10:00Z", True)
     (alone,) = study.with_training_time([rescored], [other_run])
     assert alone["elapsed_s"] == 30.0 and "rescored" not in alone
+
+
+def test_the_validation_window_is_the_smallest_that_keeps_every_run_near_its_best(study):
+    """10 epochs: 0.2 validates 9-10, 0.3 8-10, 0.5 6-10. Kills a window counted from the
+    start, an off-by-one start, or a tolerance taken on the wrong side."""
+    assert [study.window_start(10, f) for f in (0.2, 0.3, 0.5)] == [9, 8, 6]
+    late = [5, 4, 3, 2, 2, 2, 2, 2, 2, 1.0]
+    assert study.window_choice([late]) == 0.2
+    eighth = [5, 4, 3, 2, 2, 2, 2, 1.0, 1.2, 1.2]  # best at 8: 0.2 misses it by 20%
+    assert study.window_choice([late, eighth]) == 0.3
+    near = [5, 4, 3, 2, 2, 2, 1.0, 1.009, 1.2, 1.2]  # best at 7, 8 within 1%
+    assert study.window_choice([near]) == 0.3
+    early = [1.0, 2, 2, 2, 2, 2, 2, 2, 2, 2]
+    assert study.window_choice([late, early]) is None
+
+
+def _arm(study, predictor, budget, hotel, crowd, curve=(2.0, 1.0)):
+    out = []
+    for bench, values in (("EgoSim-ETH-Hotel-v1", hotel), ("EgoSim-Crowd-v1", crowd)):
+        for seed, value in enumerate(values):
+            test = record(budget, seed, 9.0, 750, 100, curve)
+            val = record(budget, seed, value, 750, 100, curve, split="val")
+            for r in (test, val):
+                r.update(predictor=predictor, benchmark=bench)
+            out += [test, val]
+    return out
+
+
+def test_cpu_v2_is_chosen_by_the_rule_written_before_the_val_scores(study):
+    """1x within 3% of 2x on both benchmarks -> 1x; 4% worse on one -> 2x; EMA only where it is
+    below the raw weights on both; a family missing a seed's val record waits. Test numbers
+    (9.0 here) never enter."""
+    found = (_arm(study, "tutr", "study-cosine", (1.02, 1.02, 1.02), (2.0, 2.0, 2.0))
+             + _arm(study, "tutr", "study-cosine-2x", (1.0, 1.0, 1.0), (1.98, 1.98, 1.98))
+             + _arm(study, "tutr", "study-cosine-ema", (1.01, 1.01, 1.01), (1.99, 1.99, 1.99))
+             + _arm(study, "sgnet", "study-cosine", (1.04, 1.04, 1.04), (2.0, 2.0, 2.0), curve=(1.0, 2.0))
+             + _arm(study, "sgnet", "study-cosine-2x", (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), curve=(2.0, 1.0))
+             + _arm(study, "sgnet", "study-cosine-ema", (1.05, 1.05, 1.05), (1.9, 1.9, 1.9))
+             + _arm(study, "vrnn", "study-cosine", (1.0, 1.0, 1.0), (2.0, 2.0, 2.0))
+             + _arm(study, "vrnn", "study-cosine-2x", (1.0, 1.0), (2.0, 2.0, 2.0))
+             + _arm(study, "moflow", "study-cosine", (1.0, 1.0, 1.0), (2.0, 2.0, 2.0))
+             + _arm(study, "moflow", "study-cosine-2x", (1.0, 1.0, 1.0), (2.0, 2.0, 2.0))
+             + _arm(study, "moflow", "study-cosine-ema", (0.9, 0.9, 0.9), (1.9, 1.9)))
+    rows = {r["predictor"]: r for r in study.choice_table(found).to_dict("records")}
+    assert (rows["tutr"]["length"], rows["tutr"]["EMA"], rows["tutr"]["val_last_frac"]) == ("1x", "yes", "0.2")
+    assert rows["tutr"]["1x Hotel"] == "1.020" and rows["tutr"]["2x Crowd"] == "1.980"
+    assert (rows["sgnet"]["length"], rows["sgnet"]["EMA"]) == ("2x", "no")
+    assert rows["sgnet"]["val_last_frac"] == "0.2"  # the 2x arm's curves, not the 1x arm's (best at epoch 1)
+    assert "Hotel +4.0%" in rows["sgnet"]["why"]
+    assert rows["vrnn"]["length"] == "waiting" and "2x Hotel" in rows["vrnn"]["why"]
+    assert (rows["moflow"]["length"], rows["moflow"]["EMA"]) == ("1x", "waiting")  # EMA lacks Crowd seed 2
