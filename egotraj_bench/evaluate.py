@@ -347,10 +347,13 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     simulated ego-view twin, which outweighs a longer schedule). A learned record whose job found
     its trained checkpoint in the cache (its training seconds exceed its elapsed time: it only
     predicted) counts as its training seconds plus that time, what the job costs when it trains.
+    A record of another budget, when the job's budget has a fixed length (a table budget without
+    early stopping), has its training seconds scaled by the job's epochs over the epochs it ran.
     (None, None) without any."""
     if folder is None:
         return None, None
     suite = bench_mod.suite_of(job.benchmark)
+    planned = planned_epochs(job)
     times: dict[tuple[bool, bool, bool], list[float]] = {}  # (other suite, other budget, sibling): min is closest
     for path in Path(folder).glob(f"*/{job.predictor}/*.json"):
         try:
@@ -361,6 +364,10 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
         trained = (record.get("training") or {}).get("seconds") if isinstance(record, dict) else None
         if isinstance(value, (int, float)) and isinstance(trained, (int, float)) and trained > value:
             value = trained + value  # a cache hit: the training ran in an earlier job
+        ran = (record.get("training") or {}).get("epochs_run") if isinstance(record, dict) else None
+        if (isinstance(value, (int, float)) and isinstance(trained, (int, float)) and planned
+                and isinstance(ran, int) and ran > 0 and record.get("budget") != job.budget):
+            value = value - trained + trained * planned / ran  # another length: its training scaled
         if isinstance(value, (int, float)):
             here = path.parent.parent.name == job.benchmark
             near = here or (suite is not None and record.get("suite") == suite)
@@ -370,6 +377,14 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     far, other_budget, _ = closest = min(times)
     source = "other suite" if far else "other budget" if other_budget else "same budget"
     return float(np.median(times[closest])), source
+
+
+def planned_epochs(job: Job) -> int | None:
+    """The epochs a job trains when its budget fixes them: a table budget without early stopping
+    (its settings are in the job's identity); None otherwise (a module budget, early stopping)."""
+    settings = ((job.identity or {}).get("budget_settings") or {}).get("settings") or {}
+    epochs = settings.get("epochs")
+    return int(epochs) if isinstance(epochs, int) and epochs > 0 and not settings.get("patience") else None
 
 
 def estimate_seconds(job: Job, folder: Path | None) -> float | None:

@@ -446,6 +446,31 @@ def test_a_record_that_loaded_its_checkpoint_estimates_what_training_costs(tmp_p
     assert estimate(job, tmp_path) == (980.0, "same budget")  # median of 960 and 1000
 
 
+def test_a_fixed_length_job_scales_another_budgets_training_by_its_epochs(tmp_path):
+    """A cpu-converged record that ran 20 epochs (900 s of training in 1000 s): a 10-epoch
+    fixed-length job counts 100 + 450 s; a record of the job's own budget and a job whose
+    budget stops early are not scaled. Kills an unscaled estimate (the v2 plan's 2x), one
+    that scales the prediction part too, or one that scales early-stopping budgets."""
+    from egotraj_bench.evaluate import estimate, planned_epochs
+
+    folder = tmp_path / "EgoSim-Crowd-v1" / "sgnet"
+    folder.mkdir(parents=True)
+    (folder / "a.json").write_text(json.dumps({"budget": "cpu-converged", "suite": "EgoSim-Crowd-v1",
+                                               "elapsed_s": 1000.0,
+                                               "training": {"seconds": 900.0, "epochs_run": 20}}))
+    fixed = {"budget_settings": {"settings": {"epochs": 10, "patience": None}, "rows_sha256": "x"}}
+    job = Job("sgnet", "EgoSim-Crowd-v1", budget="study-cosine", identity=fixed)
+    assert planned_epochs(job) == 10
+    assert estimate(job, tmp_path) == (550.0, "other budget")
+    stopping = Job("sgnet", "EgoSim-Crowd-v1", budget="study-x",
+                   identity={"budget_settings": {"settings": {"epochs": 40, "patience": 6}}})
+    assert planned_epochs(stopping) is None and estimate(stopping, tmp_path) == (1000.0, "other budget")
+    assert planned_epochs(Job("sgnet", "EgoSim-Crowd-v1", budget="cpu")) is None  # a module budget
+    (folder / "b.json").write_text(json.dumps({"budget": "study-cosine", "suite": "EgoSim-Crowd-v1",
+                                               "elapsed_s": 300.0, "training": {"seconds": 250.0, "epochs_run": 10}}))
+    assert estimate(job, tmp_path) == (300.0, "same budget")
+
+
 # ------------------------------------------------------------------ what the console and records say
 def test_the_console_says_what_ran_what_was_skipped_and_what_failed(tbd_options, tmp_path, temporary_predictor,
                                                                      capsys):
