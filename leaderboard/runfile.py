@@ -18,7 +18,12 @@ a column compares one data version, so it could not be shown beside the first ne
 Frozen entries. `frozen = true` (on an entry, or in `[defaults]` for a whole file) keeps an
 entry's records as history: it is rendered as before, but never planned, run or moved aside,
 so a leaderboard whose code has moved on (a new trainer, a new budget) keeps the numbers its
-older code made, each record naming that code, instead of retraining them.
+older code made, each record naming that code, instead of retraining them. With
+`history = "PATH"` in `[defaults]`, the leaderboard shows only what the live entries claim
+(their benchmarks x predictors x seeds at their split, K list and budget), and every other
+record of its folder (the frozen entries', older budgets' and versions') is rendered into that
+second document with its own RUNS.md and figures: the current table and its history are never
+mixed in one column (`documents`).
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ if TYPE_CHECKING:
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options", "sweeps", "frozen"}
-FILE_KEYS = ("leaderboard", "readme", "site", "order")  # [defaults] keys of the whole file, not of an entry
+FILE_KEYS = ("leaderboard", "readme", "site", "order", "history")  # [defaults] keys of the whole file, not of an entry
 DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | set(FILE_KEYS)
 ORDERS = ("seeds", "entries")  # `run_order`
 VARIANT_KEYS = {"base", "config", "summary"}
@@ -97,6 +102,7 @@ class RunFile:
     readme: Path | None = None  # a README whose results section is rewritten with the leaderboard
     site: Path | None = None  # a folder the leaderboard's static web site is written to (leaderboard/site.py)
     order: str = "seeds"  # `run_order`: "seeds" or "entries"
+    history: Path | None = None  # where the records no live entry claims are rendered (`documents`)
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -164,6 +170,9 @@ def load(path: str | os.PathLike) -> RunFile:
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {})), frozen=bool(values.get("frozen", False))))
     board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
+    history = defaults.get("history")
+    if history and not board:
+        raise RunFileError(f"{path} [defaults]: `history` needs `leaderboard`, the document it is the history of")
     order = defaults.get("order", "seeds")
     if order not in ORDERS:
         raise RunFileError(f'{path} [defaults]: `order` must be "seeds" (every entry\'s first seed before any '
@@ -172,11 +181,12 @@ def load(path: str | os.PathLike) -> RunFile:
     return RunFile(path=path, entries=entries, variants=dict(variants), order=order,
                    leaderboard=(root / board).resolve() if board else None,
                    readme=(root / readme).resolve() if readme else None,
-                   site=(root / site).resolve() if site else None)
+                   site=(root / site).resolve() if site else None,
+                   history=(root / history).resolve() if history else None)
 
 
 # What each setting must be (TOML types, strictly: `stratify = "no"` is not false)
-TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme")
+TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme", "history")
 TABLE_KEYS = ("config", "benchmark_options")
 
 
@@ -462,17 +472,19 @@ def _move_aside(root: Path, path: Path, why: str) -> Path:
 
 
 # ---------------------------------------------------------------------------- progress
-def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> pd.DataFrame:
+def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None,
+             entries: list[Entry] | None = None) -> pd.DataFrame:
     """Per entry, how much of its matrix the leaderboard shows: records of its benchmarks x
     predictors x seeds at its split, K list and budget, of those planned, and its cells
     (benchmark x predictor) with every seed. Counted from the records each table reads (older-code
     seeds left out), so it needs no data files; `--dry-run` gives the jobs left and their hours.
-    `frames` maps a results folder to its `long_frame`, where the caller has one."""
+    `frames` maps a results folder to its `long_frame`, where the caller has one; `entries`: these
+    only (a document's own), else all."""
     from egotraj_bench.leaderboard.aggregate import long_frame
 
     frames = dict(frames or {})
     rows = []
-    for entry in run_file.entries:
+    for entry in run_file.entries if entries is None else entries:
         folder = entry.results_dir
         if folder not in frames:
             frames[folder] = long_frame(folder) if folder.is_dir() else pd.DataFrame()
@@ -492,9 +504,10 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) 
     return pd.DataFrame(rows, columns=["entry", "seeds", "records", "planned", "cells", "complete cells"])
 
 
-def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None) -> str:
+def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None,
+                  entries: list[Entry] | None = None) -> str:
     """One paragraph for the leaderboard and the README: how far the run file is (`progress`)."""
-    table = progress(run_file, frames)
+    table = progress(run_file, frames, entries)
     return (f"**How far `{run_file.path.name}` is** (the records shown here, of the matrix it plans): "
             + progress_parts(table) + "."
             + ("" if complete(table) else " Until every cell has its seeds, a cell shows the mean of the seeds it has "
@@ -540,43 +553,103 @@ def declaring(document: str | os.PathLike) -> RunFile | None:
     return next((run for run in _run_files_in(target.parent) if run.leaderboard == target), None)
 
 
+@dataclass
+class Document:
+    """One leaderboard document of a run file: where it goes, the records it shows (`long`), its
+    own sections and its progress note. `live`: the current leaderboard (README and site come
+    from it), not the history."""
+
+    path: Path
+    long: pd.DataFrame
+    sections: list[Section]
+    status: str
+    live: bool = True
+    records: list[dict[str, Any]] | None = None  # the records `long` was made from (the site's), None: the folder's
+
+
+def claims(entry: Entry, record: dict[str, Any]) -> bool:
+    """Whether a record is one of an entry's cells: its benchmarks x predictors x seeds at its
+    split, K list and budget (a classical record has no budget)."""
+    return (record.get("benchmark") in {bench.id for bench in expand(entry.benchmarks)}
+            and record.get("predictor") in entry.predictors and record.get("seed") in entry.seeds
+            and record.get("split", "test") == entry.split and list(record.get("k_list") or []) == entry.k_list
+            and record.get("budget") in (None, entry.budget))
+
+
+def documents(run_file: RunFile) -> list[Document]:
+    """What the run file renders: its leaderboard from its first results folder, and, where it
+    names a `history` and has frozen entries, the records no live entry claims in that second
+    document (module docstring). The anchor test renders these and compares."""
+    from egotraj_bench import leaderboard
+
+    folder = run_file.results_dirs()[0]
+    frozen = [entry for entry in run_file.entries if entry.frozen]
+    if run_file.history is None or not frozen:
+        long = leaderboard.long_frame(folder)
+        return [Document(run_file.leaderboard, long, own_sections(run_file), progress_note(run_file, {folder: long}))]
+    live = [entry for entry in run_file.entries if not entry.frozen]
+    records = read_folder(folder) if folder.is_dir() else []
+    mine = [record for record in records if any(claims(entry, record) for entry in live)]
+    older = [record for record in records if not any(claims(entry, record) for entry in live)]
+    frames = {"live": leaderboard.long_frame(mine) if mine else pd.DataFrame(),
+              "history": leaderboard.long_frame(older) if older else pd.DataFrame()}
+    link = os.path.relpath(run_file.history, run_file.leaderboard.parent)
+    back = os.path.relpath(run_file.leaderboard, run_file.history.parent)
+    return [
+        Document(run_file.leaderboard, frames["live"], own_sections(run_file, live),
+                 progress_note(run_file, {folder: frames["live"]}, live)
+                 + f" Earlier results (the frozen entries {', '.join(f'`{e.name}`' for e in frozen)}, and older "
+                 f"budgets and versions), never mixed with these: [history]({link}).", records=mine),
+        Document(run_file.history, frames["history"], own_sections(run_file, frozen),
+                 f"**History**: the records of `{run_file.path.name}` that its live entries do not claim (frozen "
+                 f"entries, older budgets and versions), kept as they were made, each naming its code; the "
+                 f"current leaderboard is [{os.path.basename(back)}]({back}). "
+                 + progress_note(run_file, {folder: frames["history"]}, frozen), live=False, records=older),
+    ]
+
+
 def write_leaderboard(run_file: RunFile) -> Path:
-    """The leaderboard from the run file's first results folder (RUNS.md and figures beside),
-    the README's results section where the run file names a README, and the web site where
-    it names a `site` folder."""
+    """Every document of `documents` (RUNS.md and figures beside each), the README's results
+    section from the live one where the run file names a README, and the web site where it
+    names a `site` folder; the live document's path."""
     from egotraj_bench.leaderboard import readme
 
     from egotraj_bench import leaderboard
 
     folder = run_file.results_dirs()[0]
     _say(f"leaderboard: reading the records in {folder}", True)
-    long = leaderboard.long_frame(folder)
-    status = progress_note(run_file, {folder: long})
-    sections = own_sections(run_file)
-    written = leaderboard.write(long, run_file.leaderboard, sections=sections, status=status)
-    if run_file.readme is not None:
-        _say(f"leaderboard: the results section of {run_file.readme}", True)
-        readme.update(run_file.readme, long, status=status, sections=[section.long for section in sections])
-    if run_file.site is not None:  # the document and figures just written, as a web site
-        from egotraj_bench.leaderboard import site
-        from egotraj_bench.leaderboard.render import RUNS_FILE
+    written = None
+    for document in documents(run_file):
+        path = leaderboard.write(document.long, document.path, sections=document.sections, status=document.status)
+        if not document.live:
+            continue
+        written = path
+        if run_file.readme is not None:
+            _say(f"leaderboard: the results section of {run_file.readme}", True)
+            readme.update(run_file.readme, document.long, status=document.status,
+                          sections=[section.long for section in document.sections])
+        if run_file.site is not None:  # the document and figures just written, as a web site
+            from egotraj_bench.leaderboard import site
+            from egotraj_bench.leaderboard.render import RUNS_FILE
 
-        site.build(long, run_file.site, written.read_text(encoding="utf-8"),
-                   (written.parent / RUNS_FILE).read_text(encoding="utf-8"),
-                   records=read_folder(folder), figures_from=written.parent, results_dir=folder)
+            site.build(document.long, run_file.site, path.read_text(encoding="utf-8"),
+                       (path.parent / RUNS_FILE).read_text(encoding="utf-8"),
+                       records=read_folder(folder) if document.records is None else document.records,
+                       figures_from=path.parent, results_dir=folder)
     return written
 
 
-def own_sections(run_file: RunFile) -> list[Section]:
+def own_sections(run_file: RunFile, entries: list[Entry] | None = None) -> list[Section]:
     """A leaderboard section for each entry with a results folder of its own (the ablation):
-    its benchmarks x predictors at its K list, with the spread over seeds."""
+    its benchmarks x predictors at its K list, with the spread over seeds (`entries`: of these
+    only, else of all)."""
     from egotraj_bench.leaderboard.render import Section
 
     from egotraj_bench import leaderboard
 
     main = run_file.results_dirs()[0]
     sections = []
-    for entry in run_file.entries:
+    for entry in run_file.entries if entries is None else entries:
         if entry.results_dir == main:
             continue
         # filter the records, not the frame: row labels then tell apart only this entry's settings

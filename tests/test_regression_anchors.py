@@ -72,30 +72,27 @@ def test_egosim_crowd_v0_test_split_keeps_its_noise_statistics():
 
 
 def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
-    """Compares the markdown only and draws nothing: the committed PNGs stand for the ones
-    `write` would draw (slow: about a minute, mostly the bootstrap of the significance table)."""
-    from egotraj_bench import leaderboard
-
+    """Every document the run file renders (`runfile.documents`: the leaderboard, and its
+    history where it names one) against its rendering. Compares the markdown only and draws
+    nothing: the committed PNGs stand for the ones `write` would draw (slow: about a minute,
+    mostly the bootstrap of the significance table)."""
     render = importlib.import_module("egotraj_bench.leaderboard.render")
-    long = leaderboard.long_frame(BOARD / "results")
-    from egotraj_bench.leaderboard import figures
+    from egotraj_bench.leaderboard import figures, readme, runfile
 
-    pictures = [figure for figure in figures.catalog(long) if (BOARD / figure.filename).exists()]
-    from egotraj_bench.leaderboard import runfile
-
-    run_file = runfile.load(BOARD / "runs.toml")
-    sections = runfile.own_sections(run_file)  # the ablation's own folder
-    status = runfile.progress_note(run_file, {BOARD / "results": long})
     stale = ("stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only` and commit LEADERBOARD.md, "
              "RUNS.md, the PNGs and the README")
-    assert render.render(long, pictures=pictures, sections=sections, status=status) \
-        == (BOARD / "LEADERBOARD.md").read_text(), stale
-    assert render.runs(long, sections) == (BOARD / "RUNS.md").read_text(), stale
-    from egotraj_bench.leaderboard import readme
-
-    assert readme.results_block(long, status, [section.long for section in sections]) \
-        in (REPO / "README.md").read_text(), \
-        "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
+    for document in runfile.documents(runfile.load(BOARD / "runs.toml")):
+        folder = document.path.parent
+        pictures = [figure for figure in figures.catalog(document.long) if (folder / figure.filename).exists()]
+        assert render.render(document.long, pictures=pictures, sections=document.sections, status=document.status,
+                             glossary=render.glossary_link(document.path)) \
+            == document.path.read_text(), f"{document.path}: {stale}"
+        assert render.runs(document.long, document.sections, glossary=render.glossary_link(document.path)) \
+            == (folder / render.RUNS_FILE).read_text(), f"{folder / render.RUNS_FILE}: {stale}"
+        if document.live:
+            assert readme.results_block(document.long, document.status, [s.long for s in document.sections]) \
+                in (REPO / "README.md").read_text(), \
+                "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
 
 
 def committed(benchmark: str, predictor: str, budget: str | None = None) -> dict:

@@ -173,6 +173,45 @@ def test_a_frozen_entry_keeps_its_records_of_older_code_and_is_never_run(run_tom
         runfile.load(run_toml)
 
 
+def test_a_history_document_takes_what_no_live_entry_claims(run_toml, still, tmp_path):
+    """`history`: the leaderboard shows only the live entries' cells; the frozen entry's records
+    (cv, still, still-far) go to the history document, with its own RUNS.md, each linking the
+    other. Kills a history that duplicates the live rows, a live table that keeps frozen rows,
+    or a claim that ignores the budget or the K list (cv's K 1,10 records are more-k's)."""
+    runfile.run(runfile.load(run_toml), progress=False)
+    text = run_toml.read_text().replace('name = "main"\n', 'name = "main"\nfrozen = true\n')
+    text = text.replace('leaderboard = "BOARD.md"', 'leaderboard = "BOARD.md"\nhistory = "history/BOARD.md"')
+    text += f"""
+[variants.still-near]
+base = "still"
+config = {{ offset = 0.5 }}
+
+[[entry]]
+name = "next"
+benchmarks = ["{TBD}"]
+predictors = ["still-near"]
+seeds = [0]
+"""
+    run_toml.write_text(text)
+    run = runfile.load(run_toml)
+    assert run.history == (tmp_path / "history" / "BOARD.md").resolve()
+    runfile.run(run, progress=False)
+    docs = runfile.documents(run)
+    assert [(d.path.name, d.live) for d in docs] == [("BOARD.md", True), ("BOARD.md", False)]
+    live, history = docs
+    assert sorted(set(zip(live.long["predictor"], live.long["k_list"], strict=True))) == [
+        ("cv", (1, 10)), ("still-near", (1, 3, 5, 20))]
+    assert sorted(history.long["predictor"].unique()) == ["cv", "still", "still-far"]
+    assert set(history.long["k_list"]) == {(1, 3, 5, 20)}
+    board, old = (tmp_path / "BOARD.md").read_text(), (tmp_path / "history" / "BOARD.md").read_text()
+    assert "still-near" in board and "still-far" not in board and "[history](history/BOARD.md)" in board
+    assert "still-far" in old and "still-near" not in old and "[BOARD.md](../BOARD.md)" in old
+    assert (tmp_path / "history" / "RUNS.md").is_file()
+    run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"\n', ""))
+    with pytest.raises(runfile.RunFileError, match="`history` needs `leaderboard`"):
+        runfile.load(run_toml)
+
+
 def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path):
     from egotraj_bench.leaderboard import readme
 
