@@ -241,11 +241,12 @@ class Section:
 
 def render(results: Results, title: str = DEFAULT_TITLE, pictures: Sequence[figures.Figure] = (),
            sections: Sequence[Section] = (), status: str = "", say: Callable[[str], None] | None = None,
-           glossary: str | None = GLOSSARY_LINK) -> str:
+           glossary: str | None = GLOSSARY_LINK, extra: Sequence[str] = ()) -> str:
     """The whole leaderboard document (markdown); `pictures` are the figures to link, each under
     its section, with its alt text (`figures.catalog`);
     `sections` come after the main results, before the paper's reference rows; `status` (how far
     a run file is, `runfile.progress_note`) comes first, so a partial table says it is one;
+    `extra`: finished markdown sections after the own sections (the robustness curves);
     `glossary` is the link to docs/glossary.md (None: no link). `say` is told each long step
     (the bootstraps take most of the time)."""
     say = say or (lambda message: None)
@@ -304,6 +305,7 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: Sequence[figu
     if sections:
         say(f"{len(sections)} section(s) of their own: " + ", ".join(section.title for section in sections))
     parts += [section.markdown(long) for section in sections]
+    parts += list(extra)
     parts += ["## Paper reference (not reproduced here)", _paper(long)]
     return "\n\n".join(parts) + "\n"
 
@@ -357,7 +359,7 @@ def runs(results: Results, sections: Sequence[Section] = (), glossary: str | Non
 
 
 def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = (),
-          status: str = "", progress: bool = True) -> Path:
+          status: str = "", progress: bool = True, extra: Sequence[str] = ()) -> Path:
     """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically); `status`
     as `render` takes it. The figures need matplotlib; without it they are left out with one
     line on stderr. `progress`: each step on stderr (minutes for a full leaderboard)."""
@@ -381,6 +383,6 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True, sect
     atomic_write_text(target.parent / RUNS_FILE, runs(long, sections, glossary=link))
     say(f"tables of {target.name}")
     written = atomic_write_text(target, render(long, pictures=drawn, sections=sections, status=status, say=say,
-                                               glossary=link))
+                                               glossary=link, extra=extra))
     say(f"{target} written")
     return written

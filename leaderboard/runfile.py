@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options", "sweeps", "frozen"}
-FILE_KEYS = ("leaderboard", "readme", "site", "order", "history")  # [defaults] keys of the whole file, not of an entry
+FILE_KEYS = ("leaderboard", "readme", "site", "order", "history", "sweeps")  # [defaults] keys of the whole file, not of an entry
 DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | set(FILE_KEYS)
 ORDERS = ("seeds", "entries")  # `run_order`
 VARIANT_KEYS = {"base", "config", "summary"}
@@ -103,6 +103,7 @@ class RunFile:
     site: Path | None = None  # a folder the leaderboard's static web site is written to (leaderboard/site.py)
     order: str = "seeds"  # `run_order`: "seeds" or "entries"
     history: Path | None = None  # where the records no live entry claims are rendered (`documents`)
+    sweeps: Path | None = None  # a folder of rendered sweep records: the live leaderboard's robustness section
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -170,7 +171,7 @@ def load(path: str | os.PathLike) -> RunFile:
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {})), frozen=bool(values.get("frozen", False))))
     board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
-    history = defaults.get("history")
+    history, sweeps = defaults.get("history"), defaults.get("sweeps")
     if history and not board:
         raise RunFileError(f"{path} [defaults]: `history` needs `leaderboard`, the document it is the history of")
     order = defaults.get("order", "seeds")
@@ -182,11 +183,12 @@ def load(path: str | os.PathLike) -> RunFile:
                    leaderboard=(root / board).resolve() if board else None,
                    readme=(root / readme).resolve() if readme else None,
                    site=(root / site).resolve() if site else None,
-                   history=(root / history).resolve() if history else None)
+                   history=(root / history).resolve() if history else None,
+                   sweeps=(root / sweeps).resolve() if sweeps else None)
 
 
 # What each setting must be (TOML types, strictly: `stratify = "no"` is not false)
-TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme", "history")
+TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme", "history", "sweeps")
 TABLE_KEYS = ("config", "benchmark_options")
 
 
@@ -565,6 +567,7 @@ class Document:
     status: str
     live: bool = True
     records: list[dict[str, Any]] | None = None  # the records `long` was made from (the site's), None: the folder's
+    extra: list[str] = field(default_factory=list)  # finished sections (the robustness curves)
 
 
 def claims(entry: Entry, record: dict[str, Any]) -> bool:
@@ -580,13 +583,18 @@ def documents(run_file: RunFile) -> list[Document]:
     """What the run file renders: its leaderboard from its first results folder, and, where it
     names a `history` and has frozen entries, the records no live entry claims in that second
     document (module docstring). The anchor test renders these and compares."""
+    from egotraj_bench.leaderboard import sweeps
+
     from egotraj_bench import leaderboard
 
     folder = run_file.results_dirs()[0]
     frozen = [entry for entry in run_file.entries if entry.frozen]
+    extra = ([sweeps.leaderboard_section(run_file.sweeps, run_file.leaderboard.parent)]
+             if run_file.sweeps is not None and run_file.leaderboard is not None else [])
     if run_file.history is None or not frozen:
         long = leaderboard.long_frame(folder)
-        return [Document(run_file.leaderboard, long, own_sections(run_file), progress_note(run_file, {folder: long}))]
+        return [Document(run_file.leaderboard, long, own_sections(run_file), progress_note(run_file, {folder: long}),
+                         extra=extra)]
     live = [entry for entry in run_file.entries if not entry.frozen]
     records = read_folder(folder) if folder.is_dir() else []
     mine = [record for record in records if any(claims(entry, record) for entry in live)]
@@ -599,7 +607,7 @@ def documents(run_file: RunFile) -> list[Document]:
         Document(run_file.leaderboard, frames["live"], own_sections(run_file, live),
                  progress_note(run_file, {folder: frames["live"]}, live)
                  + f" Earlier results (the frozen entries {', '.join(f'`{e.name}`' for e in frozen)}, and older "
-                 f"budgets and versions), never mixed with these: [history]({link}).", records=mine),
+                 f"budgets and versions), never mixed with these: [history]({link}).", records=mine, extra=extra),
         Document(run_file.history, frames["history"], own_sections(run_file, frozen),
                  f"**History**: the records of `{run_file.path.name}` that its live entries do not claim (frozen "
                  f"entries, older budgets and versions), kept as they were made, each naming its code; the "
@@ -620,7 +628,8 @@ def write_leaderboard(run_file: RunFile) -> Path:
     _say(f"leaderboard: reading the records in {folder}", True)
     written = None
     for document in documents(run_file):
-        path = leaderboard.write(document.long, document.path, sections=document.sections, status=document.status)
+        path = leaderboard.write(document.long, document.path, sections=document.sections, status=document.status,
+                                 extra=document.extra)
         if not document.live:
             continue
         written = path

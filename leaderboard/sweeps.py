@@ -389,6 +389,41 @@ def render(folder: str | os.PathLike) -> list[Path]:
     return [*written, table]
 
 
+def leaderboard_section(folder: str | os.PathLike, document_dir: str | os.PathLike, shown: int = 3) -> str:
+    """The leaderboard's robustness section, from a folder `render` has rendered: its figures
+    (linked, relative to the document), the `shown` strongest and weakest sensitivities at
+    minADE@20, the findings whose predictors are swept, and a link to SWEEPS.md for the rest."""
+    from egotraj_bench.leaderboard.aggregate import long_frame
+
+    folder = Path(folder)
+    where = Path(os.path.relpath(folder, Path(document_dir))).as_posix()
+    title = "## Robustness: one noise stage at a time"
+    records = read_folder(folder) if folder.is_dir() else []
+    frame = sweep_frame(long_frame(records)) if records else pd.DataFrame()
+    if frame.empty:
+        return f"{title}\n\nNo sweep records in `{where}/` yet."
+    keys = read_row_keys(folder)
+    strongest = ranked(sensitivities(frame, keys, metrics=("minADE@20",)))
+    picked = strongest if len(strongest) <= 2 * shown else strongest[:shown] + strongest[-shown:]
+    changes = gain_changes(frame, keys, metrics=("minADE@20",))
+    bases = sorted(frame["base"].unique())
+    lines = [title, f"Each EgoSim noise stage turned from {LOW:g} (off) through the preset to {HIGH:g}x it, one "
+             "at a time, every other stage at the preset, on the same clean scenes; a learned predictor is scored "
+             "at every level from its fits on the base benchmark. Sensitivity: the error at "
+             f"{HIGH:g}x minus at {LOW:g}, on the test rows both levels kept, 95% paired bootstrap interval over "
+             f"those rows and the seeds. Every curve, sensitivity and finding: [SWEEPS.md]({where}/SWEEPS.md) "
+             f"(records in `{where}/`).",
+             *[f"![Robustness curves of {base}]({where}/sweeps_{base}.png)" for base in bases
+               if (folder / f"sweeps_{base}.png").is_file()],
+             (f"The {shown} strongest and the {shown} weakest sensitivities (minADE@20, of {len(strongest)}):"
+              if len(picked) < len(strongest) else "Every sensitivity (minADE@20), strongest first:"),
+             sensitivity_table(picked)]
+    if changes:
+        lines += ["Findings (`SWEEP_CLAIMS`, stated before any gain change was computed): the method's gain over "
+                  f"its reference at {HIGH:g}x minus at {LOW:g}, paired over rows (and seeds).", gain_table(changes)]
+    return "\n\n".join(lines)
+
+
 def keys_needed(folder: str | os.PathLike) -> list[str]:
     """The sweep benchmarks of the folder's records whose row keys a sensitivity reads (LOW and HIGH)."""
     from egotraj_bench.leaderboard.aggregate import long_frame

@@ -100,6 +100,28 @@ def test_render_writes_the_figure_and_the_table(folder):
             "+0.500 [+0.500, +0.500]"] in cells
 
 
+def test_the_leaderboard_section_links_the_figures_and_shows_the_extremes(folder, tmp_path_factory):
+    """The robustness section of a leaderboard in the folder's parent: the figure and SWEEPS.md
+    linked relative to the document, and of three sensitivities (kalman +0.1, cv and vrnn +0.5)
+    with shown=1 the strongest and the weakest; an empty folder says so. Kills absolute or
+    folder-relative links, and a table that keeps every row when told to show the extremes."""
+    pytest.importorskip("matplotlib")
+    errors = np.linspace(0.2, 2.0, 50)
+    add(folder, "kalman", 0.0, errors, np.arange(50))
+    add(folder, "kalman", 2.0, np.concatenate([errors[10:] + 0.1, np.full(10, 100.0)]), np.arange(10, 60))
+    board.render(folder)
+    text = board.leaderboard_section(folder, folder.parent, shown=1)
+    assert text.startswith("## Robustness: one noise stage at a time")
+    assert f"[SWEEPS.md]({folder.name}/SWEEPS.md)" in text
+    assert f"![Robustness curves of {BASE}]({folder.name}/sweeps_{BASE}.png)" in text
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in text.splitlines() if line.startswith("| Ego")]
+    assert len(rows) == 2 and rows[0][1] in ("cv", "vrnn") and rows[0][-1].startswith("+0.500")  # cv, vrnn tie
+    assert (rows[1][1], rows[1][-1]) == ("kalman", "+0.100 [+0.100, +0.100]")
+    assert "strongest and the 1 weakest" in text and "of 3" in text
+    empty = tmp_path_factory.mktemp("none")
+    assert "No sweep records" in board.leaderboard_section(empty, empty.parent)
+
+
 def test_the_command_says_what_is_wrong_in_one_line(tmp_path, capsys):
     assert board.main([str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("error: no sweep records in")

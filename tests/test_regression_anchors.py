@@ -85,7 +85,7 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
         folder = document.path.parent
         pictures = [figure for figure in figures.catalog(document.long) if (folder / figure.filename).exists()]
         assert render.render(document.long, pictures=pictures, sections=document.sections, status=document.status,
-                             glossary=render.glossary_link(document.path)) \
+                             glossary=render.glossary_link(document.path), extra=document.extra) \
             == document.path.read_text(), f"{document.path}: {stale}"
         assert render.runs(document.long, document.sections, glossary=render.glossary_link(document.path)) \
             == (folder / render.RUNS_FILE).read_text(), f"{folder / render.RUNS_FILE}: {stale}"
