@@ -165,16 +165,18 @@ def test_every_predictor_of_the_run_file_keeps_the_code_fingerprint_of_its_commi
 
     run = runfile.load(BOARD / "runs.toml")
     runfile.register_variants(run)
+    live = [e for e in run.entries if not e.frozen]  # a frozen entry keeps its older code's records
     committed: dict[str, set[str]] = {}
-    for entry in run.entries:
-        for path in record_files(entry.results_dir):
+    for folder in dict.fromkeys(entry.results_dir for entry in live):
+        for path in record_files(folder):
             record = json.loads(path.read_text())
-            committed.setdefault(record["predictor"], set()).add(record["job"]["code_sha256"])
+            if any(runfile.claims(entry, record) for entry in live):  # the live matrix's records only
+                committed.setdefault(record["predictor"], set()).add(record["job"]["code_sha256"])
     stale = {}
-    for entry in (e for e in run.entries if not e.frozen):  # a frozen entry keeps its older code's records
-        for name in entry.predictors:
+    for entry in live:
+        for name in (n for n in entry.predictors if n in committed):  # none yet: a new run not yet there
             got = describe_predictor(name, entry.predictor_config().get(name, {}))["code_sha256"]
-            if got not in committed.get(name, set()):
+            if got not in committed[name]:
                 stale[name] = got[:12]
     assert not stale, (f"these predictors' code fingerprints differ from their committed records' {stale}: an "
                        "edit to a module they import; put the edit back or move new code to a module of its own")
