@@ -624,10 +624,12 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
     runfile.register_variants(run)
     names = {name for entry in run.entries for name in entry.predictors}
     assert set(predictor_registry.ids()) >= names
-    learned_budgets = {entry.budget for entry in run.entries}
-    assert learned_budgets == {"cpu-converged"}
-    ego = next(e for e in run.entries if e.name == "ego-view")
-    assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
+    assert {entry.budget for entry in run.entries if entry.frozen} == {"cpu-converged"}  # v1, history
+    assert {entry.budget for entry in run.entries if not entry.frozen} == {"cpu-v2"}
+    for name in ("ego-view", "v2-ego-view"):
+        ego = next(e for e in run.entries if e.name == name)
+        assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
+    assert run.history is not None and run.sweeps is not None
     assert json.dumps(run.variants["biflow-si"]["config"], sort_keys=True) == \
         '{"ego_anchor": false, "shared_encoder": false}'
 
