@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 ENTRY_KEYS = {"name", "benchmarks", "predictors", "seeds", "budget", "k_list", "stratify", "precision",
               "config", "results_dir", "split", "benchmark_options", "sweeps", "frozen"}
-FILE_KEYS = ("leaderboard", "readme", "site", "order", "history", "sweeps")  # [defaults] keys of the whole file, not of an entry
+FILE_KEYS = ("leaderboard", "readme", "site", "order", "history", "robustness")  # [defaults] keys of the whole file, not of an entry
 DEFAULT_KEYS = ENTRY_KEYS - {"name", "benchmarks", "predictors", "sweeps"} | set(FILE_KEYS)
 ORDERS = ("seeds", "entries")  # `run_order`
 VARIANT_KEYS = {"base", "config", "summary"}
@@ -103,7 +103,7 @@ class RunFile:
     site: Path | None = None  # a folder the leaderboard's static web site is written to (leaderboard/site.py)
     order: str = "seeds"  # `run_order`: "seeds" or "entries"
     history: Path | None = None  # where the records no live entry claims are rendered (`documents`)
-    sweeps: Path | None = None  # a folder of rendered sweep records: the live leaderboard's robustness section
+    robustness: Path | None = None  # a folder of rendered sweep records: the live leaderboard's robustness section
 
     def results_dirs(self) -> list[Path]:
         return list(dict.fromkeys(entry.results_dir for entry in self.entries))
@@ -171,7 +171,7 @@ def load(path: str | os.PathLike) -> RunFile:
             config=dict(values.get("config", {})), split=str(values.get("split", "test")),
             benchmark_options=dict(values.get("benchmark_options", {})), frozen=bool(values.get("frozen", False))))
     board, readme, site = defaults.get("leaderboard"), defaults.get("readme"), defaults.get("site")
-    history, sweeps = defaults.get("history"), defaults.get("sweeps")
+    history, robustness = defaults.get("history"), defaults.get("robustness")
     if history and not board:
         raise RunFileError(f"{path} [defaults]: `history` needs `leaderboard`, the document it is the history of")
     order = defaults.get("order", "seeds")
@@ -184,11 +184,11 @@ def load(path: str | os.PathLike) -> RunFile:
                    readme=(root / readme).resolve() if readme else None,
                    site=(root / site).resolve() if site else None,
                    history=(root / history).resolve() if history else None,
-                   sweeps=(root / sweeps).resolve() if sweeps else None)
+                   robustness=(root / robustness).resolve() if robustness else None)
 
 
 # What each setting must be (TOML types, strictly: `stratify = "no"` is not false)
-TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme", "history", "sweeps")
+TEXT_KEYS = ("name", "budget", "split", "precision", "results_dir", "leaderboard", "readme", "history", "robustness")
 TABLE_KEYS = ("config", "benchmark_options")
 
 
@@ -589,8 +589,8 @@ def documents(run_file: RunFile) -> list[Document]:
 
     folder = run_file.results_dirs()[0]
     frozen = [entry for entry in run_file.entries if entry.frozen]
-    extra = ([sweeps.leaderboard_section(run_file.sweeps, run_file.leaderboard.parent)]
-             if run_file.sweeps is not None and run_file.leaderboard is not None else [])
+    extra = ([sweeps.leaderboard_section(run_file.robustness, run_file.leaderboard.parent)]
+             if run_file.robustness is not None and run_file.leaderboard is not None else [])
     if run_file.history is None or not frozen:
         long = leaderboard.long_frame(folder)
         return [Document(run_file.leaderboard, long, own_sections(run_file), progress_note(run_file, {folder: long}),

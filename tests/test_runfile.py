@@ -213,13 +213,13 @@ seeds = [0]
 
 
 def test_a_sweeps_folder_gives_the_live_leaderboard_its_robustness_section(run_toml, tmp_path):
-    """`sweeps = "PATH"`: the leaderboard gets the folder's robustness section (here: no sweep
+    """`robustness = "PATH"` (a folder of sweep records): the leaderboard gets the folder's robustness section (here: no sweep
     records yet), before the paper's reference rows; without the key it has none."""
     runfile.run(runfile.load(run_toml), progress=False)
     assert "## Robustness" not in (tmp_path / "BOARD.md").read_text()
     (tmp_path / "sw").mkdir()
     run_toml.write_text(run_toml.read_text().replace('leaderboard = "BOARD.md"',
-                                                     'leaderboard = "BOARD.md"\nsweeps = "sw"'))
+                                                     'leaderboard = "BOARD.md"\nrobustness = "sw"'))
     run = runfile.load(run_toml)
     (document,) = runfile.documents(run)
     assert document.extra == ["## Robustness: one noise stage at a time\n\nNo sweep records in `sw/` yet."]
