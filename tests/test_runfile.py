@@ -629,7 +629,7 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
     for name in ("ego-view", "v2-ego-view"):
         ego = next(e for e in run.entries if e.name == name)
         assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
-    assert run.history is not None and run.sweeps is not None
+    assert run.history is not None and run.robustness is not None
     assert json.dumps(run.variants["biflow-si"]["config"], sort_keys=True) == \
         '{"ego_anchor": false, "shared_encoder": false}'
 
