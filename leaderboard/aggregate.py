@@ -53,9 +53,9 @@ GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
 )
 OTHER_GROUP = "other"
 # Suites first in this order, then any other suite, then the benchmarks without a suite.
-# The current simulator's suites first (the committed run), its clean twin, then the earlier v0 ones.
-UNIT_ORDER = ("EgoSim-ETH-v1", "EgoSim-Crowd-v1", "EgoTraj-TBD-v0", "T2FPV-ETH-v0", "ETH-UCY-v0",
-              "EgoSim-ETH-v0", "EgoSim-Crowd-v0")
+# The newest simulator's suites first, the real data and the clean twin, then the earlier ones.
+UNIT_ORDER = ("EgoSim-ETH-v2", "EgoSim-Crowd-v2", "EgoSim-ETH-v1", "EgoSim-Crowd-v1", "EgoTraj-TBD-v0", "T2FPV-ETH-v0",
+              "ETH-UCY-v0", "EgoSim-ETH-v0", "EgoSim-Crowd-v0")
 VERSION_SUFFIX = re.compile(r"-v\d+$")
 LABEL_WIDTH = 24  # with 6 value columns of <= 15 characters a suite table stays within 140
 

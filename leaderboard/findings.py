@@ -29,6 +29,7 @@ Nothing is tuned to move a verdict: the claims, rows and thresholds are fixed he
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -57,7 +58,8 @@ from egotraj_bench import rows
 CLEAN_SUITE = "ETH-UCY-v0"
 CLASSICAL = ("cv", "interp-cv", "kalman")
 # The paper's data -> our stand-ins for it, newest first (the first with learned records is used).
-STAND_INS = {paper.T2FPV: ("EgoSim-ETH-v1", "EgoSim-ETH-v0"), paper.TBD: ("EgoSim-Crowd-v1", "EgoSim-Crowd-v0")}
+STAND_INS = {paper.T2FPV: ("EgoSim-ETH-v2", "EgoSim-ETH-v1", "EgoSim-ETH-v0"),
+             paper.TBD: ("EgoSim-Crowd-v2", "EgoSim-Crowd-v1", "EgoSim-Crowd-v0")}
 PRIOR = tuple(name for name in paper.TABLE_II if name != "biflow")  # the paper's baselines (Table II)
 SHARE = 0.5  # a fold's all-rows effect "sits on" rows a method cannot change when they carry more than this
 ABLATION_STEPS = (  # Table III: (claim key, our row before, our row after)
@@ -740,7 +742,8 @@ SOURCE_SHORT = {paper.T2FPV: "T2FPV", paper.TBD: "TBD", paper.BOTH: "both"}
 
 def _short(suite: str) -> str:
     """`ETH-v1`, `Crowd-v1`, `ETH + Crowd` (the table's width; the evidence names them in full)."""
-    return suite.replace("EgoSim-", "").replace("-v1 + Crowd-v1", " + Crowd").replace("-v1 vs ETH-v1", " vs ETH")
+    return re.sub(r"-(v\d+) \+ Crowd-\1", " + Crowd", re.sub(r"-(v\d+) vs ETH-\1", " vs ETH",
+                                                            suite.replace("EgoSim-", "")))
 
 
 def verdict_rows(found: list[Finding]) -> list[list[str]]:

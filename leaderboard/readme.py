@@ -2,15 +2,16 @@
 two markers by the same command that writes LEADERBOARD.md, so the README never quotes a
 number no record holds (`tests/test_regression_anchors.py` checks it is current).
 
-It shows the headline suites only: per predictor the EgoSim-ETH-v1 AVG (the mean of the five
-fold means, per seed, then mean ± std over the seeds that have every fold) with how many folds
-and seeds are done, the EgoSim-Crowd-v1 cell, and the findings' verdict table (their evidence is
-in LEADERBOARD.md).
+It shows the headline suites only: per predictor the newest EgoSim-ETH suite's AVG (the mean of
+the five fold means, per seed, then mean ± std over the seeds that have every fold) with how many
+folds and seeds are done, the newest EgoSim-Crowd cell (`headline`: the newest versions the
+records hold), and the findings' verdict table (their evidence is in LEADERBOARD.md).
 """
 
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -31,8 +32,8 @@ from egotraj_bench.fileio import atomic_write_text
 
 START = "<!-- results: written by `egotraj-bench run leaderboard/runs.toml` (or `egotraj-bench leaderboard --readme`); do not edit -->"
 END = "<!-- /results -->"
-SUITE = "EgoSim-ETH-v1"
-CROWD = "EgoSim-Crowd-v1"
+SUITE = "EgoSim-ETH-v2"  # the headline suites when the records hold none (`headline`)
+CROWD = "EgoSim-Crowd-v2"
 ADE, FDE = "minADE@20", "minFDE@20"
 MISSING = "–"
 
@@ -52,10 +53,25 @@ def cell(per_seed: pd.DataFrame) -> str:
     return f"{spread(per_seed[ADE], same)} / {spread(per_seed[FDE], same)} {seed_count(len(per_seed), *stds)}"
 
 
+def headline(long: pd.DataFrame) -> tuple[str, str]:
+    """The EgoSim-ETH suite and EgoSim-Crowd benchmark the README shows: the newest versions
+    with records (a leaderboard shows one version, `runfile.documents`), else SUITE and CROWD."""
+    def newest(names: pd.Series, pattern: str, default: str) -> str:
+        found = [name for name in names.dropna().unique() if re.fullmatch(pattern, str(name))]
+        return max(found, key=lambda name: int(str(name).rsplit("-v", 1)[1])) if found else default
+
+    if long.empty:
+        return SUITE, CROWD
+    return newest(long["suite"], r"EgoSim-ETH-v\d+", SUITE), newest(long["benchmark"], r"EgoSim-Crowd-v\d+", CROWD)
+
+
 def suite_rows(long: pd.DataFrame) -> list[list[str]]:
-    folds = registry_members(SUITE) or ()
+    suite, crowd = headline(long)
+    folds = registry_members(suite) or ()
     rows = []
-    part = long[long["benchmark"].isin([*folds, CROWD])]
+    if long.empty:
+        return rows
+    part = long[long["benchmark"].isin([*folds, crowd])]
     for row in sorted(dict.fromkeys(part["row"]), key=lambda r: (part.loc[part["row"] == r, "order"].iloc[0], r)):
         mine = part[part["row"] == row]
         eth = mine[mine["benchmark"].isin(folds)]
@@ -64,32 +80,33 @@ def suite_rows(long: pd.DataFrame) -> list[list[str]]:
         low, high = (int(seeds_per_fold.min()), int(seeds_per_fold.max())) if len(seeds_per_fold) else (0, 0)
         seeds = f"{low}-{high} seeds" if low != high else "1 seed" if high == 1 else f"{high} seeds"
         done = f"{len(seeds_per_fold)}/{len(folds)}" + (f" ({seeds})" if high else "")
-        crowd = mine[mine["benchmark"] == CROWD].groupby("seed")[[ADE, FDE]].mean()
-        rows.append([str(row), cell(avg), done, cell(crowd)])
+        crowd_cell = mine[mine["benchmark"] == crowd].groupby("seed")[[ADE, FDE]].mean()
+        rows.append([str(row), cell(avg), done, cell(crowd_cell)])
     return rows
 
 
 def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.DataFrame] = ()) -> str:
     """The text between the markers (markers included); `status` (how far the run file is)
     first; `sections`: the records of the run file's own entries (the ablation's claims)."""
+    suite, crowd = headline(long)
     lines = [START, "", *([status, ""] if status else []),
-             f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {SUITE} AVG: the mean of "
+             f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {suite} AVG: the mean of "
              "its five fold means per seed, over the seeds that have every fold; *folds* says how far the run "
              "is. Full tables, spread per fold, significance and figures: "
              "[leaderboard/LEADERBOARD.md](leaderboard/LEADERBOARD.md); the records: "
              "[leaderboard/RUNS.md](leaderboard/RUNS.md).", ""]
     rows = suite_rows(long)
     if rows:
-        lines += [markdown(["Predictor", f"{SUITE} AVG", "folds (seeds)", CROWD], rows), ""]
-        note = training_note(long[long["benchmark"].isin([*(registry_members(SUITE) or ()), CROWD])])
+        lines += [markdown(["Predictor", f"{suite} AVG", "folds (seeds)", crowd], rows), ""]
+        note = training_note(long[long["benchmark"].isin([*(registry_members(suite) or ()), crowd])])
         if note:
             lines += [note, ""]
     else:
-        lines += [f"No records on {SUITE} or {CROWD} yet.", ""]
-    found = findings(long, sections)
+        lines += [f"No records on {suite} or {crowd} yet.", ""]
+    found = findings(long, sections) if not long.empty else []
     if found:
         lines += ["The paper's claims, each tested on the stand-in of the data it comes from (T2FPV-ETH → "
-                  f"{SUITE}, EgoTraj-TBD and Table III → {CROWD}), on the rows it is about, with two tests that "
+                  f"{suite}, EgoTraj-TBD and Table III → {crowd}), on the rows it is about, with two tests that "
                   "must both exclude 0 for a verdict: the agents+seeds bootstrap and a Welch t-test over the "
                   "per-seed suite AVGs (training runs as the unit). The sentence each claim comes from and the "
                   "evidence behind each verdict: [LEADERBOARD.md, *Findings*](leaderboard/LEADERBOARD.md"

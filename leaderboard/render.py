@@ -253,8 +253,8 @@ def render(results: Results, title: str = DEFAULT_TITLE, pictures: Sequence[figu
     long = _long(results)
     parts = [f"# {title}", INTRO + (" " + glossary_note(glossary) if glossary else ""),
              *[note for note in [status, older_code_note(long, short=True)] if note]]
-    if long.empty:
-        return "\n\n".join([*parts, "No results."]) + "\n"
+    if long.empty:  # the own sections and extra ones may have records of their own (a new run's first)
+        return "\n\n".join([*parts, "No results.", *[section.markdown(None) for section in sections], *extra]) + "\n"
     if long["benchmark"].str.startswith("EgoSim").any():
         parts.append(EGOSIM_NOTE)
         versions = sorted({b.rsplit("-", 1)[-1] for b in long["benchmark"] if b.startswith("EgoSim")}, reverse=True)

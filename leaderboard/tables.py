@@ -352,7 +352,7 @@ def joint_tables(long: pd.DataFrame) -> str:
 
 # ------------------------------------------------------------------------ degradation
 CLEAN_SUITE, EGO_SUITE = "ETH-UCY-v0", "EgoSim-ETH-v0"
-EGO_SUITES = ("EgoSim-ETH-v1", EGO_SUITE)  # the leaderboard run's suite first
+EGO_SUITES = ("EgoSim-ETH-v2", "EgoSim-ETH-v1", EGO_SUITE)  # newest first
 CLASSICAL = ("cv", "interp-cv", "kalman")
 
 

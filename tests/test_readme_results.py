@@ -3,6 +3,7 @@ its rewriting between the markers."""
 
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 from egotraj_bench.leaderboard import long_frame, readme
 
@@ -10,17 +11,18 @@ from egotraj_bench.errors import EgoTrajError
 from tests.test_leaderboard import make_record, parse_tables
 
 FOLDS = [f"EgoSim-ETH-{fold}-v1" for fold in ("ETH", "Hotel", "Univ", "Zara1", "Zara2")]
+SUITE, CROWD = "EgoSim-ETH-v1", "EgoSim-Crowd-v1"
 
 
 def ego(predictor: str, benchmark: str, ade: float, seed: int, budget: str | None = None) -> dict:
     record = make_record(predictor, benchmark, ade, 2 * ade, seed=seed, budget=budget)
-    record["suite"] = readme.SUITE if benchmark in FOLDS else None
+    record["suite"] = SUITE if benchmark in FOLDS else "EgoSim-ETH-v2" if benchmark.startswith("EgoSim-ETH") else None
     return record
 
 
 def test_the_block_gives_the_suite_avg_per_seed_then_mean_and_std_and_how_far_the_run_is():
     records = [ego("cv", fold, 1.0 + i / 10 + seed / 50, seed) for seed in (0, 1) for i, fold in enumerate(FOLDS)]
-    records += [ego("cv", readme.CROWD, 0.5 + seed / 10, seed) for seed in (0, 1, 2)]
+    records += [ego("cv", CROWD, 0.5 + seed / 10, seed) for seed in (0, 1, 2)]
     # vrnn: seed 0 on every fold, seed 1 on two: the AVG rests on seed 0 alone
     records += [ego("vrnn", fold, 2.0, 0, "cpu") for fold in FOLDS]
     records += [ego("vrnn", fold, 3.0, 1, "cpu") for fold in FOLDS[:2]]
@@ -33,6 +35,19 @@ def test_the_block_gives_the_suite_avg_per_seed_then_mean_and_std_and_how_far_th
     assert table["vrnn"] == ["2.00 / 4.00 (1)", "5/5 (1-2 seeds)", "–"]
     assert table["tutr"] == ["–", "1/5 (1 seed)", "–"]
     assert list(table) == ["cv", "vrnn", "tutr"]  # the paper's row order: classical, then end-to-end
+
+
+def test_the_headline_is_the_newest_version_the_records_hold():
+    """v1 records alone: v1; a v2 record beside them: v2 (a leaderboard shows one version); none:
+    the defaults. Kills a headline fixed to one version, or one ordered as text (v10 < v2)."""
+    v1 = [ego("cv", FOLDS[0], 1.0, 0), ego("cv", CROWD, 1.0, 0)]
+    assert readme.headline(long_frame(v1)) == (SUITE, CROWD)
+    v2 = v1 + [ego("cv", "EgoSim-ETH-Hotel-v2", 1.0, 0), ego("cv", "EgoSim-Crowd-v2", 1.0, 0)]
+    assert readme.headline(long_frame(v2)) == ("EgoSim-ETH-v2", "EgoSim-Crowd-v2")
+    v10 = v2 + [ego("cv", "EgoSim-Crowd-v10", 1.0, 0)]
+    assert readme.headline(long_frame(v10))[1] == "EgoSim-Crowd-v10"
+    assert readme.headline(pd.DataFrame()) == (readme.SUITE, readme.CROWD)
+    assert f"No records on {readme.SUITE} or {readme.CROWD} yet." in readme.results_block(pd.DataFrame())
 
 
 def test_update_rewrites_only_between_the_markers_and_is_idempotent(tmp_path):
@@ -75,7 +90,7 @@ def test_the_ablation_claims_come_from_the_run_files_own_sections():
     """The ablation's records live in their own folder: its claims reach the README only
     through `sections`, never from the main records."""
     main = long_frame([ego(name, fold, 0.7, 0, "cpu") for name in ("biflow", "moflow") for fold in FOLDS])
-    ablation = long_frame([make_record(name, readme.CROWD, ade, seed=0, **{"minADE@1": 2 * ade})
+    ablation = long_frame([make_record(name, CROWD, ade, seed=0, **{"minADE@1": 2 * ade})
                            for name, ade in (("moflow", 0.8), ("biflow-si", 0.7), ("biflow-si-ea", 0.65),
                                              ("biflow", 0.6))])
     assert "Social interaction helps" not in readme.results_block(main)
