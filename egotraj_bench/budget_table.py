@@ -30,8 +30,12 @@ The study (issue 40, experiments/schedule-study.md) compares, per family, `cpu-c
   run stays far above cpu-converged for most families on one benchmark or both: their val curves
   still fall when the cosine reaches its floor).
 
-`cpu-v2` is a CANDIDATE, defined as `study-cosine-ema`, so the study's runs can be planned
-under the name the leaderboard would use; it is not chosen until the study's table says so.
+`cpu-v2`, the v2 leaderboard's budget, is what the study's rule chose (experiments/schedule-study.md,
+"How cpu-v2 is chosen", written before any whole-val score was read): `study-cosine-2x` for every
+family (1x was more than 3% worse than 2x on the whole val split of one benchmark or both), with
+each family's validation window (`val_last_frac`: the last 20% for SGNet and the flows, the last
+half for AC-VRNN, every epoch for VRNN and TUTR, whose curves had a best epoch too early for a
+window). EMA is decided by its arm, still running.
 """
 
 from __future__ import annotations
@@ -70,6 +74,8 @@ EPOCHS = {"vrnn": 10, "ac-vrnn": 10, "sgnet": 12, "tutr": 10, "moflow": 14, "bif
 FLOOR = {"vrnn": 2e-5, "ac-vrnn": 2e-5, "sgnet": 1e-5, "tutr": 1e-5, "moflow": 1e-5, "biflow": 1e-5}
 LONG = 4  # study-long: this many times the half-epochs of study-cosine
 DOUBLE = 2  # study-cosine-2x
+# cpu-v2's validation window per family (the study's rule; None: validate every epoch)
+V2_WINDOW = {"vrnn": None, "ac-vrnn": 0.5, "sgnet": 0.2, "tutr": None, "moflow": 0.2, "biflow": 0.2}
 
 
 def _rows() -> tuple[BudgetRow, ...]:
@@ -82,7 +88,8 @@ def _rows() -> tuple[BudgetRow, ...]:
             BudgetRow("study-cosine-fullval", family, BASE, {**cosine, "val_max_scenes": None}),
             BudgetRow("study-long", family, BASE, {**cosine, "epochs": LONG * EPOCHS[family]}),
             BudgetRow("study-cosine-2x", family, BASE, {**cosine, "epochs": DOUBLE * EPOCHS[family]}),
-            BudgetRow("cpu-v2", family, BASE, {**cosine, **EMA}),  # candidate (module docstring)
+            BudgetRow("cpu-v2", family, BASE, {**cosine, "epochs": DOUBLE * EPOCHS[family],
+                                               **({"val_last_frac": V2_WINDOW[family]} if V2_WINDOW[family] else {})}),
         ]
     # CoFE's `pre` mode (MoFlow/BiFlow + CoFE) trains its CoFE stage with the same budget name;
     # it keeps the stage of today's cpu-converged (only the base model's schedule is studied).
