@@ -137,7 +137,9 @@ def test_the_budgets_command_lists_the_table_budgets_and_refuses_classical_model
 
 def test_every_committed_learned_record_keeps_its_job_key(monkeypatch):
     """The anchor: each committed learned record's job, planned again today (its data checksums
-    given, so no data is needed), has the key the record was written under."""
+    and its code fingerprint given, so no data is needed and a frozen v1 record counts beside a
+    newer code), has the key the record was written under: the identity's layout and contents
+    have not moved (that the code has not either is the fingerprint test's business)."""
     from egotraj_bench.leaderboard import runfile
 
     run = runfile.load(BOARD / "runs.toml")
@@ -164,7 +166,7 @@ def test_every_committed_learned_record_keeps_its_job_key(monkeypatch):
                   dict(configs[name]), dict(ident.get("benchmark_options") or {}), ident["stratify"],
                   ident.get("batch_size", 256), scene_limit=ident.get("scene_limit"))
         checked += 1
-        if resolve(job, facts=facts[name]).key != current["job_key"]:
+        if resolve(job, facts={**facts[name], "code_sha256": ident["code_sha256"]}).key != current["job_key"]:
             wrong.append(f"{name} {current['benchmark']} seed {ident['seed']} {ident['budget']}")
     assert checked > 100 and not wrong, (checked, len(wrong), wrong[:5])
 
@@ -177,12 +179,14 @@ def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_
     full = {e.budget for e in main if set(LEARNED_BASES) <= set(e.predictors) and "tutr+cofe" in e.predictors}
     assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-cosine-fullval", "study-long"}
     trained = {(e.budget, p) for e in main for p in e.predictors}
+    seeds: dict[tuple[str, str, tuple[str, ...]], set[int]] = {}
     for entry in run.entries:
-        assert list(entry.seeds) == [0, 1, 2]
+        seeds.setdefault((entry.budget, entry.split, tuple(entry.benchmarks)), set()).update(entry.seeds)
         for name in entry.predictors:
             assert entry.budget in make_predictor(name).budgets, (name, entry.budget)
         if entry.split == "val":  # a whole-val-split score of a model the file also trains and tests
             assert {(entry.budget, p) for p in entry.predictors} <= trained, entry.name
+    assert all(found == {0, 1, 2} for found in seeds.values()), seeds  # an entry may hold some of them (study-long)
     clean = [e for e in run.entries if e.benchmarks == ["ETH-UCY-Hotel-v0"]]
     assert {e.budget for e in clean} >= {"study-cosine"} and all(e.predictors == ["vrnn", "ac-vrnn"] for e in clean)
     assert run.leaderboard is None  # a study, not a leaderboard document
