@@ -53,7 +53,7 @@ def test_every_learned_family_has_every_table_budget_as_its_base_with_the_rows_c
     assert budgets["study-cosine"]["val_max_scenes"] == base["val_max_scenes"]
     # cpu-v2: the study's choice, 2x with the family's validation window (none for VRNN and TUTR)
     assert budgets["cpu-v2"]["epochs"] == budgets["study-cosine-2x"]["epochs"]
-    family = make_predictor(name).name
+    family = name.split("+")[0]  # a +cofe wrapper trains its base's schedule
     window = {"vrnn": None, "ac-vrnn": 0.5, "sgnet": 0.2, "tutr": None, "moflow": 0.2, "biflow": 0.2}[family]
     assert budgets["cpu-v2"].get("val_last_frac") == window
     assert {k: v for k, v in budgets["cpu-v2"].items() if k != "val_last_frac"} == budgets["study-cosine-2x"]
