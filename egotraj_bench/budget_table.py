@@ -35,7 +35,7 @@ The study (issue 40, experiments/schedule-study.md) compares, per family, `cpu-c
 family (1x was more than 3% worse than 2x on the whole val split of one benchmark or both), with
 each family's validation window (`val_last_frac`: the last 20% for SGNet and the flows, the last
 half for AC-VRNN, every epoch for VRNN and TUTR, whose curves had a best epoch too early for a
-window). EMA is decided by its arm, still running.
+window), and no EMA (its arm scored above the raw weights on both benchmarks for every family).
 """
 
 from __future__ import annotations
