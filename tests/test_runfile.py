@@ -239,7 +239,7 @@ def test_a_run_file_readme_gets_its_results_section_rewritten(run_toml, tmp_path
     runfile.run(run, progress=False)
     text = (tmp_path / "README.md").read_text()
     assert text.startswith("# mine\n") and text.endswith(f"{readme.END}\ntail\n")
-    assert text.count(readme.START) == 1 and "No records on EgoSim-ETH-v1" in text  # this run has none there
+    assert text.count(readme.START) == 1 and f"No records on {readme.SUITE}" in text  # this run has none there
 
 
 def test_a_code_change_reruns_and_moves_the_stale_record_aside(run_toml, still, tmp_path):
