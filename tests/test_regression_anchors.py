@@ -143,12 +143,16 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     """The evidence that training on the real-data benchmarks works (it replaces a slow test
     that only checked a finite loss): validation improved on its first epoch, the kept
     checkpoint is the epoch of the lowest validation minADE@20, and early stopping stopped
-    before the cap."""
+    before the cap. A run validated on its EMA weights (the study's EMA arm) is exempt from the
+    first: its first epochs' average can score best, as VRNN's did on EgoSim-Crowd-v1 seed 2
+    (a measured reason the study does not take EMA)."""
     record = json.loads(path.read_text())
     training = record["training"]
     curve = training["val_curve"]
     assert training["epochs_run"] == len(curve) and training["select_metric"] == "minADE@20"
-    assert min(curve) < curve[0]
+    settings = ((record.get("job") or {}).get("budget_settings") or {}).get("settings") or {}
+    if not settings.get("eval_ema"):
+        assert min(curve) < curve[0]
     assert curve[training["best_epoch"] - 1] == min(curve)
     if training["stopped_early"]:
         # the best epoch may be the last: a gain below min_improvement is kept but counts against patience
