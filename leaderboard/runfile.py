@@ -570,10 +570,12 @@ class Document:
     extra: list[str] = field(default_factory=list)  # finished sections (the robustness curves)
 
 
-def claims(entry: Entry, record: dict[str, Any]) -> bool:
+def claims(entry: Entry, record: dict[str, Any], ids: frozenset[str] | None = None) -> bool:
     """Whether a record is one of an entry's cells: its benchmarks x predictors x seeds at its
-    split, K list and budget (a classical record has no budget)."""
-    return (record.get("benchmark") in {bench.id for bench in expand(entry.benchmarks)}
+    split, K list and budget (a classical record has no budget); `ids`: the entry's benchmark
+    ids, suites expanded, where the caller has them (once per entry, not once per record)."""
+    ids = ids if ids is not None else frozenset(bench.id for bench in expand(entry.benchmarks))
+    return (record.get("benchmark") in ids
             and record.get("predictor") in entry.predictors and record.get("seed") in entry.seeds
             and record.get("split", "test") == entry.split and list(record.get("k_list") or []) == entry.k_list
             and record.get("budget") in (None, entry.budget))
@@ -597,8 +599,10 @@ def documents(run_file: RunFile) -> list[Document]:
                          extra=extra)]
     live = [entry for entry in run_file.entries if not entry.frozen]
     records = read_folder(folder) if folder.is_dir() else []
-    mine = [record for record in records if any(claims(entry, record) for entry in live)]
-    older = [record for record in records if not any(claims(entry, record) for entry in live)]
+    ids = [frozenset(bench.id for bench in expand(entry.benchmarks)) for entry in live]
+    claimed = [any(claims(entry, record, own) for entry, own in zip(live, ids, strict=True)) for record in records]
+    mine = [record for record, taken in zip(records, claimed, strict=True) if taken]
+    older = [record for record, taken in zip(records, claimed, strict=True) if not taken]
     frames = {"live": leaderboard.long_frame(mine) if mine else pd.DataFrame(),
               "history": leaderboard.long_frame(older) if older else pd.DataFrame()}
     link = os.path.relpath(run_file.history, run_file.leaderboard.parent)
