@@ -183,7 +183,7 @@ def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_
     run = runfile.load(BOARD / "studies" / "schedule" / "runs.toml")
     main = [e for e in run.entries if e.split == "test" and e.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"]]
     full = {e.budget for e in main if set(LEARNED_BASES) <= set(e.predictors) and "tutr+cofe" in e.predictors}
-    assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-long"}  # fullval was dropped with the choice
     trained = {(e.budget, p) for e in main for p in e.predictors}
     seeds: dict[tuple[str, str, tuple[str, ...]], set[int]] = {}
     for entry in run.entries:
