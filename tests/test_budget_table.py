@@ -51,6 +51,12 @@ def test_every_learned_family_has_every_table_budget_as_its_base_with_the_rows_c
     assert budgets["study-cosine-ema"]["eval_ema"] is True and budgets["study-cosine-ema"]["ema_decay"] == 0.995
     assert budgets["study-cosine-fullval"]["val_max_scenes"] is None
     assert budgets["study-cosine"]["val_max_scenes"] == base["val_max_scenes"]
+    # cpu-v2: the study's choice, 2x with the family's validation window (none for VRNN and TUTR)
+    assert budgets["cpu-v2"]["epochs"] == budgets["study-cosine-2x"]["epochs"]
+    family = name.split("+")[0]  # a +cofe wrapper trains its base's schedule
+    window = {"vrnn": None, "ac-vrnn": 0.5, "sgnet": 0.2, "tutr": None, "moflow": 0.2, "biflow": 0.2}[family]
+    assert budgets["cpu-v2"].get("val_last_frac") == window
+    assert {k: v for k, v in budgets["cpu-v2"].items() if k != "val_last_frac"} == budgets["study-cosine-2x"]
 
 
 def test_the_cofe_stage_of_the_pre_mode_keeps_todays_schedule_under_a_table_budget():
@@ -177,7 +183,7 @@ def test_the_schedule_studys_run_file_has_every_family_on_both_benchmarks_under_
     run = runfile.load(BOARD / "studies" / "schedule" / "runs.toml")
     main = [e for e in run.entries if e.split == "test" and e.benchmarks == ["EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1"]]
     full = {e.budget for e in main if set(LEARNED_BASES) <= set(e.predictors) and "tutr+cofe" in e.predictors}
-    assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-cosine-fullval", "study-long"}
+    assert full == {"study-cosine", "study-cosine-2x", "study-cosine-ema", "study-long"}  # fullval was dropped with the choice
     trained = {(e.budget, p) for e in main for p in e.predictors}
     seeds: dict[tuple[str, str, tuple[str, ...]], set[int]] = {}
     for entry in run.entries:

@@ -624,10 +624,12 @@ def test_the_committed_run_file_reads_and_names_real_predictors():
     runfile.register_variants(run)
     names = {name for entry in run.entries for name in entry.predictors}
     assert set(predictor_registry.ids()) >= names
-    learned_budgets = {entry.budget for entry in run.entries}
-    assert learned_budgets == {"cpu-converged"}
-    ego = next(e for e in run.entries if e.name == "ego-view")
-    assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
+    assert {entry.budget for entry in run.entries if entry.frozen} == {"cpu-converged"}  # v1, history
+    assert {entry.budget for entry in run.entries if not entry.frozen} == {"cpu-v2"}
+    for name in ("ego-view", "v2-ego-view"):
+        ego = next(e for e in run.entries if e.name == name)
+        assert ego.seeds == [0, 1, 2] and {"biflow", "moflow+cofe", "tutr+cofe"} <= set(ego.predictors)
+    assert run.history is not None and run.robustness is not None
     assert json.dumps(run.variants["biflow-si"]["config"], sort_keys=True) == \
         '{"ego_anchor": false, "shared_encoder": false}'
 
@@ -705,3 +707,6 @@ def test_an_entry_with_sweeps_adds_every_severity_level_after_each_benchmark(tmp
     committed = runfile.load(Path(__file__).parents[1] / "leaderboard" / "studies" / "sweeps" / "runs.toml")
     # the crowd (6 stages: its preset has no range noise), Zara2 and Hotel (7 each), each after its base
     assert len(committed.entries[0].benchmarks) == 3 + 6 * len(LEVELS) + 2 * 7 * len(LEVELS)
+    learned = next(e for e in committed.entries if e.name == "learned-sweeps")  # the crowd and Hotel
+    assert len(learned.benchmarks) == 2 + 6 * len(LEVELS) + 7 * len(LEVELS) and learned.seeds == [0, 1, 2]
+    assert learned.budget == "cpu-v2" and "biflow" in learned.predictors
