@@ -493,6 +493,11 @@ def strata_figures(long: pd.DataFrame, k: int = 20) -> list[Figure]:
 
 
 # ------------------------------------------------------------------------------ all
+# The file names `catalog` draws to, so a render can remove the figures it no longer draws
+# (a board whose records moved to its history keeps no picture of them).
+FILE_PATTERNS = ("bars_*.png", "by_k.png", "degradation.png", "strata_*.png")
+
+
 def catalog(long: pd.DataFrame) -> list[Figure]:
     """Every figure the frame gives, in document order, none drawn yet."""
     if long.empty:

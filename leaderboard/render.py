@@ -358,6 +358,12 @@ def runs(results: Results, sections: Sequence[Section] = (), glossary: str | Non
     return text
 
 
+def _undrawn_figures(folder: Path, drawn: set[str]) -> list[Path]:
+    """The figures of the catalogue's file names in `folder` that this render did not draw."""
+    return sorted({path for pattern in figures.FILE_PATTERNS for path in folder.glob(pattern)
+                   if path.name not in drawn})
+
+
 def write(results: Results, path: str | os.PathLike, pictures: bool = True, sections: Sequence[Section] = (),
           status: str = "", progress: bool = True, extra: Sequence[str] = ()) -> Path:
     """Write the document to `path`, `RUNS.md` and the PNGs beside it (each atomically); `status`
@@ -378,6 +384,10 @@ def write(results: Results, path: str | os.PathLike, pictures: bool = True, sect
     if pictures and not long.empty:
         say(f"drawing figures beside {target.name}")
         drawn = [figure for figure in figures.catalog(long) if figure.draw(target.parent)]
+    if pictures:
+        for stale in _undrawn_figures(target.parent, {figure.filename for figure in drawn}):
+            say(f"removing {stale.name}: no record of this document draws it now")
+            stale.unlink()
     link = glossary_link(target)
     say(f"{RUNS_FILE}: {len(long)} record(s)")
     atomic_write_text(target.parent / RUNS_FILE, runs(long, sections, glossary=link))

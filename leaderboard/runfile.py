@@ -489,7 +489,7 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None,
     for entry in run_file.entries if entries is None else entries:
         folder = entry.results_dir
         if folder not in frames:
-            frames[folder] = long_frame(folder) if folder.is_dir() else pd.DataFrame()
+            frames[folder] = long_frame(folder) if folder.is_dir() else long_frame([])
         long = frames[folder]
         benchmarks = [bench.id for bench in expand(entry.benchmarks)]
         seen: set[tuple[str, str, int]] = set()
@@ -603,8 +603,8 @@ def documents(run_file: RunFile) -> list[Document]:
     claimed = [any(claims(entry, record, own) for entry, own in zip(live, ids, strict=True)) for record in records]
     mine = [record for record, taken in zip(records, claimed, strict=True) if taken]
     older = [record for record, taken in zip(records, claimed, strict=True) if not taken]
-    frames = {"live": leaderboard.long_frame(mine) if mine else pd.DataFrame(),
-              "history": leaderboard.long_frame(older) if older else pd.DataFrame()}
+    frames = {"live": leaderboard.long_frame(mine) if mine else leaderboard.long_frame([]),
+              "history": leaderboard.long_frame(older) if older else leaderboard.long_frame([])}
     link = os.path.relpath(run_file.history, run_file.leaderboard.parent)
     back = os.path.relpath(run_file.leaderboard, run_file.history.parent)
     return [
@@ -670,7 +670,7 @@ def own_sections(run_file: RunFile, entries: list[Entry] | None = None) -> list[
         records = [record for record in read_folder(entry.results_dir)
                    if record.get("benchmark") in entry.benchmarks and record.get("predictor") in entry.predictors
                    ] if entry.results_dir.is_dir() else []
-        frame = leaderboard.long_frame(records) if records else pd.DataFrame()
+        frame = leaderboard.long_frame(records) if records else leaderboard.long_frame([])
         rows = [f"`{name}`" + (f": {run_file.variants[name]['summary']}" if name in run_file.variants and
                                run_file.variants[name].get("summary") else "") for name in entry.predictors]
         relative = os.path.relpath(entry.results_dir, run_file.leaderboard.parent if run_file.leaderboard else ".")

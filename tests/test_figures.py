@@ -113,10 +113,29 @@ def test_every_figure_is_about_1000_pixels_wide(tmp_path):
 
 
 def test_the_committed_figures_are_those_of_the_committed_records():
-    """No stale PNG beside LEADERBOARD.md, none missing (the anchor test compares the markdown
-    that links them)."""
+    """No stale PNG beside each committed document (the live board and its history), none missing
+    (the anchor test compares the markdown that links them)."""
     from pathlib import Path
 
+    from egotraj_bench.leaderboard import runfile
+
     board = Path(__file__).resolve().parents[1] / "leaderboard"
-    names = {picture.filename for picture in figures.catalog(long_frame(board / "results"))}
-    assert {path.name for path in board.glob("*.png")} == names
+    for document in runfile.documents(runfile.load(board / "runs.toml")):
+        names = {picture.filename for picture in figures.catalog(document.long)}
+        assert {path.name for path in document.path.parent.glob("*.png")} == names, document.path
+
+
+def test_a_render_removes_the_figures_it_no_longer_draws_and_keeps_other_pictures(tmp_path):
+    """A board whose records moved to its history must not keep their bars beside it."""
+    from egotraj_bench.leaderboard import write
+
+    for name in ("bars_ETH-UCY-v0.png", "bars_EgoSim-ETH-v1.png", "strata_EgoSim-ETH-v1.png", "by_k.png",
+                 "degradation.png", "logo.png"):
+        (tmp_path / name).write_bytes(b"old")
+    write(board(), tmp_path / "LEADERBOARD.md", progress=False)
+    drawn = {picture.filename for picture in figures.catalog(frame_with(board()))}
+    assert {path.name for path in tmp_path.glob("*.png")} == drawn | {"logo.png"}
+    assert "bars_EgoSim-ETH-v1.png" not in drawn  # stale: removed
+    assert "bars_ETH-UCY-v0.png" in drawn and (tmp_path / "bars_ETH-UCY-v0.png").read_bytes() != b"old"  # redrawn
+    write([], tmp_path / "LEADERBOARD.md", progress=False)  # an empty board draws nothing
+    assert {path.name for path in tmp_path.glob("*.png")} == {"logo.png"}

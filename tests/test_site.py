@@ -113,11 +113,14 @@ def test_egotraj_bench_site_writes_the_folder_and_refuses_a_missing_results_fold
 
 
 def test_the_committed_site_shows_the_committed_main_tables():
-    """Every cell of LEADERBOARD.md's main tables is the site's cell at two decimals."""
-    from egotraj_bench.leaderboard import tables
+    """Every cell of LEADERBOARD.md's main tables is the site's cell at two decimals (the live
+    board's records: those its live entries claim; the frozen ones are its history's)."""
+    from egotraj_bench.leaderboard import runfile, tables
 
-    long = long_frame(BOARD / "results")
-    text = (BOARD / "LEADERBOARD.md").read_text()
+    live = runfile.documents(runfile.load(BOARD / "runs.toml"))[0]
+    assert live.path == BOARD / "LEADERBOARD.md"
+    long = live.long
+    text = live.path.read_text()
     shown = {}
     for grid in tables.grids(long, "minADE@20", "minFDE@20"):
         for row in grid.ade.index:
