@@ -85,16 +85,32 @@ def suite_rows(long: pd.DataFrame) -> list[list[str]]:
     return rows
 
 
-def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.DataFrame] = ()) -> str:
+def rebase_links(text: str, written_in: str | os.PathLike, shown_in: str | os.PathLike) -> str:
+    """`text`'s relative markdown links, written for a file in folder `written_in` (a leaderboard's
+    status note), rewritten for a file in folder `shown_in` (the README), so they still resolve."""
+    def rebase(match: re.Match) -> str:
+        target = match.group(1)
+        if re.match(r"[A-Za-z][A-Za-z0-9+.-]*:|#|/", target):  # a URL, an anchor of the page, an absolute path
+            return match.group(0)
+        path, hash_, anchor = target.partition("#")
+        moved = Path(os.path.relpath(Path(written_in) / path, shown_in)).as_posix()
+        return f"]({moved}{hash_}{anchor})"
+
+    return re.sub(r"\]\(([^)\s]+)\)", rebase, text)
+
+
+def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.DataFrame] = (),
+                  board: str = "leaderboard/LEADERBOARD.md") -> str:
     """The text between the markers (markers included); `status` (how far the run file is)
-    first; `sections`: the records of the run file's own entries (the ablation's claims)."""
+    first; `sections`: the records of the run file's own entries (the ablation's claims);
+    `board`: the document these records are the summary of, relative to the README."""
     suite, crowd = headline(long)
+    runs = Path(board).with_name("RUNS.md").as_posix()
     lines = [START, "", *([status, ""] if status else []),
              f"minADE@20 / minFDE@20 in metres, mean ± std over seeds (number of seeds). {suite} AVG: the mean of "
              "its five fold means per seed, over the seeds that have every fold; *folds* says how far the run "
-             "is. Full tables, spread per fold, significance and figures: "
-             "[leaderboard/LEADERBOARD.md](leaderboard/LEADERBOARD.md); the records: "
-             "[leaderboard/RUNS.md](leaderboard/RUNS.md).", ""]
+             f"is. Full tables, spread per fold, significance and figures: [{board}]({board}); the records: "
+             f"[{runs}]({runs}).", ""]
     rows = suite_rows(long)
     if rows:
         lines += [markdown(["Predictor", f"{suite} AVG", "folds (seeds)", crowd], rows), ""]
@@ -109,7 +125,7 @@ def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.Da
                   f"{suite}, EgoTraj-TBD and Table III → {crowd}), on the rows it is about, with two tests that "
                   "must both exclude 0 for a verdict: the agents+seeds bootstrap and a Welch t-test over the "
                   "per-seed suite AVGs (training runs as the unit). The sentence each claim comes from and the "
-                  "evidence behind each verdict: [LEADERBOARD.md, *Findings*](leaderboard/LEADERBOARD.md"
+                  f"evidence behind each verdict: [{Path(board).name}, *Findings*]({board}"
                   "#findings-the-papers-claims-measured-here).", ""]
         lines += [markdown(VERDICT_HEADER, [[escape(cell) for cell in row] for row in verdict_rows(found)]), ""]
     lines.append(END)
@@ -117,7 +133,7 @@ def results_block(long: pd.DataFrame, status: str = "", sections: Sequence[pd.Da
 
 
 def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "",
-           sections: Sequence[pd.DataFrame] = ()) -> Path:
+           sections: Sequence[pd.DataFrame] = (), board: str = "leaderboard/LEADERBOARD.md") -> Path:
     """Replace the marked section of `readme` with the current results block."""
     path = Path(readme)
     try:
@@ -128,4 +144,4 @@ def update(readme: str | os.PathLike, long: pd.DataFrame, status: str = "",
     if start < 0 or end < start:
         raise EgoTrajError(f"{path} has no results section: add the two lines\n{START}\n{END}\n"
                            "where the results should go, then rerun")
-    return atomic_write_text(path, text[:start] + results_block(long, status, sections) + text[end + len(END):])
+    return atomic_write_text(path, text[:start] + results_block(long, status, sections, board) + text[end + len(END):])

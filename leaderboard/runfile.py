@@ -620,6 +620,37 @@ def documents(run_file: RunFile) -> list[Document]:
     ]
 
 
+@dataclass
+class ReadmeView:
+    """What the README's results section shows: a document's records, its status with links
+    that resolve from the README, and the document's path relative to the README."""
+
+    long: pd.DataFrame
+    status: str
+    sections: list[pd.DataFrame]
+    board: str
+
+
+def readme_view(run_file: RunFile, docs: list[Document]) -> ReadmeView:
+    """The live leaderboard once it has a record; before that its history, said so, so a new user
+    reads the last finished run rather than an empty table while a new one starts."""
+    assert run_file.readme is not None
+    from egotraj_bench.leaderboard.readme import rebase_links
+
+    here = run_file.readme.parent
+    live = docs[0]
+    history = next((document for document in docs if not document.live), None)
+    shown = live if not live.long.empty or history is None or history.long.empty else history
+    status = rebase_links(live.status, live.path.parent, here)
+    board = Path(os.path.relpath(shown.path, here)).as_posix()
+    if shown is not live:
+        current = Path(os.path.relpath(live.path, here)).as_posix()
+        status += (f"\n\n**The current run has no records yet** ([{current}]({current}) fills in as it runs), so "
+                   f"this section shows the earlier run, from [{board}]({board}). "
+                   + rebase_links(history.status, history.path.parent, here))
+    return ReadmeView(shown.long, status, [section.long for section in shown.sections], board)
+
+
 def write_leaderboard(run_file: RunFile) -> Path:
     """Every document of `documents` (RUNS.md and figures beside each), the README's results
     section from the live one where the run file names a README, and the web site where it
@@ -631,7 +662,8 @@ def write_leaderboard(run_file: RunFile) -> Path:
     folder = run_file.results_dirs()[0]
     _say(f"leaderboard: reading the records in {folder}", True)
     written = None
-    for document in documents(run_file):
+    docs = documents(run_file)
+    for document in docs:
         path = leaderboard.write(document.long, document.path, sections=document.sections, status=document.status,
                                  extra=document.extra)
         if not document.live:
@@ -639,8 +671,8 @@ def write_leaderboard(run_file: RunFile) -> Path:
         written = path
         if run_file.readme is not None:
             _say(f"leaderboard: the results section of {run_file.readme}", True)
-            readme.update(run_file.readme, document.long, status=document.status,
-                          sections=[section.long for section in document.sections])
+            view = readme_view(run_file, docs)
+            readme.update(run_file.readme, view.long, status=view.status, sections=view.sections, board=view.board)
         if run_file.site is not None:  # the document and figures just written, as a web site
             from egotraj_bench.leaderboard import site
             from egotraj_bench.leaderboard.render import RUNS_FILE

@@ -81,7 +81,9 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
 
     stale = ("stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only` and commit LEADERBOARD.md, "
              "RUNS.md, the PNGs and the README")
-    for document in runfile.documents(runfile.load(BOARD / "runs.toml")):
+    run_file = runfile.load(BOARD / "runs.toml")
+    docs = runfile.documents(run_file)
+    for document in docs:
         folder = document.path.parent
         pictures = [figure for figure in figures.catalog(document.long) if (folder / figure.filename).exists()]
         assert render.render(document.long, pictures=pictures, sections=document.sections, status=document.status,
@@ -89,10 +91,9 @@ def test_the_committed_leaderboard_is_the_rendering_of_the_committed_records():
             == document.path.read_text(), f"{document.path}: {stale}"
         assert render.runs(document.long, document.sections, glossary=render.glossary_link(document.path)) \
             == (folder / render.RUNS_FILE).read_text(), f"{folder / render.RUNS_FILE}: {stale}"
-        if document.live:
-            assert readme.results_block(document.long, document.status, [s.long for s in document.sections]) \
-                in (REPO / "README.md").read_text(), \
-                "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
+    view = runfile.readme_view(run_file, docs)
+    assert readme.results_block(view.long, view.status, view.sections, view.board) in (REPO / "README.md").read_text(), \
+        "the README's results section is stale: rerun `egotraj-bench run leaderboard/runs.toml --render-only`"
 
 
 def committed(benchmark: str, predictor: str, budget: str | None = None) -> dict:

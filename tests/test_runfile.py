@@ -212,6 +212,53 @@ seeds = [0]
         runfile.load(run_toml)
 
 
+def test_the_readme_shows_the_history_until_the_live_entries_have_records(run_toml, still, tmp_path):
+    """A new run's first hours must not blank the README: with no live record it summarises the
+    history, says so and links it; once the live entries have records it is theirs. Its links
+    resolve from the README's folder (here one below the boards). Kills an empty README
+    section, a history shown after live records exist, and links left relative to the board."""
+    from egotraj_bench.leaderboard import readme
+
+    runfile.run(runfile.load(run_toml), progress=False, render=False)
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "README.md").write_text(f"# pkg\n\n{readme.START}\n{readme.END}\n")
+    text = run_toml.read_text().replace('name = "main"\n', 'name = "main"\nfrozen = true\n')
+    text = text.replace('name = "more-k"\n', 'name = "more-k"\nfrozen = true\n')
+    text = text.replace('leaderboard = "BOARD.md"', 'leaderboard = "BOARD.md"\nhistory = "history/BOARD.md"\n'
+                        'readme = "pkg/README.md"')
+    text += f"""
+[[entry]]
+name = "next"
+benchmarks = ["{TBD}"]
+predictors = ["still"]
+seeds = [7]
+"""
+    run_toml.write_text(text)
+    run = runfile.load(run_toml)
+    runfile.write_leaderboard(run)
+    before = (tmp_path / "pkg" / "README.md").read_text()
+    assert "**The current run has no records yet** ([../BOARD.md](../BOARD.md)" in before
+    assert "[../history/BOARD.md](../history/BOARD.md)" in before and "[history](../history/BOARD.md)" in before
+    assert "[BOARD.md](../BOARD.md)" in before  # the history's own link back, written as ../BOARD.md in history/
+    assert "[../history/RUNS.md](../history/RUNS.md)" in before  # the records of what it shows
+    view = runfile.readme_view(run, runfile.documents(run))
+    assert view.board == "../history/BOARD.md" and set(view.long["seed"]) == {0, 1}
+    runfile.run(run, progress=False)  # the live entry's seed 7
+    after = (tmp_path / "pkg" / "README.md").read_text()
+    assert "no records yet" not in after and "[../BOARD.md](../BOARD.md)" in after
+    view = runfile.readme_view(run, runfile.documents(run))
+    assert view.board == "../BOARD.md" and set(view.long["seed"]) == {7}
+
+
+def test_rebased_links_resolve_from_the_new_folder_and_leave_urls_and_anchors():
+    from egotraj_bench.leaderboard.readme import rebase_links
+
+    text = "[a](history/B.md) [b](../docs/g.md#terms) [c](https://x.org/a) [d](#top) [e](/abs/p.md)"
+    assert rebase_links(text, "repo/leaderboard", "repo") == (
+        "[a](leaderboard/history/B.md) [b](docs/g.md#terms) [c](https://x.org/a) [d](#top) [e](/abs/p.md)")
+    assert rebase_links("[x](../LEADERBOARD.md)", "repo/leaderboard/history", "repo") == "[x](leaderboard/LEADERBOARD.md)"
+
+
 def test_a_sweeps_folder_gives_the_live_leaderboard_its_robustness_section(run_toml, tmp_path):
     """`robustness = "PATH"` (a folder of sweep records): the leaderboard gets the folder's robustness section (here: no sweep
     records yet), before the paper's reference rows; without the key it has none."""
