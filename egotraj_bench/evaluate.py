@@ -92,10 +92,28 @@ def package_version() -> str:
     return __version__
 
 
+def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """The CPU's model name: a trained model's last digits depend on the BLAS kernels the CPU
+    gets, so a record that does not reproduce on another machine says which machine made it."""
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as handle:
+            for line in handle:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and value.strip():
+                    return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def environment() -> dict[str, str]:
-    versions = {"python": platform.python_version(), "numpy": np.__version__, "pandas": pd.__version__}
+    """Versions, the CPU model and, for a torch predictor, its thread count (not in the job key)."""
+    versions = {"python": platform.python_version(), "numpy": np.__version__, "pandas": pd.__version__,
+                "cpu": cpu_model()}
     if "torch" in sys.modules:
-        versions["torch"] = sys.modules["torch"].__version__
+        torch = sys.modules["torch"]
+        versions["torch"] = torch.__version__
+        versions["torch_threads"] = str(torch.get_num_threads())
     return versions
 
 

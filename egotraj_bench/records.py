@@ -56,7 +56,7 @@ class Provenance(TypedDict, total=False):
     ego_source: str | None
     device: str                        # where a learned predictor ran (not in the job key)
     precision: str | None              # fp32 / bf16 of a torch predictor (in the job key unless fp32)
-    environment: dict[str, str]        # python, numpy, pandas, torch versions
+    environment: dict[str, str]        # python, numpy, pandas, torch versions; cpu model, torch threads
     isolated: bool                     # the predictor ran in an isolated worker (not in the job key)
 
 

@@ -12,7 +12,7 @@ import pytest
 import egotraj_bench as eb
 from egotraj_bench import metrics as M
 from egotraj_bench.data.l2 import sha256_of
-from egotraj_bench.evaluate import run_job
+from egotraj_bench.evaluate import cpu_model, run_job
 from egotraj_bench.jobs import Job, identity_key, resolve
 from egotraj_bench.records import RecordError, read_record, write_record
 from egotraj_bench.registry import predictor_registry
@@ -232,8 +232,10 @@ def test_a_record_field_by_field(tbd, registered):
                     "precision": None,  # a classical predictor runs in no torch precision
                     "isolated": False,  # it ran in the job's process (docs/protocol.md#isolated-mode)
                     "device": "cpu", "environment": {"python": platform.python_version(), "numpy": np.__version__,
-                                                     "pandas": pd.__version__, **({"torch": prov["environment"]["torch"]}
-                                                                                  if "torch" in prov["environment"] else {})}}
+                                                     "pandas": pd.__version__, "cpu": cpu_model(),
+                                                     **({"torch": prov["environment"]["torch"],
+                                                         "torch_threads": prov["environment"]["torch_threads"]}
+                                                        if "torch" in prov["environment"] else {})}}
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", record["created"])
     made = datetime.strptime(record["created"], "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=timezone.utc)
     assert abs((datetime.now(timezone.utc) - made).total_seconds()) < 600 and 0 <= record["elapsed_s"] < 600
@@ -363,3 +365,15 @@ def test_plan_rows_name_the_job(tbd, tmp_path, registered):
     assert row == {"predictor": "pin-learner", "benchmark": TBD, "split": "test", "seed": 2, "budget": "paper",
                    "key": job.key, "status": "run", "estimate_s": None, "estimate from": None}
     assert plan_frame([], tmp_path).empty
+
+
+def test_the_cpu_model_comes_from_cpuinfo_and_falls_back_without_it(tmp_path):
+    """A record names the CPU that made it (trained weights differ across BLAS kernels)."""
+    import platform
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC 9B14\n\nprocessor\t: 1\n"
+                    "model name\t: AMD EPYC 9B14\n")
+    assert cpu_model(str(info)) == "AMD EPYC 9B14"
+    assert cpu_model(str(tmp_path / "missing")) == (platform.processor() or platform.machine() or "unknown")
+
