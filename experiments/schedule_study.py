@@ -371,6 +371,54 @@ def walltime_table(found: list[dict[str, Any]], samples: pd.DataFrame) -> pd.Dat
     return pd.DataFrame(rows)
 
 
+V2_ARM = "study-cosine-2x"  # cpu-v2's training: the 2x arm (cpu-v2 only validates fewer epochs of it)
+BENCHMARKS = ("EgoSim-ETH-Hotel-v1", "EgoSim-Crowd-v1")
+
+
+def before_after_table(found: list[dict[str, Any]], timed: list[dict[str, Any]], samples: pd.DataFrame) -> pd.DataFrame:
+    """The issue's before/after table, one row per family: test minADE@20 mean ± seed std
+    (seeds 0-2) of the committed cpu-converged arm and of cpu-v2's runs (the 2x arm) per
+    benchmark, cpu-v2 against the long reference where it has run (mean over the seeds both
+    have), and the side-by-side wall time (walltime.toml, Hotel seed 0: training seconds and
+    the mean sampled load of each job). `v2 seed 0 = 2x seed 0`: whether the side-by-side
+    cpu-v2 job, trained again under today's code with its validation window, gave the 2x
+    arm's test number (yes: the same weights were kept)."""
+    groups: dict[tuple[str, str, str], dict[int, float]] = defaultdict(dict)
+    for record in test_records(found):
+        if record["seed"] in BASE_SEEDS:
+            groups[(record["predictor"], record["benchmark"], record["budget"])][record["seed"]] = float(
+                record["metrics"][METRIC])
+    clock = {(r["predictor"], r["budget"]): r for r in test_records(timed)}
+    rows = []
+    for predictor in sorted({p for p, b, arm in groups if arm == V2_ARM}):
+        row: dict[str, Any] = {"family": predictor}
+        for benchmark in BENCHMARKS:
+            short = benchmark.removeprefix("EgoSim-").removeprefix("ETH-").removesuffix("-v1")
+            before, after = groups.get((predictor, benchmark, BASELINE), {}), groups.get((predictor, benchmark, V2_ARM), {})
+            ref = groups.get((predictor, benchmark, REFERENCE), {})
+            row[f"{short} before"] = mean_std(list(before.values())) if before else "-"
+            row[f"{short} cpu-v2"] = mean_std(list(after.values())) if after else "-"
+            row[f"{short} change"] = (f"{100 * (statistics.mean(after.values()) / statistics.mean(before.values()) - 1):+.1f}%"
+                                      if before and after else "-")
+            row[f"{short} std ratio"] = (f"{statistics.stdev(after.values()) / statistics.stdev(before.values()):.2f}"
+                                         if len(before) > 1 and len(after) > 1 else "-")
+            both = sorted(set(ref) & set(after))
+            row[f"{short} vs long ref"] = (f"{100 * (statistics.mean(after[s] for s in both) / statistics.mean(ref[s] for s in both) - 1):+.1f}% "
+                                           f"({len(both)})" if both else "-")
+        base, new = clock.get((predictor, "cpu-converged")), clock.get((predictor, "cpu-v2"))
+        for label, record in (("before", base), ("cpu-v2", new)):
+            load = window_load(samples, record) if record else None
+            row[f"train s {label} (load)"] = (f"{record['training']['seconds']:.0f} ({load:.1f})" if record and load is not None
+                                              else f"{record['training']['seconds']:.0f}" if record else "-")
+        row["wall ratio"] = f"{new['training']['seconds'] / base['training']['seconds']:.2f}" if base and new else "-"
+        seed0 = groups.get((predictor, BENCHMARKS[0], V2_ARM), {}).get(0)
+        row["v2 seed 0 = 2x seed 0"] = ("-" if new is None or seed0 is None else "yes" if
+                                        abs(float(new["metrics"][METRIC]) - seed0) < 1e-6
+                                        else f"no ({float(new['metrics'][METRIC]):.3f} vs {seed0:.3f})")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 CURVES = ROOT / "experiments" / "schedule-curves.png"
 CURVE_BUDGETS = {BASELINE: ("#4d4d4d", "-"), "study-cosine": ("#1f77b4", "-"), "study-cosine-2x": ("#2ca02c", "-"),
                  "study-cosine-ema": ("#1f77b4", ":"), "study-long": ("#d62728", "-")}
@@ -424,9 +472,10 @@ BEGIN, END = "<!-- study table: rendered by experiments/schedule_study.py -->", 
 
 
 def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None,
-          walltime: pd.DataFrame | None = None, choice: pd.DataFrame | None = None) -> None:
+          walltime: pd.DataFrame | None = None, choice: pd.DataFrame | None = None,
+          before_after: pd.DataFrame | None = None) -> None:
     """The tables between the markers of `out` (the notes around it are kept), or a new file."""
-    block = f"{BEGIN}\n{render(table, targets, walltime, choice)}{END}\n\n"
+    block = f"{BEGIN}\n{render(table, targets, walltime, choice, before_after)}{END}\n\n"
     text = out.read_text(encoding="utf-8") if out.is_file() else ""
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
@@ -437,7 +486,7 @@ def write(table: pd.DataFrame, out: Path, targets: pd.DataFrame | None = None,
 
 
 def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: pd.DataFrame | None = None,
-           choice: pd.DataFrame | None = None) -> str:
+           choice: pd.DataFrame | None = None, before_after: pd.DataFrame | None = None) -> str:
     lines = ["Rendered by `python experiments/schedule_study.py` from the records in "
              "leaderboard/studies/schedule/results and, for the rows marked (committed), the leaderboard's "
              "records of the same jobs in leaderboard/results (budgets: egotraj_bench/budget_table.py). "
@@ -461,10 +510,18 @@ def render(table: pd.DataFrame, targets: pd.DataFrame | None = None, walltime: p
                   "raw weights on both, val_last_frac the smallest window keeping every run within 1% of its "
                   "curve's best):", "", choice.to_markdown(index=False)]
     lines += ["", "**Wall time side by side** (leaderboard/studies/schedule/walltime.toml: seed 0 on "
-              "EgoSim-ETH-Hotel-v1, each family's two jobs run together on 2 workers; load = the sampled "
-              "1-minute load over each job):", ""]
+              "EgoSim-ETH-Hotel-v1 under today's code, the seven cpu-converged jobs then the seven cpu-v2 "
+              "ones, on 2 workers; load = the sampled 1-minute load over each job; train s: the trainer's "
+              "training and validation seconds, job s: the whole job, data and test prediction included):", ""]
     lines.append(walltime.to_markdown(index=False) if walltime is not None and not walltime.empty
                  else "Not run yet (it waits for `cpu-v2` to be chosen).")
+    if before_after is not None and not before_after.empty:
+        lines += ["", "**Before / after** (issue 40's table; before = cpu-converged (committed), cpu-v2 = its "
+                  "training, the 2x arm's runs; test minADE@20 mean ± seed std over seeds 0-2; change and std "
+                  "ratio: cpu-v2 over before (target for the std: at most 0.5 for VRNN/AC-VRNN); vs long ref: "
+                  "cpu-v2 over study-long on the seeds both have (n), target within +3%; train s (load): the "
+                  "side-by-side run's training + validation seconds, Hotel seed 0, and its mean load; wall ratio "
+                  "target at most 0.5):", "", before_after.to_markdown(index=False)]
     return "\n".join(lines) + "\n"
 
 
@@ -482,7 +539,9 @@ def main(argv: list[str] | None = None) -> int:
     samples = load_samples(STUDY / "load-samples.csv")
     walltime = walltime_table(records(STUDY / "walltime"), samples) if (STUDY / "walltime").is_dir() else None
     choice = choice_table(found)
-    write(table, args.out, targets, walltime, choice)
+    before_after = before_after_table(found, records(STUDY / "walltime") if (STUDY / "walltime").is_dir() else [],
+                                      samples)
+    write(table, args.out, targets, walltime, choice, before_after)
     figure = draw_curves(found)
     if figure is not None:
         print(f"wrote {figure}")
