@@ -412,8 +412,15 @@ def test_the_committed_findings_table_fits_140_characters():
     """Issue 43: the committed Findings section is a narrow verdict table, the evidence a list."""
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "leaderboard" / "LEADERBOARD.md").read_text()
-    section = text.split("## Findings: the paper's claims, measured here")[1].split("\n## ")[0]
-    lines = [line for line in section.splitlines() if line.startswith("|")]
-    assert lines and max(map(len, lines)) <= 140
-    assert "Evidence, numbered as the table:" in section
+    board = Path(__file__).resolve().parents[1] / "leaderboard"
+    checked = 0
+    for path in (board / "LEADERBOARD.md", board / "history" / "LEADERBOARD.md"):  # the live board and its history
+        text = path.read_text()
+        if "## Findings: the paper's claims, measured here" not in text:
+            continue  # a board before its first records has no findings yet
+        section = text.split("## Findings: the paper's claims, measured here")[1].split("\n## ")[0]
+        lines = [line for line in section.splitlines() if line.startswith("|")]
+        assert lines and max(map(len, lines)) <= 140, path
+        assert "Evidence, numbered as the table:" in section, path
+        checked += 1
+    assert checked

@@ -399,12 +399,19 @@ def test_write_makes_the_document_runs_and_pictures(tmp_path):
 def test_the_committed_leaderboard_main_tables_fit_in_140_characters():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "leaderboard" / "LEADERBOARD.md").read_text()
-    main = text.split("## Main tables")[1].split("\n## ")[0]
-    widths = [len(line) for line in main.splitlines() if line.startswith("|")]
-    assert widths and max(widths) <= 140
-    runs = (Path(__file__).resolve().parents[1] / "leaderboard" / "RUNS.md").read_text()
-    assert max(len(line) for line in runs.splitlines() if line.startswith("|")) <= 140
+    board = Path(__file__).resolve().parents[1] / "leaderboard"
+    checked = 0
+    for folder in (board, board / "history"):  # the live board and its history
+        text = (folder / "LEADERBOARD.md").read_text()
+        if "## Main tables" not in text:
+            continue  # a board before its first records has no tables yet
+        main = text.split("## Main tables")[1].split("\n## ")[0]
+        widths = [len(line) for line in main.splitlines() if line.startswith("|")]
+        assert widths and max(widths) <= 140, folder
+        runs = (folder / "RUNS.md").read_text()
+        assert max(len(line) for line in runs.splitlines() if line.startswith("|")) <= 140, folder
+        checked += 1
+    assert checked
 
 
 def test_the_typed_paper_table_matches_its_own_avg_row():

@@ -146,15 +146,22 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     checkpoint is the epoch of the lowest validation minADE@20, and early stopping stopped
     before the cap. A run validated on its EMA weights (the study's EMA arm) is exempt from the
     first: its first epochs' average can score best, as VRNN's did on EgoSim-Crowd-v1 seed 2
-    (a measured reason the study does not take EMA)."""
+    (a measured reason the study does not take EMA). A run validating only its last epochs
+    (`val_last_frac`, cpu-v2) has no first-epoch score (None until its window): its kept epoch
+    is the best of the window."""
     record = json.loads(path.read_text())
     training = record["training"]
     curve = training["val_curve"]
     assert training["epochs_run"] == len(curve) and training["select_metric"] == "minADE@20"
     settings = ((record.get("job") or {}).get("budget_settings") or {}).get("settings") or {}
-    if not settings.get("eval_ema"):
+    validated = [value for value in curve if value is not None]
+    windowed = len(validated) < len(curve)
+    if windowed:  # None only before the window, then every epoch
+        start = settings.get("val_last_frac") and len(curve) - len(validated)
+        assert start and all(value is None for value in curve[:start]) and None not in curve[start:]
+    if not settings.get("eval_ema") and not windowed:
         assert min(curve) < curve[0]
-    assert curve[training["best_epoch"] - 1] == min(curve)
+    assert curve[training["best_epoch"] - 1] == min(validated)
     if training["stopped_early"]:
         # the best epoch may be the last: a gain below min_improvement is kept but counts against patience
         assert training["best_epoch"] <= training["epochs_run"] < training["epoch_cap"]

@@ -239,7 +239,7 @@ seeds = [7]
     before = (tmp_path / "pkg" / "README.md").read_text()
     assert "**The current run has no records yet** ([../BOARD.md](../BOARD.md)" in before
     assert "[../history/BOARD.md](../history/BOARD.md)" in before and "[history](../history/BOARD.md)" in before
-    assert "[BOARD.md](../BOARD.md)" in before  # the history's own link back, written as ../BOARD.md in history/
+    assert "[BOARD.md](../BOARD.md)" in before  # the history's own link back to the live board, rebased
     assert "[../history/RUNS.md](../history/RUNS.md)" in before  # the records of what it shows
     view = runfile.readme_view(run, runfile.documents(run))
     assert view.board == "../history/BOARD.md" and set(view.long["seed"]) == {0, 1}

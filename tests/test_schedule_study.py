@@ -113,3 +113,24 @@ def test_cpu_v2_is_chosen_by_the_rule_written_before_the_val_scores(study):
     assert "Hotel +4.0%" in rows["sgnet"]["why"]
     assert rows["vrnn"]["length"] == "waiting" and "2x Hotel" in rows["vrnn"]["why"]
     assert (rows["moflow"]["length"], rows["moflow"]["EMA"]) == ("1x", "waiting")  # EMA lacks Crowd seed 2
+
+
+def test_the_before_after_table_gives_accuracy_spread_long_reference_and_side_by_side_time(study):
+    """The issue's closing table: kills a change computed the wrong way round, a std ratio of
+    the wrong arms, a long-reference comparison over seeds the reference lacks, and a seed-0
+    check that passes on a different number."""
+    samples = pd.DataFrame({"utc": pd.to_datetime(["2026-12-24T12:05:00Z"], utc=True), "load1": [2.0]})
+    found = ([record(study.BASELINE, s, t, 1500, 400) for s, t in ((0, 1.0), (1, 1.2), (2, 1.4))]
+             + [record("study-cosine-2x", s, t, 1500, 300) for s, t in ((0, 0.9), (1, 1.0), (2, 1.1))]
+             + [record("study-long", 0, 0.8, 3000, 600)])
+    timed = [record("cpu-converged", 0, 1.0, 1500, 400), record("cpu-v2", 0, 0.9, 1500, 180)]
+    (row,) = study.before_after_table(found, timed, samples).to_dict("records")
+    assert (row["family"], row["Hotel before"], row["Hotel cpu-v2"]) == ("vrnn", "1.200 ± 0.200", "1.000 ± 0.100")
+    assert row["Hotel change"] == "-16.7%" and row["Hotel std ratio"] == "0.50"
+    assert row["Hotel vs long ref"] == "+12.5% (1)"  # seed 0 only: 0.9 / 0.8
+    assert row["Crowd before"] == "-" and row["Crowd vs long ref"] == "-"
+    assert row["train s before (load)"] == "400 (2.0)" and row["wall ratio"] == "0.45"
+    assert row["v2 seed 0 = 2x seed 0"] == "yes"
+    timed[1] = record("cpu-v2", 0, 0.95, 1500, 180)
+    (row,) = study.before_after_table(found, timed, samples).to_dict("records")
+    assert row["v2 seed 0 = 2x seed 0"] == "no (0.950 vs 0.900)"
