@@ -173,15 +173,25 @@ def test_a_frozen_entry_keeps_its_records_of_older_code_and_is_never_run(run_tom
         runfile.load(run_toml)
 
 
+def with_history(run_toml: Path, frozen: list[str], more: str, defaults: str = "") -> runfile.RunFile:
+    """The fixture's run file with the named entries frozen, a history document, `defaults`
+    added to [defaults] and `more` (variants, live entries) appended, loaded."""
+    text = run_toml.read_text()
+    for name in frozen:
+        text = text.replace(f'name = "{name}"\n', f'name = "{name}"\nfrozen = true\n')
+    text = text.replace('leaderboard = "BOARD.md"', 'leaderboard = "BOARD.md"\nhistory = "history/BOARD.md"'
+                        + (f"\n{defaults}" if defaults else ""))
+    run_toml.write_text(text + more)
+    return runfile.load(run_toml)
+
+
 def test_a_history_document_takes_what_no_live_entry_claims(run_toml, still, tmp_path):
     """`history`: the leaderboard shows only the live entries' cells; the frozen entry's records
     (cv, still, still-far) go to the history document, with its own RUNS.md, each linking the
     other. Kills a history that duplicates the live rows, a live table that keeps frozen rows,
     or a claim that ignores the budget or the K list (cv's K 1,10 records are more-k's)."""
     runfile.run(runfile.load(run_toml), progress=False)
-    text = run_toml.read_text().replace('name = "main"\n', 'name = "main"\nfrozen = true\n')
-    text = text.replace('leaderboard = "BOARD.md"', 'leaderboard = "BOARD.md"\nhistory = "history/BOARD.md"')
-    text += f"""
+    run = with_history(run_toml, ["main"], f"""
 [variants.still-near]
 base = "still"
 config = {{ offset = 0.5 }}
@@ -191,9 +201,7 @@ name = "next"
 benchmarks = ["{TBD}"]
 predictors = ["still-near"]
 seeds = [0]
-"""
-    run_toml.write_text(text)
-    run = runfile.load(run_toml)
+""")
     assert run.history == (tmp_path / "history" / "BOARD.md").resolve()
     runfile.run(run, progress=False)
     docs = runfile.documents(run)
@@ -222,19 +230,13 @@ def test_the_readme_shows_the_history_until_the_live_entries_have_records(run_to
     runfile.run(runfile.load(run_toml), progress=False, render=False)
     (tmp_path / "pkg").mkdir()
     (tmp_path / "pkg" / "README.md").write_text(f"# pkg\n\n{readme.START}\n{readme.END}\n")
-    text = run_toml.read_text().replace('name = "main"\n', 'name = "main"\nfrozen = true\n')
-    text = text.replace('name = "more-k"\n', 'name = "more-k"\nfrozen = true\n')
-    text = text.replace('leaderboard = "BOARD.md"', 'leaderboard = "BOARD.md"\nhistory = "history/BOARD.md"\n'
-                        'readme = "pkg/README.md"')
-    text += f"""
+    run = with_history(run_toml, ["main", "more-k"], f"""
 [[entry]]
 name = "next"
 benchmarks = ["{TBD}"]
 predictors = ["still"]
 seeds = [7]
-"""
-    run_toml.write_text(text)
-    run = runfile.load(run_toml)
+""", defaults='readme = "pkg/README.md"')
     runfile.write_leaderboard(run)
     before = (tmp_path / "pkg" / "README.md").read_text()
     assert "**The current run has no records yet** ([../BOARD.md](../BOARD.md)" in before
