@@ -361,14 +361,25 @@ def walltime_table(found: list[dict[str, Any]], samples: pd.DataFrame) -> pd.Dat
         base, new = by.get((predictor, "cpu-converged")), by.get((predictor, "cpu-v2"))
         row: dict[str, Any] = {"predictor": predictor}
         for label, record in (("cpu-converged", base), ("cpu-v2", new)):
-            load = window_load(samples, record) if record else None
-            row[f"{label} train s (job s)"] = (f"{record['training']['seconds']:.0f} ({record['elapsed_s']:.0f})"
-                                               if record else "-")
-            row[f"{label} load"] = f"{load:.1f}" if load is not None else "-"
-        row["train s ratio"] = (f"{new['training']['seconds'] / base['training']['seconds']:.2f}"
-                                if base and new else "-")
+            seconds, load = timed_cells(record, samples)
+            row[f"{label} train s (job s)"] = f"{seconds} ({record['elapsed_s']:.0f})" if record else "-"
+            row[f"{label} load"] = load
+        row["train s ratio"] = train_ratio(base, new)
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def timed_cells(record: dict[str, Any] | None, samples: pd.DataFrame) -> tuple[str, str]:
+    """A side-by-side job's training seconds and mean sampled load, as table cells."""
+    if record is None:
+        return "-", "-"
+    load = window_load(samples, record)
+    return f"{record['training']['seconds']:.0f}", f"{load:.1f}" if load is not None else "-"
+
+
+def train_ratio(base: dict[str, Any] | None, new: dict[str, Any] | None) -> str:
+    """cpu-v2's training seconds over cpu-converged's (the issue's target: at most 0.5)."""
+    return f"{new['training']['seconds'] / base['training']['seconds']:.2f}" if base and new else "-"
 
 
 V2_ARM = "study-cosine-2x"  # cpu-v2's training: the 2x arm (cpu-v2 only validates fewer epochs of it)
@@ -407,10 +418,9 @@ def before_after_table(found: list[dict[str, Any]], timed: list[dict[str, Any]],
                                            f"({len(both)})" if both else "-")
         base, new = clock.get((predictor, "cpu-converged")), clock.get((predictor, "cpu-v2"))
         for label, record in (("before", base), ("cpu-v2", new)):
-            load = window_load(samples, record) if record else None
-            row[f"train s {label} (load)"] = (f"{record['training']['seconds']:.0f} ({load:.1f})" if record and load is not None
-                                              else f"{record['training']['seconds']:.0f}" if record else "-")
-        row["wall ratio"] = f"{new['training']['seconds'] / base['training']['seconds']:.2f}" if base and new else "-"
+            seconds, load = timed_cells(record, samples)
+            row[f"train s {label} (load)"] = seconds if load == "-" else f"{seconds} ({load})"
+        row["wall ratio"] = train_ratio(base, new)
         seed0 = groups.get((predictor, BENCHMARKS[0], V2_ARM), {}).get(0)
         row["v2 seed 0 = 2x seed 0"] = ("-" if new is None or seed0 is None else "yes" if
                                         abs(float(new["metrics"][METRIC]) - seed0) < 1e-6

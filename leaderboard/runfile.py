@@ -603,8 +603,7 @@ def documents(run_file: RunFile) -> list[Document]:
     claimed = [any(claims(entry, record, own) for entry, own in zip(live, ids, strict=True)) for record in records]
     mine = [record for record, taken in zip(records, claimed, strict=True) if taken]
     older = [record for record, taken in zip(records, claimed, strict=True) if not taken]
-    frames = {"live": leaderboard.long_frame(mine) if mine else leaderboard.long_frame([]),
-              "history": leaderboard.long_frame(older) if older else leaderboard.long_frame([])}
+    frames = {"live": leaderboard.long_frame(mine), "history": leaderboard.long_frame(older)}
     link = os.path.relpath(run_file.history, run_file.leaderboard.parent)
     back = os.path.relpath(run_file.leaderboard, run_file.history.parent)
     return [
@@ -702,7 +701,7 @@ def own_sections(run_file: RunFile, entries: list[Entry] | None = None) -> list[
         records = [record for record in read_folder(entry.results_dir)
                    if record.get("benchmark") in entry.benchmarks and record.get("predictor") in entry.predictors
                    ] if entry.results_dir.is_dir() else []
-        frame = leaderboard.long_frame(records) if records else leaderboard.long_frame([])
+        frame = leaderboard.long_frame(records)
         rows = [f"`{name}`" + (f": {run_file.variants[name]['summary']}" if name in run_file.variants and
                                run_file.variants[name].get("summary") else "") for name in entry.predictors]
         relative = os.path.relpath(entry.results_dir, run_file.leaderboard.parent if run_file.leaderboard else ".")

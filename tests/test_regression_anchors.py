@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -156,9 +157,9 @@ def test_committed_training_on_real_data_improved_validation_and_kept_the_best_e
     settings = ((record.get("job") or {}).get("budget_settings") or {}).get("settings") or {}
     validated = [value for value in curve if value is not None]
     windowed = len(validated) < len(curve)
-    if windowed:  # None only before the window, then every epoch
-        start = settings.get("val_last_frac") and len(curve) - len(validated)
-        assert start and all(value is None for value in curve[:start]) and None not in curve[start:]
+    if windowed:  # None exactly before the last `val_last_frac` of the epochs, then every epoch
+        start = len(curve) - math.ceil(settings["val_last_frac"] * len(curve))
+        assert all(value is None for value in curve[:start]) and None not in curve[start:]
     if not settings.get("eval_ema") and not windowed:
         assert min(curve) < curve[0]
     assert curve[training["best_epoch"] - 1] == min(validated)
