@@ -210,6 +210,7 @@ def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
             "epochs_run": (record.get("training") or {}).get("epochs_run"),
             "best_epoch": (record.get("training") or {}).get("best_epoch"),
             "val_curve": (record.get("training") or {}).get("val_curve"),
+            "checkpoint": (record.get("training") or {}).get("checkpoint"),
         }
         for name, value in (record.get("metrics") or {}).items():
             row[name] = math.nan if value is None else value
@@ -217,7 +218,7 @@ def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
         rows.append(row)
     columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "k_list", "num_agents", "elapsed_s",
                "created", "job_key", "path", "setting", "code", "row_setting", "_row_identity", "data", "revision",
-               "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve"]
+               "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve", "checkpoint"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])
     frame["suite"] = _suites(frame["suite"])
     for name in metric_names:

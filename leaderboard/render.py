@@ -355,6 +355,13 @@ def runs(results: Results, sections: Sequence[Section] = (), glossary: str | Non
         if not section.long.empty:
             note = older_code_note(section.long)
             text += f"\n## {section.title}\n\n" + (f"{note}\n\n" if note else "") + tables.runs_table(section.long) + "\n"
+    shown = pd.concat([long, *(section.long for section in sections if not section.long.empty)], ignore_index=True)
+    checkpoints = tables.checkpoints_table(shown.drop_duplicates("job_key"))
+    if checkpoints:
+        text += ("\n## Checkpoints\n\nThe trained weights each learned record scored: a folder under "
+                 "`$EGOTRAJ_BENCH_CACHE/checkpoints/` of the machine that ran it, kept outside git for the sweeps "
+                 "and rescorings that reuse it (records of one training job name the same folder; a rerun on "
+                 "another machine trains it again, or reuses a copy of it).\n\n" + checkpoints + "\n")
     return text
 
 

@@ -563,6 +563,18 @@ def late_gain(curve: object) -> float | None:
     return (before - min(values)) / before if before > 0 else None
 
 
+def checkpoints_table(long: pd.DataFrame) -> str:
+    """Which trained weights each learned record scored: its key and the checkpoint folder under
+    the cache's `checkpoints/` ("" when no record names one: records older than the field)."""
+    named = long[long["checkpoint"].map(lambda c: isinstance(c, str))] if "checkpoint" in long else long.iloc[:0]
+    if named.empty:
+        return ""
+    ordered = named.sort_values(["benchmark", "order", "row", "seed"], kind="stable") if "order" in named else named
+    rows = [[escape(r["predictor"]), str(r["seed"]), str(r["job_key"])[:10], f"`{r['checkpoint']}`"]
+            for r in ordered.to_dict("records")]
+    return markdown(["Predictor", "Seed", "Key", "Checkpoint"], rows)
+
+
 def runs_table(long: pd.DataFrame) -> str:
     """One short row per record: what ran, with which code and data, when and how long."""
     rows = []

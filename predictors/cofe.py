@@ -308,8 +308,11 @@ class CoFE(TorchPredictor):
         self.cofe_net = module.require_model()
         base_train, base_val = train, val
         if self.setting("mode") == "pre":
+            from egotraj_bench.jobs import code_fingerprint  # edited CoFE code: new corrections, new base checkpoint
+
             tag = "cofe-" + hashlib.sha256(json.dumps(
-                {"cofe": module.resolved, "budget": module_budget, "seed": seed}, sort_keys=True).encode()
+                {"cofe": module.resolved, "budget": module_budget, "seed": seed, "code": code_fingerprint(module)},
+                sort_keys=True).encode()
             ).hexdigest()[:8]
             base_train = corrected_scenes(self.cofe_net, train, tag, self.precision)
             base_val = corrected_scenes(self.cofe_net, val, tag, self.precision) if val is not None else None

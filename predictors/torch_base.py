@@ -215,14 +215,16 @@ class TorchPredictor(Predictor):
         """Train with a named budget; `overrides` change single training settings (e.g. epochs).
 
         Checkpoints: `checkpoint_dir` if given, else the cache folder of `cache_key` or of the
-        key computed from (name, config, budget, benchmark of `train`, seed). A finished run
-        there is loaded instead of retrained; an unfinished one is resumed.
+        key computed from (name, config, budget, benchmark of `train` and its data, seed, code
+        fingerprint). A finished run there is loaded instead of retrained; an unfinished one is
+        resumed. Code that cannot be fingerprinted (no file, no source) trains uncached.
         """
         config = training.TrainConfig.from_budget(self.budget_settings(budget), overrides)
         payload = training.key_payload(self, budget, config, train.provenance.get("benchmark"), seed,
                                        data=train.provenance.get("sha256"))
         folder: Path | None = Path(checkpoint_dir) if checkpoint_dir is not None else None
-        if folder is None and use_cache and (cache_key is not None or payload["benchmark"] is not None):
+        cacheable = use_cache and payload["code"] is not None  # unnamed code could not tell its checkpoints apart
+        if folder is None and cacheable and (cache_key is not None or payload["benchmark"] is not None):
             folder = training.default_checkpoint_dir(payload, cache_key)
         self.budget = budget
         self.training_log = training.fit_predictor(
@@ -231,6 +233,8 @@ class TorchPredictor(Predictor):
         )
         self.training_summary = training.summarize(self.training_log, config,
                                                    precision=self.precision)
+        if training.checkpoint_name(folder):  # which checkpoint this record's weights are (RUNS.md)
+            self.training_summary["checkpoint"] = training.checkpoint_name(folder)
         self.checkpoint_dir = folder
         self.seed(seed)
         return self

@@ -12,7 +12,8 @@ every RNG state (torch, numpy, python), written atomically, so a killed run cont
 its last finished epoch and reaches the same weights as an uninterrupted one. The log is
 kept as `log.csv` and `log.json` beside it. Trained runs are cached under
 `settings.cache_root() / "checkpoints"`, keyed by (predictor name, config, budget and its
-settings, benchmark id, seed), so `evaluate` reuses them.
+settings, benchmark id and data, seed, code fingerprint), so `evaluate` reuses them, and
+never across an edit of the model's code.
 """
 
 from __future__ import annotations
@@ -348,12 +349,21 @@ def write_log(rows: list[dict[str, Any]], folder: Path) -> None:
 # ---------------------------------------------------------------------- cache keys
 def key_payload(predictor: TorchPredictor, budget: str, config: TrainConfig, benchmark: str | None,
                 seed: int, data: Any = None) -> dict[str, Any]:
-    """Everything that changes the trained weights (not inference-only settings such as the sampler),
-    the training data's checksums included, so changed data never reuses an old checkpoint."""
+    """Everything that changes the trained weights (not inference-only settings such as the sampler):
+    the training data's checksums, so changed data never reuses an old checkpoint, and the
+    predictor's code fingerprint (the one in its job key), so edited model code never loads the
+    weights the old code trained under a new record's key."""
+    from egotraj_bench.jobs import PlanError, code_fingerprint
+
+    try:
+        code: str | None = code_fingerprint(predictor)
+    except PlanError:  # code without a file or source (see `code_identity`): never cached, see TorchPredictor.fit
+        code = None
     model = {k: v for k, v in predictor.model_config(budget).items() if k not in predictor.inference_only}
     payload = {"predictor": predictor.name, "class": type(predictor).__qualname__,
                "config": predictor.training_config(), "budget": budget, "train": config.to_dict(),
-               "model": model, "benchmark": benchmark, "seed": int(seed), "data": data, "format": CHECKPOINT_FORMAT}
+               "model": model, "benchmark": benchmark, "seed": int(seed), "data": data, "format": CHECKPOINT_FORMAT,
+               "code": code}
     precision = getattr(predictor, "precision", "fp32")
     if precision != "fp32":  # the resolved precision; absent for fp32, so fp32 keys are those of before
         payload["precision"] = precision
@@ -371,6 +381,17 @@ def checkpoint_root() -> Path:
 
 def default_checkpoint_dir(payload: dict[str, Any], key: str | None = None) -> Path:
     return checkpoint_root() / payload["predictor"].replace("/", "_") / (key or cache_key(payload))
+
+
+def checkpoint_name(folder: Path | None) -> str | None:
+    """A checkpoint folder as a record names it: its path under the cache's `checkpoints/`
+    (the same on every machine), or None for a folder outside it (an explicit `checkpoint_dir`)."""
+    if folder is None:
+        return None
+    try:
+        return Path(folder).resolve().relative_to(checkpoint_root().resolve()).as_posix()
+    except ValueError:
+        return None
 
 
 # --------------------------------------------------------------------------- the loop

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -104,9 +105,10 @@ def memoised_motion_modes(history: np.ndarray, future: np.ndarray, num_modes: in
     """`motion_modes`, computed once per training split and settings. Every seed and budget of
     a benchmark clusters the same futures with the same seeded K-means (16% of a TUTR job's
     wall time), so the centres are kept under the cache (`tutr-modes/`), keyed by the arrays'
-    bytes, the settings and the numpy/scipy versions; an unreadable file is recomputed."""
+    bytes, the settings, the numpy/scipy versions and this file's source (edited clustering code
+    never reads old centres); an unreadable file is recomputed."""
     history, future = np.ascontiguousarray(history), np.ascontiguousarray(future)
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(Path(__file__).read_bytes())
     for array in (history, future):
         digest.update(f"{array.dtype.str}{array.shape}".encode())
         digest.update(array.tobytes())

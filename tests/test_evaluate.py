@@ -399,6 +399,11 @@ def test_a_learned_record_carries_its_training_summary(tbd_options, tmp_path, mo
     assert 1 <= summary["best_epoch"] <= epochs
     cofe = summary["cofe"]
     assert cofe["select_metric"] == "history_error" and cofe["epochs_run"] >= 1
+    # each names its weights, a folder that exists under the cache's checkpoints/: the base's
+    # (trained on CoFE's corrections, its benchmark tagged) and CoFE's own
+    root = tmp_path / "cache" / "checkpoints"
+    assert summary["checkpoint"].startswith(f"moflow/{TBD}+cofe-") and cofe["checkpoint"].startswith(f"cofe-module/{TBD}/")
+    assert (root / summary["checkpoint"] / "best.pt").is_file() and (root / cofe["checkpoint"] / "best.pt").is_file()
     assert "training" not in run_job(Job("cv", TBD, benchmark_options=tbd_options))
 
 

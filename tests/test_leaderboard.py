@@ -253,6 +253,21 @@ def test_seeds_of_older_code_are_left_out_of_the_cell_and_listed_in_runs(tmp_pat
     assert "older code" not in render([fresh, other]) and long_frame([fresh]).attrs["older_code"] == []
 
 
+def test_runs_names_the_checkpoint_each_learned_record_scored(tmp_path):
+    """Issue 42: the sweeps and rescorings reuse the leaderboard's checkpoints, so RUNS.md says
+    which record came from which folder; records without the field (v1, classical) add nothing."""
+    folder = "tutr/EgoTraj-TBD-v0/cpu-v2-seed1-0123456789ab"
+    learned = {**make_record("tutr", "EgoTraj-TBD-v0", 0.4, seed=1, budget="cpu-v2"),
+               "training": {"checkpoint": folder, "epochs_run": 20}}
+    classical = make_record("cv", "EgoTraj-TBD-v0", 0.5)
+    write([learned, classical], tmp_path / "BOARD.md", pictures=False)
+    runs = (tmp_path / "RUNS.md").read_text()
+    tables = parse_tables(runs.split("## Checkpoints")[1])
+    assert tables[0] == (["Predictor", "Seed", "Key", "Checkpoint"], [["tutr", "1", learned["job_key"][:10], f"`{folder}`"]])
+    write([classical], tmp_path / "old" / "BOARD.md", pictures=False)
+    assert "## Checkpoints" not in (tmp_path / "old" / "RUNS.md").read_text()
+
+
 def test_other_data_under_one_row_is_refused():
     records = [make_record("cv", "EgoTraj-TBD-v0", 0.5, data="aa"),
                make_record("cv", "EgoTraj-TBD-v0", 0.6, data="bb", seed=1)]

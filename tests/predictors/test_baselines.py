@@ -7,6 +7,8 @@ Everything trains with the tiny `test` budget on synthetic scenes.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -248,6 +250,11 @@ def test_tutr_modes_are_clustered_once_per_split_and_settings(tmp_path, monkeypa
     assert len(calls) == 4
     np.testing.assert_array_equal(tutr.memoised_motion_modes(scenes.history, scenes.future, *args), fresh)
     assert len(calls) == 4
+    edited = tmp_path / "tutr_edited.py"  # the module's source is in the key: edited clustering code clusters anew
+    edited.write_bytes(Path(tutr.__file__).read_bytes() + b"# edited\n")
+    monkeypatch.setattr(tutr, "__file__", str(edited))
+    tutr.memoised_motion_modes(scenes.history, scenes.future, *args)
+    assert len(calls) == 5
 
 
 def test_tutr_best_of_k_regression_is_the_min_over_the_top_scored_modes():

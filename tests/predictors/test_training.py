@@ -104,6 +104,10 @@ def test_finished_runs_are_cached_by_benchmark_config_budget_and_seed(data):
     assert np.array_equal(first.predict(obs, 20).trajectories, again.predict(obs, 20).trajectories)
     other = MoFlow(**TINY).fit(train, val, seed=5, progress=False, **RUN)
     assert other.checkpoint_dir != folder
+    # the record names its checkpoint by its path under the cache's checkpoints/ (RUNS.md shows it)
+    named = folder.relative_to(settings.cache_root() / "checkpoints").as_posix()
+    assert first.training_summary["checkpoint"] == again.training_summary["checkpoint"] == named
+    assert other.training_summary["checkpoint"] != named
     # inference-only settings (the sampler) reuse the same checkpoint, and keep their value
     sampler = MoFlow(**TINY, solver="lin_poly", sampling_steps=20)
     sampler.fit(train, val, seed=4, progress=False, on_epoch_end=lambda *a: calls.append(a), **RUN)
@@ -151,6 +155,57 @@ def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
     best_epoch = json.loads((folder / training.META).read_text())["best_epoch"]
     assert torch.load(folder / training.BEST, weights_only=True)["epoch"] == best_epoch
     assert [row["epoch"] for row in resumed.training_log] == [1, 2, 3]
+
+
+MODEL_FILE = ("from egotraj_bench.predictors.moflow import MoFlow\n\n\n"
+              "class EditedFlow(MoFlow):\n    name = 'edited-flow'\n")
+
+
+def test_edited_model_code_never_loads_the_checkpoint_the_old_code_trained(data, tmp_path, monkeypatch):
+    """The checkpoint cache used to be keyed by settings, data and seed only: a user who fixed
+    a bug in their model's file got a new record key (the job key has the code fingerprint)
+    whose weights were loaded from the old code's checkpoint. Now the code is in the key."""
+    import importlib
+    import sys
+
+    _, val = data
+    train = synthetic(24, 0, max_agents=4)
+    train.provenance["benchmark"] = "Synthetic-Edit-v0"  # type: ignore[index]
+    (tmp_path / "edited_flow.py").write_text(MODEL_FILE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        module = importlib.import_module("edited_flow")
+        first = module.EditedFlow(**TINY).fit(train, val, seed=0, progress=False, **RUN)
+        epochs: list = []
+        same = module.EditedFlow(**TINY).fit(train, val, seed=0, progress=False,
+                                             on_epoch_end=lambda *a: epochs.append(a), **RUN)
+        assert epochs == [] and same.checkpoint_dir == first.checkpoint_dir  # unchanged code: cached
+        (tmp_path / "edited_flow.py").write_text(MODEL_FILE + "    # fixed: a comment is an edit too\n")
+        module = importlib.reload(module)
+        edited = module.EditedFlow(**TINY).fit(train, val, seed=0, progress=False,
+                                               on_epoch_end=lambda *a: epochs.append(a), **RUN)
+    finally:
+        sys.modules.pop("edited_flow", None)
+    assert len(epochs) == RUN["epochs"]  # trained afresh
+    assert edited.checkpoint_dir != first.checkpoint_dir
+    assert json.loads((edited.checkpoint_dir / training.META).read_text())["payload"]["code"] != \
+        json.loads((first.checkpoint_dir / training.META).read_text())["payload"]["code"]
+
+
+def test_code_that_cannot_be_fingerprinted_trains_without_the_cache(data, monkeypatch):
+    """Its checkpoints could not be told from those of other code, so none is cached or reused."""
+    from egotraj_bench.jobs import PlanError
+
+    def unnamed(predictor):
+        raise PlanError("class Ghost is defined in module 'nowhere', which has no file and no source")
+
+    monkeypatch.setattr("egotraj_bench.jobs.code_fingerprint", unnamed)
+    _, val = data
+    train = synthetic(24, 0, max_agents=4)
+    train.provenance["benchmark"] = "Synthetic-Unnamed-v0"  # type: ignore[index]
+    model = MoFlow(**TINY).fit(train, val, seed=0, progress=False, **RUN)
+    assert model.checkpoint_dir is None and "checkpoint" not in model.training_summary
+    assert not (settings.cache_root() / "checkpoints" / "moflow" / "Synthetic-Unnamed-v0").exists()
 
 
 def test_cache_key_changes_with_the_training_data():
