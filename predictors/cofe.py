@@ -308,7 +308,9 @@ class CoFE(TorchPredictor):
         self.cofe_net = module.require_model()
         base_train, base_val = train, val
         if self.setting("mode") == "pre":
-            from egotraj_bench.jobs import code_fingerprint  # edited CoFE code: new corrections, new base checkpoint
+            from egotraj_bench.jobs import (
+                code_fingerprint,  # edited CoFE code: new corrections, new base checkpoint
+            )
 
             tag = "cofe-" + hashlib.sha256(json.dumps(
                 {"cofe": module.resolved, "budget": module_budget, "seed": seed, "code": code_fingerprint(module)},
