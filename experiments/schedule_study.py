@@ -121,13 +121,28 @@ def window_load(samples: pd.DataFrame, record: dict[str, Any]) -> float | None:
     return float(inside.mean()) if len(inside) else None
 
 
-def loads(path: Path) -> dict[tuple[str, str, str, int], tuple[float, float]]:
-    """(predictor, benchmark, budget, seed) -> (load at start, load at end), the last run of each."""
+def loads(path: Path) -> dict[tuple[str, str, str, int], tuple[float, float, str]]:
+    """(predictor, benchmark, budget, seed) -> (load at start, load at end, end time), the pilot
+    driver's last run of each."""
     if not path.is_file():
         return {}
     frame = pd.read_csv(path)
-    return {(r.predictor, r.benchmark, r.budget, int(r.seed)): (float(r.load1_start), float(r.load1_end))
+    return {(r.predictor, r.benchmark, r.budget, int(r.seed)): (float(r.load1_start), float(r.load1_end), r.end_utc)
             for r in frame.itertuples()}
+
+
+PILOT_MATCH_S = 300  # a record written this close to a pilot run's end is that run's
+
+
+def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> str:
+    """One job's load: the pilot driver's start-end pair where the record is that run's (a later
+    run of the same job, e.g. under newer code, is not), else the sampled mean over its window."""
+    pair = load_of.get((record["predictor"], record["benchmark"], record["budget"], record["seed"]))
+    if pair and "created" in record and abs(
+            (pd.Timestamp(record["created"]) - pd.Timestamp(pair[2])).total_seconds()) <= PILOT_MATCH_S:
+        return f"{pair[0]:.1f}-{pair[1]:.1f}"
+    sampled = window_load(samples, record)
+    return f"{sampled:.1f}" if sampled is not None else "-"
 
 
 def best_val(training: dict[str, Any]) -> float | None:
@@ -155,15 +170,6 @@ def val_scores(found: list[dict[str, Any]]) -> dict[tuple[str, str, str, int], f
     """(predictor, benchmark, budget, seed) -> minADE@20 of the kept model on the whole val split
     (the val-split records: the same training job's checkpoint, scored alike for every budget)."""
     return {_job(r): float(r["metrics"][METRIC]) for r in found if r.get("split") == "val"}
-
-
-def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> str:
-    """One job's load: the pilot driver's start-end pair, else the sampled mean over its window."""
-    pair = load_of.get((record["predictor"], record["benchmark"], record["budget"], record["seed"]))
-    if pair:
-        return f"{pair[0]:.1f}-{pair[1]:.1f}"
-    sampled = window_load(samples, record)
-    return f"{sampled:.1f}" if sampled is not None else "-"
 
 
 def study_table(found: list[dict[str, Any]], load_of: dict, samples: pd.DataFrame | None = None) -> pd.DataFrame:

@@ -37,6 +37,17 @@ def test_a_jobs_load_is_the_mean_of_the_samples_inside_its_window(study):
     assert study.window_load(samples, record("study-cosine", 0, 1.0, 750, 100, created="2026-12-24T14:00:00Z")) is None
 
 
+def test_the_pilot_drivers_load_belongs_to_its_own_run_only(study):
+    """The pilot's start-end load pair names a job, not a run: a later run of the same job (the
+    long reference's TUTR seed 0, rerun under the v2 code) showed the pilot's load 8.2-6.6."""
+    samples = pd.DataFrame({"utc": pd.to_datetime(["2026-12-25T04:55:00Z"], utc=True), "load1": [3.0]})
+    pilot = {("vrnn", "EgoSim-ETH-Hotel-v1", "study-long", 0): (8.25, 6.6, "2026-12-24T16:50:29Z")}
+    theirs = record("study-long", 0, 1.0, 3000, 250, created="2026-12-24T16:50:30Z")
+    later = record("study-long", 0, 1.0, 3000, 250, created="2026-12-25T04:57:02Z")
+    assert study.job_load(theirs, pilot, samples) == "8.2-6.6"
+    assert study.job_load(later, pilot, samples) == "3.0"  # its own window's samples
+
+
 def test_the_targets_compare_with_the_long_reference_and_the_committed_arm(study):
     base = [record(study.BASELINE, s, t, 1500, 400, (2.0,)) for s, t in ((0, 1.0), (1, 1.2), (2, 1.4))]
     cosine = [record("study-cosine", s, t, 750, 100, (2.2,)) for s, t in ((0, 1.05), (1, 1.1), (2, 1.15))]
