@@ -271,6 +271,7 @@ def test_fit_hands_cofe_and_the_base_their_settings(monkeypatch, tmp_path):
     from egotraj_bench.predictors.cofe import CoFEModule
     from egotraj_bench.predictors.torch_base import TorchPredictor
 
+    from egotraj_bench.jobs import code_fingerprint
     from egotraj_bench.registry import make_predictor
 
     calls: dict = {}
@@ -296,7 +297,9 @@ def test_fit_hands_cofe_and_the_base_their_settings(monkeypatch, tmp_path):
     module, got_train, got_val, kw = calls["module"]
     assert got_train is train and got_val is val and model.budget == "cpu"
     assert kw == {"seed": 3, "budget": "cpu", "progress": False, "use_cache": False, "checkpoint_dir": tmp_path / "cofe"}
-    tag = "cofe-" + hashlib.sha256(json.dumps({"cofe": module.resolved, "budget": "cpu", "seed": 3},
+    # the tag has CoFE's code: edited CoFE code corrects otherwise, so its base trains anew
+    tag = "cofe-" + hashlib.sha256(json.dumps({"cofe": module.resolved, "budget": "cpu", "seed": 3,
+                                               "code": code_fingerprint(module)},
                                               sort_keys=True).encode()).hexdigest()[:8]
     base_train, base_val, kw = calls["base"]
     assert base_train.provenance["benchmark"] == base_val.provenance["benchmark"] == f"Toy-v0+{tag}"
