@@ -4,21 +4,15 @@ val-split records kept out of the test statistics."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pandas as pd
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "schedule_study.py"
+from tests import experiment_scripts
 
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("schedule_study", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("schedule_study")
 
 
 def record(budget, seed, test, steps, seconds, val_curve=(1.0,), split="test", created="2026-12-24T12:10:00Z"):

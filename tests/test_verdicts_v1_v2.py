@@ -4,22 +4,17 @@ lacks shown as `-`, and the Kendall tau lines of the ranking finding picked up."
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "verdicts_v1_v2.py"
+from tests import experiment_scripts
+
 HEADER = ("| #   | Claim | Source | Suite(s) | Rows | Bootstrap | Seed test | Verdict |\n"
           "|:----|:------|:-------|:---------|:-----|:----------|:----------|:--------|\n")
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("verdicts_v1_v2", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("verdicts_v1_v2")
 
 
 def board(rows: str, tau: str = "") -> str:

@@ -156,14 +156,9 @@ def test_device_cuda_without_cuda_is_one_error_line(command, capsys):
 
 
 def _paper_script():
-    import importlib.util
-    from pathlib import Path
+    from tests import experiment_scripts
 
-    path = Path(__file__).resolve().parents[2] / "experiments" / "paper_budget_gpu.py"
-    spec = importlib.util.spec_from_file_location("paper_budget_gpu", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("paper_budget_gpu")
 
 
 @no_cuda
