@@ -233,8 +233,9 @@ class TorchPredictor(Predictor):
         )
         self.training_summary = training.summarize(self.training_log, config,
                                                    precision=self.precision)
-        if training.checkpoint_name(folder):  # which checkpoint this record's weights are (RUNS.md)
-            self.training_summary["checkpoint"] = training.checkpoint_name(folder)
+        named = training.checkpoint_name(folder)  # which checkpoint this record's weights are (RUNS.md)
+        if named:
+            self.training_summary["checkpoint"] = named
         self.checkpoint_dir = folder
         self.seed(seed)
         return self
