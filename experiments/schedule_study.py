@@ -121,6 +121,12 @@ def window_load(samples: pd.DataFrame, record: dict[str, Any]) -> float | None:
     return float(inside.mean()) if len(inside) else None
 
 
+def load_cell(samples: pd.DataFrame, record: dict[str, Any]) -> str:
+    """`window_load` as a table cell ("-" without samples in the job's window)."""
+    load = window_load(samples, record)
+    return f"{load:.1f}" if load is not None else "-"
+
+
 def loads(path: Path) -> dict[tuple[str, str, str, int], tuple[float, float, str]]:
     """(predictor, benchmark, budget, seed) -> (load at start, load at end, end time), the pilot
     driver's last run of each."""
@@ -141,8 +147,7 @@ def job_load(record: dict[str, Any], load_of: dict, samples: pd.DataFrame) -> st
     if pair and "created" in record and abs(
             (pd.Timestamp(record["created"]) - pd.Timestamp(pair[2])).total_seconds()) <= PILOT_MATCH_S:
         return f"{pair[0]:.1f}-{pair[1]:.1f}"
-    sampled = window_load(samples, record)
-    return f"{sampled:.1f}" if sampled is not None else "-"
+    return load_cell(samples, record)
 
 
 def best_val(training: dict[str, Any]) -> float | None:
@@ -379,8 +384,7 @@ def timed_cells(record: dict[str, Any] | None, samples: pd.DataFrame) -> tuple[s
     """A side-by-side job's training seconds and mean sampled load, as table cells."""
     if record is None:
         return "-", "-"
-    load = window_load(samples, record)
-    return f"{record['training']['seconds']:.0f}", f"{load:.1f}" if load is not None else "-"
+    return f"{record['training']['seconds']:.0f}", load_cell(samples, record)
 
 
 def train_ratio(base: dict[str, Any] | None, new: dict[str, Any] | None) -> str:

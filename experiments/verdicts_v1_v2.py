@@ -15,6 +15,8 @@ import argparse
 import re
 from pathlib import Path
 
+from egotraj_bench.leaderboard.findings import VERDICT_HEADER
+
 BOARD = Path(__file__).resolve().parents[1] / "leaderboard"
 FINDINGS = "## Findings"
 
@@ -29,7 +31,7 @@ def findings_rows(text: str) -> dict[tuple[str, str], tuple[str, str]]:
     claim = ""
     for line in section.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if not line.startswith("|") or len(cells) != 8 or not re.fullmatch(r"\d+[a-h]?", cells[0]):
+        if not line.startswith("|") or len(cells) != len(VERDICT_HEADER) or not re.fullmatch(r"\d+[a-h]?", cells[0]):
             continue
         number, statement, _, suite, _, _, _, verdict = cells
         claim = statement or claim
