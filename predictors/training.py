@@ -28,7 +28,8 @@ import os
 import random
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +50,7 @@ CHECKPOINT_FORMAT = 2  # bump when the checkpoint layout or training semantics c
 LAST = "last.pt"
 BEST = "best.pt"
 META = "meta.json"
+LOCK = "train.lock"  # held while one process trains (or loads) the folder's run
 
 
 # ------------------------------------------------------------------------- settings
@@ -408,7 +410,56 @@ def fit_predictor(
     progress: bool = True,
     on_epoch_end: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Train (or resume, or load a finished run) and leave the best weights in the predictor."""
+    """Train (or resume, or load a finished run) and leave the best weights in the predictor.
+
+    One process at a time per checkpoint folder (`training_lock`): two workers that need the
+    same fit (a sweep level and its base, started together) train it once; the second waits,
+    then loads the finished run."""
+    if checkpoint_dir is None:
+        return _fit(predictor, train, val, config=config, budget=budget, seed=seed, checkpoint_dir=None,
+                    payload=payload, progress=progress, on_epoch_end=on_epoch_end)
+    with training_lock(Path(checkpoint_dir), progress):
+        return _fit(predictor, train, val, config=config, budget=budget, seed=seed, checkpoint_dir=checkpoint_dir,
+                    payload=payload, progress=progress, on_epoch_end=on_epoch_end)
+
+
+@contextmanager
+def training_lock(folder: Path, progress: bool = False) -> Iterator[None]:
+    """An exclusive lock on `folder/train.lock` (POSIX `flock`; released when the process dies,
+    so a killed run never leaves the folder locked). Where `fcntl` is missing it does nothing."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock, as before
+        yield
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if progress:
+                tqdm.write(f"waiting for another process training this checkpoint ({folder})")
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _fit(
+    predictor: TorchPredictor,
+    train: SceneSet,
+    val: SceneSet | None,
+    *,
+    config: TrainConfig,
+    budget: str,
+    seed: int,
+    checkpoint_dir: Path | None,
+    payload: dict[str, Any],
+    progress: bool,
+    on_epoch_end: Callable[[int, dict[str, Any]], None] | None,
+) -> list[dict[str, Any]]:
+    """`fit_predictor` with its folder locked."""
     if config.num_threads:
         torch.set_num_threads(int(config.num_threads))
     last = None

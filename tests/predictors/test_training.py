@@ -140,6 +140,38 @@ def test_train_entry_point_with_a_registered_benchmark_and_name(data, tmp_path):
         training.train("cv", "Synthetic-Train-v0")
 
 
+def test_a_second_process_on_the_same_checkpoint_waits_and_loads_instead_of_training_again(data, tmp_path):
+    """Two workers needing one fit (a sweep level and its base) must not train it twice into one
+    folder: the second waits on the folder's lock, then loads the finished run."""
+    import threading
+    import time
+
+    train, val = data
+    folder = tmp_path / "shared"
+    epochs_trained: list[int] = []
+    second: dict[str, MoFlow] = {}
+
+    def fit_second() -> None:
+        second["model"] = MoFlow(**TINY).fit(train, val, seed=2, checkpoint_dir=folder, progress=False,
+                                             on_epoch_end=lambda epoch, row: epochs_trained.append(epoch), **RUN)
+
+    with training.training_lock(folder):  # the first worker, still training
+        waiting = threading.Thread(target=fit_second)
+        waiting.start()
+        time.sleep(0.5)
+        assert waiting.is_alive() and not (folder / training.META).exists()  # it waits, touching nothing
+        first = MoFlow(**TINY).fit(train, val, seed=2, checkpoint_dir=tmp_path / "first", progress=False, **RUN)
+        for name in (training.BEST, training.LAST, training.META, "log.json", "log.csv"):
+            (folder / name).write_bytes((tmp_path / "first" / name).read_bytes())  # its finished run lands
+        meta = json.loads((folder / training.META).read_text())
+        assert meta["complete"]
+    waiting.join(timeout=60)
+    assert not waiting.is_alive()
+    assert epochs_trained == []  # loaded, not trained
+    for key, value in weights(first).items():
+        assert np.array_equal(value, weights(second["model"])[key]), key
+
+
 def test_a_kill_between_last_and_best_is_repaired_on_resume(data, tmp_path):
     train, val = data
     folder = tmp_path / "run"
