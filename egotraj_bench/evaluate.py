@@ -356,7 +356,7 @@ def other_records(job: Job, folder: Path) -> list[Path]:
     return sorted(p for p in (folder / job.benchmark / job.predictor).glob(pattern) if p.name != own)
 
 
-def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
+def estimate(job: Job, folder: Path | None, fitted: bool = False) -> tuple[float | None, str | None]:
     """Seconds a job should take and where that comes from: the median elapsed time of the
     closest group of earlier records of its predictor in the folder. Closest is this
     benchmark, then its suite (its sibling folds), with the same budget ("same budget"),
@@ -367,6 +367,8 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
     predicted) counts as its training seconds plus that time, what the job costs when it trains.
     A record of another budget, when the job's budget has a fixed length (a table budget without
     early stopping), has its training seconds scaled by the job's epochs over the epochs it ran.
+    A `fitted` job (its model is trained first by another job: `predicting_only`) costs what the
+    records spent predicting: their elapsed time less their training seconds.
     (None, None) without any."""
     if folder is None:
         return None, None
@@ -380,10 +382,12 @@ def estimate(job: Job, folder: Path | None) -> tuple[float | None, str | None]:
             continue
         value = record.get("elapsed_s") if isinstance(record, dict) else None
         trained = (record.get("training") or {}).get("seconds") if isinstance(record, dict) else None
-        if isinstance(value, (int, float)) and isinstance(trained, (int, float)) and trained > value:
+        if fitted and isinstance(value, (int, float)) and isinstance(trained, (int, float)):
+            value = value if trained > value else value - trained  # its prediction only
+        elif isinstance(value, (int, float)) and isinstance(trained, (int, float)) and trained > value:
             value = trained + value  # a cache hit: the training ran in an earlier job
         ran = (record.get("training") or {}).get("epochs_run") if isinstance(record, dict) else None
-        if (isinstance(value, (int, float)) and isinstance(trained, (int, float)) and planned
+        if (not fitted and isinstance(value, (int, float)) and isinstance(trained, (int, float)) and planned
                 and isinstance(ran, int) and ran > 0 and record.get("budget") != job.budget):
             value = value - trained + trained * planned / ran  # another length: its training scaled
         if isinstance(value, (int, float)):
@@ -405,9 +409,39 @@ def planned_epochs(job: Job) -> int | None:
     return int(epochs) if isinstance(epochs, int) and epochs > 0 and not settings.get("patience") else None
 
 
-def estimate_seconds(job: Job, folder: Path | None) -> float | None:
+def estimate_seconds(job: Job, folder: Path | None, fitted: bool = False) -> float | None:
     """`estimate` without its source."""
-    return estimate(job, folder)[0]
+    return estimate(job, folder, fitted)[0]
+
+
+def fit_of(job: Job, memo: dict[tuple[str, str], str] | None = None) -> tuple[Any, ...]:
+    """What a learned job trains: one model per (predictor, config, training benchmark and its
+    options, seed, budget). A job on the val split, or on a sweep level (fitted on its base's
+    train/val), shares the fit of the base's test job: the checkpoint is the same one. `memo`
+    keeps each benchmark's training benchmark across calls."""
+    options = json.dumps(job.benchmark_options, sort_keys=True, default=str)
+    memo = {} if memo is None else memo
+    if (job.benchmark, options) not in memo:
+        memo[job.benchmark, options] = training_benchmark(job)
+    return (job.predictor, json.dumps(job.predictor_config, sort_keys=True, default=str),
+            memo[job.benchmark, options], options, job.seed, job.budget)
+
+
+def predicting_only(jobs: Sequence[Job], trained: Iterable[Job] = ()) -> set[int]:
+    """Positions in `jobs` of the learned jobs whose model is trained before them, by one of
+    `trained` (jobs whose records exist) or by an earlier job of `jobs`: they cost prediction
+    time only (the trainer's cache, and its folder lock when two start together)."""
+    memo: dict[tuple[str, str], str] = {}
+    seen = {fit_of(job, memo) for job in trained if job.learned}
+    out = set()
+    for position, job in enumerate(jobs):
+        if not job.learned:
+            continue
+        fit = fit_of(job, memo)
+        if fit in seen:
+            out.add(position)
+        seen.add(fit)
+    return out
 
 
 def committed_results() -> Path | None:
@@ -435,29 +469,36 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
     folder = Path(results_dir) if results_dir is not None else None
     sources = [f for f in dict.fromkeys([folder, *(Path(f) for f in estimate_from)]) if f is not None]
     rows = []
-    for job in jobs:
-        done = not job.pending and folder is not None and not force and job.record_path(folder).exists()
+    done = [not job.pending and folder is not None and not force and job.record_path(folder).exists()
+            for job in jobs]
+    todo = [job for job, finished in zip(jobs, done, strict=True) if not finished]
+    fitted = {id(todo[i]) for i in predicting_only(todo, [j for j, d in zip(jobs, done, strict=True) if d])}
+    for job, finished in zip(jobs, done, strict=True):
         seconds, source = None, None
-        for candidate in [] if done else sources:
-            seconds, source = estimate(job, candidate)
+        for candidate in [] if finished else sources:
+            seconds, source = estimate(job, candidate, id(job) in fitted)
             if seconds is not None:
                 source = source if candidate == folder else f"{source}, committed records"
                 break
         rows.append({"predictor": job.predictor, "benchmark": job.benchmark, "split": job.split,
                      "seed": job.seed, "budget": job.budget, "key": "-" if job.pending else job.key,
-                     "status": "skip (record exists)" if done else f"run ({job.pending})" if job.pending else "run",
+                     "status": "skip (record exists)" if finished else f"run ({job.pending})" if job.pending else "run",
                      "estimate_s": seconds, "estimate from": source})
     return pd.DataFrame(rows, columns=["predictor", "benchmark", "split", "seed", "budget", "key", "status",
                                        "estimate_s", "estimate from"])
 
 
-def cost_order(jobs: Sequence[Job], folder: Path | None) -> list[Job]:
+def cost_order(jobs: Sequence[Job], folder: Path | None, fitted: Iterable[int] = ()) -> list[Job]:
     """Classical jobs first, cheapest first (seconds each: their records land at once), then
     learned ones longest first, so a pool of workers ends on short jobs instead of one
     worker waiting alone on the longest (the LPT rule); a job without an estimate counts as
-    longest. A stopped run loses little by it: training resumes from its checkpoints."""
+    longest. A stopped run loses little by it: training resumes from its checkpoints. The
+    jobs at the positions `fitted` (`predicting_only`) are estimated by their prediction time,
+    so the job that trains a shared model comes before those that reuse it."""
+    shared = {id(jobs[i]) for i in fitted}
+
     def cost(job: Job) -> tuple[int, float]:
-        estimate = estimate_seconds(job, folder)
+        estimate = estimate_seconds(job, folder, id(job) in shared)
         seconds = estimate if estimate is not None else float("inf")
         return int(job.learned), -seconds if job.learned else seconds
 
@@ -600,11 +641,13 @@ def evaluate(
         check_writable(folder)
     records: list[dict[str, Any]] = []
     todo: list[Job] = []
+    have: list[Job] = []
     beside = 0
     for job in jobs:
         existing = existing_record(job, folder) if folder is not None and not force else None
         if existing is not None:
             records.append({**existing, "_path": str(job.record_path(folder))})  # its per-agent file beside it
+            have.append(job)
             continue
         todo.append(job)
         beside += bool(folder is not None and other_records(job, folder))
@@ -621,13 +664,15 @@ def evaluate(
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
     check_training(todo, folder, max_training_jobs)
-    todo = cost_order(todo, folder)
+    fitted = predicting_only(todo, have)
+    reusing = {id(todo[i]) for i in fitted}
+    todo = cost_order(todo, folder, fitted)
     failures: dict[str, JobFailure] = {}
     finished = saved = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
     git_revision()  # cached before the workers fork: every record names the tree this run started from
     not_started: list[Job] = []
-    outcomes = runner.map(run_job, todo if stop_by is None else _ending_by(todo, stop_by, folder, not_started))
+    outcomes = runner.map(run_job, todo if stop_by is None else _ending_by(todo, stop_by, folder, not_started, reusing))
     try:
         for job, outcome in outcomes:
             bar.update(1)
@@ -695,8 +740,8 @@ def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: 
     frame = plan_frame(learned, folder, estimate_from=[committed] if committed else [])
     known = frame["estimate_s"].dropna()
     # a sweep level fits on its base's train/val: one fit per (predictor, config, base, seed, budget)
-    fits = {(job.predictor, json.dumps(job.predictor_config, sort_keys=True, default=str),
-             training_benchmark(job), job.seed, job.budget) for job in learned}
+    memo: dict[tuple[str, str], str] = {}
+    fits = {fit_of(job, memo) for job in learned}
     extra = len(learned) - len(fits)
     size = (f"{len(fits)} training job(s) of {len(todo)} to run"
             + (f" ({extra} more score extra test sets from those fits)" if extra else "") + ": ") + (
@@ -712,12 +757,15 @@ def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: 
                         "(CLI: --dry-run); a rerun skips finished jobs")
 
 
-def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_started: list[Job]) -> Iterator[Job]:
+def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_started: list[Job],
+               reusing: Iterable[int] = ()) -> Iterator[Job]:
     """The jobs, each decided only when a worker asks for it: started if its estimate ends by
     `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
-    short jobs fill the last minutes that a long one no longer fits."""
+    short jobs fill the last minutes that a long one no longer fits. Jobs whose `id` is in
+    `reusing` predict from a model another job trains (`predicting_only`)."""
+    reusing = set(reusing)
     for job in jobs:
-        if not ends_in_time(now(), estimate_seconds(job, folder), stop_by):
+        if not ends_in_time(now(), estimate_seconds(job, folder, id(job) in reusing), stop_by):
             not_started.append(job)
             continue
         yield job

@@ -46,7 +46,7 @@ from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.benchmarks import expand
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate, log_build_failure
+from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate, log_build_failure, predicting_only
 from egotraj_bench.jobs import Job, PredictorBuildError, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
@@ -306,16 +306,31 @@ def _less_data_checksums(setting: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in setting.items() if k != "data_sha256"}
 
 
-def job_estimate(item: PlannedJob, run_file: RunFile | None = None) -> tuple[float | None, str | None]:
+def job_estimate(item: PlannedJob, run_file: RunFile | None = None,
+                 fitted: bool = False) -> tuple[float | None, str | None]:
     """`evaluate.estimate` from the entry's own results folder, else from the run file's main
     one, and for a variant without records of its own, from those of its base predictor
-    (the ablation's BiFlow variants cost about what BiFlow does)."""
+    (the ablation's BiFlow variants cost about what BiFlow does). `fitted`: the job predicts
+    from a model another job trains (`reusing_fits`)."""
     folders = list(dict.fromkeys([item.entry.results_dir, *(run_file.results_dirs()[:1] if run_file else [])]))
     variant = (run_file.variants.get(item.job.predictor) if run_file else None) or {}
     jobs = [item.job] + ([replace(item.job, predictor=variant["base"])] if variant.get("base") else [])
-    found = [estimate(job, folder) for job in jobs for folder in folders]
+    found = [estimate(job, folder, fitted) for job in jobs for folder in folders]
     found = [hit for hit in found if hit[0] is not None]
     return next((hit for hit in found if hit[1] == "same budget"), found[0] if found else (None, None))
+
+
+def reusing_fits(planned: list[PlannedJob], run_file: RunFile) -> set[str]:
+    """Keys of the jobs left whose model a finished job, or one earlier in run order, trains
+    (`evaluate.predicting_only`): a val-split entry after its test one, every sweep level after
+    its base. They are estimated at their prediction time."""
+    order = [p.job for _, _, batch in batches(planned, run_file) for p in batch.values()]
+    done = [p.job for p in planned if p.status == "done"]
+    return {order[i].key for i in predicting_only(order, done)}
+
+
+def _positions(jobs: list[Job], keys: set[str]) -> list[int]:
+    return [i for i, job in enumerate(jobs) if job.key in keys]
 
 
 def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
@@ -323,10 +338,11 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
     many estimates came from records of the same budget, of another one, or only of other
     suites (`evaluate.estimate`)."""
     rows = []
+    fitted = reusing_fits(planned, run_file) if run_file is not None else set()
     for name in dict.fromkeys(p.entry.name for p in planned):
         items = [p for p in planned if p.entry.name == name]
         todo = [p for p in items if p.status != "done"]
-        estimates = [job_estimate(p, run_file) for p in todo]
+        estimates = [job_estimate(p, run_file, p.job.key in fitted) for p in todo]
         known = [seconds for seconds, _ in estimates if seconds is not None]
         rows.append({"entry": name, "jobs": len(items), "done": len(items) - len(todo),
                      "stale": sum(p.status == "stale" for p in items), "to run": len(todo),
@@ -344,10 +360,12 @@ def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
     in `evaluate.cost_order`, whose estimates move as records land): what it is, why it runs
     (new; stale: older code of its predictor, or other data files) and its estimate."""
     rows = []
+    fitted = reusing_fits(planned, run_file)
     for _, entry, batch in batches(planned, run_file):
-        for job in cost_order([p.job for p in batch.values()], entry.results_dir):
+        jobs = [p.job for p in batch.values()]
+        for job in cost_order(jobs, entry.results_dir, _positions(jobs, fitted)):
             item = batch[job.key]
-            seconds, source = job_estimate(item, run_file)
+            seconds, source = job_estimate(item, run_file, job.key in fitted)
             why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
             rows.append({"entry": item.entry.name, "seed": job.seed, "predictor": job.predictor,
                          "benchmark": job.benchmark, "why": why,
@@ -365,10 +383,12 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
     decides. Returns the wall time in seconds, the jobs started and not started, and how many
     had no estimate (they count as 0 s here, so the wall time is then a lower bound)."""
     clock, started, not_started, unestimated = 0.0, 0, 0, 0
+    fitted = reusing_fits(planned, run_file)
     for _, entry, batch in batches(planned, run_file):
         free = [clock] * max(1, workers)  # when each worker is next free
-        for job in cost_order([p.job for p in batch.values()], entry.results_dir):
-            seconds, _ = job_estimate(batch[job.key], run_file)
+        jobs = [p.job for p in batch.values()]
+        for job in cost_order(jobs, entry.results_dir, _positions(jobs, fitted)):
+            seconds, _ = job_estimate(batch[job.key], run_file, job.key in fitted)
             unestimated += seconds is None
             worker = min(range(len(free)), key=free.__getitem__)
             if time_limit is not None and not ends_in_time(free[worker], seconds, time_limit):

@@ -451,6 +451,43 @@ def test_a_record_that_loaded_its_checkpoint_estimates_what_training_costs(tmp_p
     assert estimate(job, tmp_path) == (980.0, "same budget")  # median of 960 and 1000
 
 
+def test_a_job_that_reuses_another_jobs_model_is_estimated_by_its_prediction_time(tmp_path):
+    """The same two records as above, for a job whose model another job trains (a val entry, a
+    sweep level): it costs what the records spent predicting, 60 s (a cache hit) and 100 s (1000 s
+    less 900 s of training), never the training (the schedule study's val jobs were planned at
+    5.1 h of training and took minutes)."""
+    from egotraj_bench.evaluate import estimate
+
+    folder = tmp_path / "EgoSim-Crowd-v1" / "sgnet"
+    folder.mkdir(parents=True)
+    job = Job("sgnet", "EgoSim-Crowd-v1", split="val", budget="study-cosine")
+    for name, elapsed, trained in (("a", 60.0, 900.0), ("b", 1000.0, 900.0)):
+        (folder / f"{name}.json").write_text(json.dumps({"budget": "study-cosine", "suite": "EgoSim-Crowd-v1",
+                                                         "elapsed_s": elapsed, "training": {"seconds": trained}}))
+    assert estimate(job, tmp_path, fitted=True) == (80.0, "same budget")  # median of 60 and 100
+    assert estimate(job, tmp_path) == (980.0, "same budget")
+
+
+def test_predicting_only_finds_the_jobs_whose_model_is_trained_first():
+    """One fit per (predictor, config, training benchmark, seed, budget): the val job after its
+    test job, a second seed-0 job of the same fit, and a job whose fit a finished job trained
+    reuse it; another seed, budget, config or predictor trains its own; classical jobs never
+    count. Kills a rule that ignores the finished jobs, the seed or the budget."""
+    from egotraj_bench.evaluate import predicting_only
+
+    bench = "EgoSim-Crowd-v1"
+    jobs = [Job("sgnet", bench, learned=True), Job("sgnet", bench, split="val", learned=True),
+            Job("sgnet", bench, seed=1, learned=True), Job("sgnet", bench, budget="cpu-v2", learned=True),
+            Job("sgnet", bench, predictor_config={"hidden": 8}, learned=True), Job("vrnn", bench, learned=True),
+            Job("cv", bench), Job("cv", bench, split="val"), Job("vrnn", bench, split="val", learned=True)]
+    assert predicting_only(jobs) == {1, 8}
+    assert predicting_only(jobs, trained=[Job("sgnet", bench, seed=1, learned=True)]) == {1, 2, 8}
+    assert predicting_only(jobs[1:2], trained=[jobs[0]]) == {0}
+    sweep = [Job("sgnet", "EgoSim-Crowd-v2", learned=True), Job("sgnet", "EgoSim-Crowd-v2.miss.x0.5-v0", learned=True),
+             Job("sgnet", "EgoSim-ETH-Hotel-v2.miss.x0.5-v0", learned=True)]
+    assert predicting_only(sweep) == {1}  # a level is fitted on its base; another base's level is not
+
+
 def test_a_fixed_length_job_scales_another_budgets_training_by_its_epochs(tmp_path):
     """A cpu-converged record that ran 20 epochs (900 s of training in 1000 s): a 10-epoch
     fixed-length job counts 100 + 450 s; a record of the job's own budget and a job whose

@@ -328,7 +328,7 @@ def test_process_workers_take_each_job_only_when_one_frees():
 @pytest.mark.parametrize("executor", ["sequential", "process"])
 def test_a_time_limit_starts_only_jobs_whose_estimate_ends_in_time(executor, tbd_options, tmp_path, monkeypatch):
     estimates = {"cv": 10.0, "kalman": 1e6, "interp-cv": None}  # kalman cannot end within the hour; interp-cv unknown
-    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder: estimates[job.predictor])
+    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder, fitted=False: estimates[job.predictor])
     workers = {"workers": 2} if executor == "process" else {}
     frame = eb.evaluate(TBD, CLASSICAL, seeds=[0, 1], benchmark_options=tbd_options, results_dir=tmp_path / "r",
                         executor=executor, progress=False, stop_by=time.time() + 3600, **workers)

@@ -460,8 +460,8 @@ def test_the_dry_run_replays_the_batches_on_the_estimates(run_toml, monkeypatch,
     1 more, seed 1 of main 11 more: 23 s, not the 31 s / 2 workers of job time."""
     seconds = {"cv": 1.0, "still-far": 4.0, "still": 10.0}
     evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # cost_order's estimates
-    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder: seconds[job.predictor])
-    monkeypatch.setattr(runfile, "job_estimate", lambda item, run_file=None: (seconds[item.job.predictor], "same budget"))
+    monkeypatch.setattr(evaluate_module, "estimate_seconds", lambda job, folder, fitted=False: seconds[job.predictor])
+    monkeypatch.setattr(runfile, "job_estimate", lambda item, run_file=None, fitted=False: (seconds[item.job.predictor], "same budget"))
     run = runfile.load(run_toml)
     planned = runfile.run(run, dry_run=True, progress=False)["planned"]
     assert runfile.simulate(planned, run, workers=2) == {"wall_s": 23.0, "started": 7, "not_started": 0,
