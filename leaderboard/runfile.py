@@ -46,7 +46,14 @@ from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.benchmarks import expand
 from egotraj_bench.errors import EgoTrajError
-from egotraj_bench.evaluate import cost_order, ends_in_time, estimate, evaluate, log_build_failure, predicting_only
+from egotraj_bench.evaluate import (
+    cost_order,
+    ends_in_time,
+    estimate,
+    evaluate,
+    log_build_failure,
+    predicting_only,
+)
 from egotraj_bench.jobs import Job, PredictorBuildError, plan_jobs
 from egotraj_bench.records import SUPERSEDED_DIR, RecordError, read_record
 from egotraj_bench.registry import predictor_registry
