@@ -47,6 +47,7 @@ from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 from egotraj_bench.benchmarks import expand
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.evaluate import (
+    committed_results,
     cost_order,
     ends_in_time,
     estimate,
@@ -317,9 +318,13 @@ def job_estimate(item: PlannedJob, run_file: RunFile | None = None,
                  fitted: bool = False) -> tuple[float | None, str | None]:
     """`evaluate.estimate` from the entry's own results folder, else from the run file's main
     one, and for a variant without records of its own, from those of its base predictor
-    (the ablation's BiFlow variants cost about what BiFlow does). `fitted`: the job predicts
-    from a model another job trains (`reusing_fits`)."""
-    folders = list(dict.fromkeys([item.entry.results_dir, *(run_file.results_dirs()[:1] if run_file else [])]))
+    (the ablation's BiFlow variants cost about what BiFlow does), and last from the committed
+    leaderboard records (a study's first plan). `fitted`: the job predicts from a model another
+    job trains (`reusing_fits`)."""
+    committed = committed_results()  # the leaderboard's records: a new study's first estimates
+    folders = list(dict.fromkeys(Path(f).resolve() for f in [item.entry.results_dir,
+                                                              *(run_file.results_dirs()[:1] if run_file else []),
+                                                              *([committed] if committed else [])]))
     variant = (run_file.variants.get(item.job.predictor) if run_file else None) or {}
     jobs = [item.job] + ([replace(item.job, predictor=variant["base"])] if variant.get("base") else [])
     found = [estimate(job, folder, fitted) for job in jobs for folder in folders]

@@ -423,6 +423,46 @@ def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_
     assert runfile.job_estimate(item) == (None, None)  # without the run file: no base, no main folder
 
 
+def test_jobs_whose_model_an_earlier_or_finished_job_trains_are_estimated_by_their_prediction(tmp_path):
+    """A val entry after its test entry (the schedule study's layout): in run order the test job
+    trains, the val job of the same fit predicts only; a finished test job's fit counts too, and
+    another seed trains its own. Its estimate is then the records' prediction time."""
+    from egotraj_bench.jobs import Job
+
+    run = runfile.load(write(tmp_path / "runs.toml", """
+[defaults]
+results_dir = "out"
+budget = "cpu-v2"
+[[entry]]
+name = "test"
+benchmarks = ["EgoSim-Crowd-v1"]
+predictors = ["sgnet"]
+seeds = [0, 1]
+[[entry]]
+name = "val"
+split = "val"
+benchmarks = ["EgoSim-Crowd-v1"]
+predictors = ["sgnet"]
+seeds = [0, 1]
+"""))
+    test, val = run.entries
+
+    def job(entry, seed, status="run"):
+        made = Job("sgnet", "EgoSim-Crowd-v1", seed=seed, split=entry.split, budget="cpu-v2", learned=True,
+                   identity={"entry": entry.name, "seed": seed})
+        return runfile.PlannedJob(entry, made, status)
+
+    planned = [job(test, 0), job(test, 1, "done"), job(val, 0), job(val, 1)]
+    assert runfile.reusing_fits(planned, run) == {planned[2].job.key, planned[3].job.key}
+    assert runfile.reusing_fits(planned[2:], run) == set()  # without the test jobs each val job trains
+    folder = tmp_path / "out" / "EgoSim-Crowd-v1" / "sgnet"
+    folder.mkdir(parents=True)
+    (folder / "a.json").write_text(json.dumps({"budget": "cpu-v2", "suite": "EgoSim-Crowd-v1", "elapsed_s": 700.0,
+                                               "training": {"seconds": 650.0}}))
+    assert runfile.job_estimate(planned[2], run, fitted=True) == (50.0, "same budget")
+    assert runfile.job_estimate(planned[2], run) == (700.0, "same budget")
+
+
 def test_a_time_limit_leaves_the_jobs_that_would_not_end_in_time_for_a_rerun(run_toml, tmp_path, capsys,
                                                                               monkeypatch):
     # evaluation's clock, faked: one second passes between any two readings, whatever the load
