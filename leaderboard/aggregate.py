@@ -174,6 +174,14 @@ def _of_split(file: str, split: str) -> bool:
 
 
 # ------------------------------------------------------------------------- long frame
+
+def fixed_length(job: dict[str, Any]) -> bool:
+    """Whether the record's budget trains a fixed number of epochs (a table budget such as
+    cpu-v2, `patience` unset), so it never stops early: its training note says so instead of
+    counting patience stops. Module budgets (cpu-converged) carry no settings here: False."""
+    settings = ((job.get("budget_settings") or {}).get("settings")) if isinstance(job, dict) else None
+    return isinstance(settings, dict) and "patience" in settings and not settings["patience"]
+
 def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
     """One row per record: identity columns, the row label, and one column per metric.
 
@@ -211,6 +219,7 @@ def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
             "best_epoch": (record.get("training") or {}).get("best_epoch"),
             "val_curve": (record.get("training") or {}).get("val_curve"),
             "checkpoint": (record.get("training") or {}).get("checkpoint"),
+            "fixed_length": fixed_length(job),
         }
         for name, value in (record.get("metrics") or {}).items():
             row[name] = math.nan if value is None else value
@@ -218,7 +227,8 @@ def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
         rows.append(row)
     columns = ["predictor", "benchmark", "suite", "seed", "split", "budget", "k_list", "num_agents", "elapsed_s",
                "created", "job_key", "path", "setting", "code", "row_setting", "_row_identity", "data", "revision",
-               "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve", "checkpoint"]
+               "strata", "per_agent", "stopped_early", "epochs_run", "best_epoch", "val_curve", "checkpoint",
+               "fixed_length"]
     frame = pd.DataFrame(rows, columns=[*columns, *metric_names])
     frame["suite"] = _suites(frame["suite"])
     for name in metric_names:

@@ -534,8 +534,10 @@ def progress(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None,
         cells = [(b, p) for b in benchmarks for p in entry.predictors]
         rows.append({"entry": entry.name, "seeds": len(entry.seeds), "records": len(seen),
                      "planned": len(cells) * len(entry.seeds), "cells": len(cells),
-                     "complete cells": sum(all((b, p, s) in seen for s in entry.seeds) for b, p in cells)})
-    return pd.DataFrame(rows, columns=["entry", "seeds", "records", "planned", "cells", "complete cells"])
+                     "complete cells": sum(all((b, p, s) in seen for s in entry.seeds) for b, p in cells),
+                     "started cells": sum(any((b, p, s) in seen for s in entry.seeds) for b, p in cells)})
+    return pd.DataFrame(rows, columns=["entry", "seeds", "records", "planned", "cells", "complete cells",
+                                       "started cells"])
 
 
 def progress_note(run_file: RunFile, frames: dict[Path, pd.DataFrame] | None = None,
@@ -663,20 +665,26 @@ class ReadmeView:
 
 
 def readme_view(run_file: RunFile, docs: list[Document]) -> ReadmeView:
-    """The live leaderboard once it has a record; before that its history, said so, so a new user
-    reads the last finished run rather than an empty table while a new one starts."""
+    """The live leaderboard once its first entry (the paper's matrix) has a record in every cell;
+    before that its history, said so, so a new user reads the last finished run rather than a
+    table of dashes while a new one starts (the live board shows its records from the first)."""
     assert run_file.readme is not None
     from egotraj_bench.leaderboard.readme import rebase_links
 
     here = run_file.readme.parent
     live = docs[0]
     history = next((document for document in docs if not document.live), None)
-    shown = live if not live.long.empty or history is None or history.long.empty else history
+    first = next((entry for entry in run_file.entries if not entry.frozen), None)
+    started = first is not None and not live.long.empty and bool(
+        progress(run_file, {first.results_dir: live.long}, [first]).eval("`started cells` == cells").all())
+    shown = live if started or history is None or history.long.empty else history
     status = rebase_links(live.status, live.path.parent, here)
     board = Path(os.path.relpath(shown.path, here)).as_posix()
     if shown is not live:
         current = Path(os.path.relpath(live.path, here)).as_posix()
-        status += (f"\n\n**The current run has no records yet** ([{current}]({current}) fills in as it runs), so "
+        what = "has no records yet" if live.long.empty else \
+            f"has not yet a record in every cell of `{first.name}`" if first is not None else "has no records yet"
+        status += (f"\n\n**The current run {what}** ([{current}]({current}) fills in as it runs), so "
                    f"this section shows the earlier run, from [{board}]({board}). "
                    + rebase_links(history.status, history.path.parent, here))
     return ReadmeView(shown.long, status, [section.long for section in shown.sections], board)

@@ -502,11 +502,37 @@ def training_note(long: pd.DataFrame, capped: bool = False) -> str:
     """How the learned records' training ended: by patience (validation stopped improving)
     or by the epoch cap; with `capped`, which records reached the cap and how much they were
     still improving there, and which stopped at the first chance patience gave (where the cap or
-    the rule, not the model, may set the number). Empty without training summaries (older
-    records have none)."""
+    the rule, not the model, may set the number). Records of a fixed-length budget (cpu-v2) are
+    told apart: they never stop early (`fixed_length_note`). Empty without training summaries
+    (older records have none)."""
     summarised = long[long["stopped_early"].notna()] if "stopped_early" in long else long.iloc[:0]
     if summarised.empty:
         return ""
+    fixed = summarised["fixed_length"].eq(True) if "fixed_length" in summarised else \
+        pd.Series(False, index=summarised.index)
+    note = fixed_length_note(summarised[fixed])
+    if not fixed.all():
+        stopping = stopping_note(summarised[~fixed], capped)
+        note = f"{note} Of the others, {stopping[len('Training: '):]}" if note else stopping
+    return note
+
+
+def fixed_length_note(summarised: pd.DataFrame) -> str:
+    """A fixed-length budget (cpu-v2) never stops early: how long its records trained and where
+    their kept (best validated) epoch lies, the last one meaning the curve was still falling."""
+    if summarised.empty:
+        return ""
+    epochs = pd.to_numeric(summarised["epochs_run"], errors="coerce")
+    kept = pd.to_numeric(summarised["best_epoch"], errors="coerce")
+    span = f"{int(epochs.min())}" if epochs.min() == epochs.max() else f"{int(epochs.min())}-{int(epochs.max())}"
+    last = int((kept == epochs).sum())
+    return (f"Training: {len(summarised)} learned records trained their budget's fixed length ({span} epochs, no "
+            f"early stopping) and kept their best validated epoch: the last one in {last} of them, and "
+            f"{int(epochs.sub(kept).le(PATIENCE_EPOCHS - 1).sum())} kept one of their last {PATIENCE_EPOCHS} epochs.")
+
+
+def stopping_note(summarised: pd.DataFrame, capped: bool) -> str:
+    """`training_note` for budgets that stop by patience."""
     early = int(summarised["stopped_early"].astype(bool).sum())
     epochs = pd.to_numeric(summarised["epochs_run"], errors="coerce")
     share = f"{early} of {len(summarised)} ({100 * early / len(summarised):.0f}%; the others reached the epoch cap)"

@@ -145,6 +145,29 @@ def test_the_training_note_counts_patience_stops_and_the_epochs():
     assert training_note(long_frame(records[4:])) == ""
 
 
+def test_a_fixed_length_budget_is_not_counted_as_stopping_by_patience():
+    """cpu-v2 trains 20 epochs and never stops early: its records are told apart (not "0 of 3
+    stopped by patience, the others reached the epoch cap"), with where their kept epoch lies."""
+    from egotraj_bench.leaderboard.tables import training_note
+
+    def trained(seed, best, budget="cpu-v2", early=False, epochs=20):
+        record = make_record("vrnn", "EgoTraj-TBD-v0", 0.5, seed=seed, budget=budget)
+        if budget == "cpu-v2":
+            record["job"]["budget_settings"] = {"settings": {"epochs": 20, "patience": None}}
+        record["training"] = {"stopped_early": early, "epochs_run": epochs, "best_epoch": best}
+        return record
+
+    fixed = [trained(0, 20), trained(1, 15), trained(2, 8)]
+    assert training_note(long_frame(fixed)) == (
+        "Training: 3 learned records trained their budget's fixed length (20 epochs, no early stopping) and kept "
+        "their best validated epoch: the last one in 1 of them, and 2 kept one of their last 6 epochs.")
+    mixed = training_note(long_frame([*fixed, trained(3, 4, "cpu-converged", True, 10)]))
+    assert mixed.endswith("of their last 6 epochs. Of the others, all 1 learned records with a training summary "
+                          "stopped by patience (validation minADE@20 stopped improving), after 10-10 epochs (median 10)."
+                          " 1 of them stopped at the first chance patience gave, keeping one of their first 6 epochs "
+                          "(listed in RUNS.md).")
+
+
 def test_the_runs_note_names_the_records_at_the_cap_and_their_late_gain():
     from egotraj_bench.leaderboard.tables import training_note
 

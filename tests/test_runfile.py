@@ -234,7 +234,7 @@ def test_the_readme_shows_the_history_until_the_live_entries_have_records(run_to
 [[entry]]
 name = "next"
 benchmarks = ["{TBD}"]
-predictors = ["still"]
+predictors = ["still", "cv"]
 seeds = [7]
 """, defaults='readme = "pkg/README.md"')
     runfile.write_leaderboard(run)
@@ -250,6 +250,12 @@ seeds = [7]
     assert "no records yet" not in after and "[../BOARD.md](../BOARD.md)" in after
     view = runfile.readme_view(run, runfile.documents(run))
     assert view.board == "../BOARD.md" and set(view.long["seed"]) == {7}
+    # one of the live entry's two cells without a record: the README keeps the finished run
+    cv = next((tmp_path / "out" / TBD / "cv").glob("test-seed7-*.json"))
+    cv.rename(tmp_path / "cv-seed7.json")
+    view = runfile.readme_view(run, runfile.documents(run))
+    assert view.board == "../history/BOARD.md"
+    assert "**The current run has not yet a record in every cell of `next`**" in view.status
 
 
 def test_rebased_links_resolve_from_the_new_folder_and_leave_urls_and_anchors():
