@@ -53,14 +53,23 @@ LOW, HIGH = 0.0, 2.0  # the sensitivity: error at HIGH minus error at LOW
 
 
 def sweep_frame(long: pd.DataFrame) -> pd.DataFrame:
-    """The records of sweep levels, with `base`, `stage` and `level` columns (level 1 is its
-    own record: the base's test split under the sweep's id)."""
+    """The records of sweep levels, with `base`, `stage` and `level` columns. Level 1 is the
+    base's test split byte for byte, so the base benchmark's own record stands for it in every
+    stage swept (`with_sweeps` plans no level-1 job); a level-1 record under the sweep's id,
+    where one was made, is used instead."""
     parsed = [parse_sweep_id(b) for b in long["benchmark"]]
     levels = long[[p is not None for p in parsed]].copy()
     levels["base"] = [p[0] for p in parsed if p is not None]
     levels["stage"] = [p[1] for p in parsed if p is not None]
     levels["level"] = [p[2] for p in parsed if p is not None]
-    return levels.reset_index(drop=True)
+    stood_in = []
+    for base, stage in sorted(set(zip(levels["base"], levels["stage"], strict=True))):
+        own = levels[(levels["base"] == base) & (levels["stage"] == stage) & (levels["level"] == 1.0)]
+        made = set(zip(own["row"], own["seed"], strict=True))
+        records = long[long["benchmark"] == base]
+        records = records[[(r, s) not in made for r, s in zip(records["row"], records["seed"], strict=True)]]
+        stood_in.append(records.assign(base=base, stage=stage, level=1.0))
+    return pd.concat([levels, *stood_in], ignore_index=True) if stood_in else levels.reset_index(drop=True)
 
 
 def curve_cells(frame: pd.DataFrame, metrics: Sequence[str] = METRICS) -> pd.DataFrame:

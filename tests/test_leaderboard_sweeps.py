@@ -65,6 +65,23 @@ def test_the_curve_has_a_point_per_level_with_the_seed_spread(folder):
     assert vrnn.loc[2.0, "minADE@20 std"] == pytest.approx(np.std([0.3 * 40 / 50, 0.7 * 40 / 50], ddof=1))
 
 
+def test_the_base_record_stands_for_level_1_unless_the_level_has_its_own(folder):
+    """Level 1 is the base's test split, so no job scores it (`with_sweeps`): the base benchmark's
+    record is the curve's level-1 point, for every stage swept; a level-1 record made under the
+    sweep's id (the classical sweeps have them) wins, never counted twice."""
+    for path in (folder / sweep_id(BASE, "miss", 1.0) / "vrnn").glob("*.json"):
+        path.unlink()  # vrnn: no level-1 record of its own
+    for seed, value in ((0, 0.9), (1, 1.1)):
+        write_record(make_record("vrnn", BASE, value, seed=seed), folder / BASE / "vrnn" / f"test-seed{seed}.json")
+    write_record(make_record("cv", BASE, 5.0), folder / BASE / "cv" / "test-seed0.json")
+    cells = board.curve_cells(board.sweep_frame(long_frame(read_folder(folder))))
+    vrnn = cells[cells["row"] == "vrnn"].set_index("level")
+    assert list(vrnn.index) == list(LEVELS) and vrnn.loc[1.0, "minADE@20"] == pytest.approx(1.0)
+    assert vrnn.loc[1.0, "seeds"] == 2
+    cv = cells[cells["row"] == "cv"].set_index("level")
+    assert cv.loc[1.0, "minADE@20"] == pytest.approx(np.linspace(0.2, 2.0, 50).mean() + 0.25)  # its own, not 5.0
+
+
 def test_a_sensitivity_pairs_only_the_rows_both_levels_kept(folder):
     frame = board.sweep_frame(long_frame(read_folder(folder)))
     found = {(s.row, s.metric): s for s in board.sensitivities(frame, board.read_row_keys(folder))}

@@ -803,5 +803,5 @@ def test_an_entry_with_sweeps_adds_every_severity_level_after_each_benchmark(tmp
     # the crowd (6 stages: its preset has no range noise), Zara2 and Hotel (7 each), each after its base
     assert len(committed.entries[0].benchmarks) == 3 + 6 * len(LEVELS) + 2 * 7 * len(LEVELS)
     learned = next(e for e in committed.entries if e.name == "learned-sweeps")  # the crowd and Hotel
-    assert len(learned.benchmarks) == 2 + 6 * len(LEVELS) + 7 * len(LEVELS) and learned.seeds == [0, 1, 2]
+    assert len(learned.benchmarks) == 2 + 13 * (len(LEVELS) - 1) and learned.seeds == [0, 1, 2]  # no level 1
     assert learned.budget == "cpu-v2" and "biflow" in learned.predictors

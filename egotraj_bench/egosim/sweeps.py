@@ -299,7 +299,9 @@ def register_sweeps(bases: tuple[str, ...] = STAND_INS, registry: Any = None) ->
 def with_sweeps(benchmark_ids: Iterable[str], stages: Iterable[str] = ()) -> list[str]:
     """Each benchmark id followed by the sweep levels of `stages` (none: every stage) that are
     active in it; suites are expanded to their folds. The levels' train/val are the base's,
-    so a learned predictor is fitted once per (benchmark, seed) and only predicts on them."""
+    so a learned predictor is fitted once per (benchmark, seed) and only predicts on them.
+    Level 1 is left out: its test split is the base's byte for byte, and the base, listed
+    first, is its record (`leaderboard.sweeps.sweep_frame`), so no job scores it twice."""
     from egotraj_bench import benchmarks as bench_mod
     from egotraj_bench.errors import EgoTrajError
 
@@ -314,9 +316,14 @@ def with_sweeps(benchmark_ids: Iterable[str], stages: Iterable[str] = ()) -> lis
                 _family(bench.id)
             except ValueError as exc:
                 raise EgoTrajError(str(exc)) from None
-            levels = [i for i in sweep_ids(bench.id, chosen) if i not in out]
+            levels = [i for i in sweep_ids(bench.id, chosen) if i not in out and not _at_preset(i)]
             out.extend([bench.id] * (bench.id not in out) + levels)
     return out
+
+
+def _at_preset(sweep: str) -> bool:
+    parsed = parse_sweep_id(sweep)
+    return parsed is not None and parsed[2] == 1.0
 
 
 def listed(ids: Iterable[str]) -> list[str]:

@@ -155,7 +155,7 @@ def test_sweeps_are_registered_but_listed_apart():
 def test_with_sweeps_puts_each_base_before_its_levels_and_refuses_what_cannot_be_swept():
     ids = sweeps.with_sweeps(["EgoSim-Crowd-v2"], ["occlusion", "range_noise"])
     assert ids == ["EgoSim-Crowd-v2"] + [sweeps.sweep_id("EgoSim-Crowd-v2", "occlusion", level)
-                                         for level in sweeps.LEVELS]
+                                         for level in sweeps.LEVELS if level != 1.0]  # level 1 is the base
     with pytest.raises(EgoTrajError, match="unknown sweep stage blur"):
         sweeps.with_sweeps(["EgoSim-Crowd-v2"], ["blur"])
     with pytest.raises(EgoTrajError, match="EgoSim-Crowd-v2"):
