@@ -376,9 +376,8 @@ def estimate(job: Job, folder: Path | None, fitted: bool = False) -> tuple[float
     planned = planned_epochs(job)
     times: dict[tuple[bool, bool, bool], list[float]] = {}  # (other suite, other budget, sibling): min is closest
     for path in Path(folder).glob(f"*/{job.predictor}/*.json"):
-        try:
-            record = read_json(path)
-        except RecordError:
+        record = _timing_fields(path)
+        if record is None:
             continue
         value = record.get("elapsed_s") if isinstance(record, dict) else None
         trained = (record.get("training") or {}).get("seconds") if isinstance(record, dict) else None
@@ -399,6 +398,34 @@ def estimate(job: Job, folder: Path | None, fitted: bool = False) -> tuple[float
     far, other_budget, _ = closest = min(times)
     source = "other suite" if far else "other budget" if other_budget else "same budget"
     return float(np.median(times[closest])), source
+
+
+_TIMINGS: dict[Path, tuple[tuple[int, int, int], dict[str, Any] | None]] = {}
+
+
+def _timing_fields(path: Path) -> dict[str, Any] | None:
+    """What `estimate` reads of a record (elapsed, training, budget, suite), parsed once per
+    version of the file: a plan of thousands of jobs (a sweep) re-reads each
+    predictor's records for every job; a rewrite (atomic: a new inode) or an edit in place (mtime,
+    size) is read again. None for an unreadable file."""
+    try:
+        stat = path.stat()
+    except OSError:
+        return None
+    stamp = (stat.st_ino, stat.st_mtime_ns, stat.st_size)
+    hit = _TIMINGS.get(path)
+    if hit is not None and hit[0] == stamp:
+        return hit[1]
+    try:
+        record = read_json(path)
+    except RecordError:
+        record = None
+    fields = {key: record.get(key) for key in ("elapsed_s", "training", "budget", "suite")} \
+        if isinstance(record, dict) else None
+    if fields is not None and isinstance(fields["training"], dict):
+        fields["training"] = {key: fields["training"].get(key) for key in ("seconds", "epochs_run")}
+    _TIMINGS[path] = (stamp, fields)
+    return fields
 
 
 def planned_epochs(job: Job) -> int | None:

@@ -468,6 +468,28 @@ def test_a_job_that_reuses_another_jobs_model_is_estimated_by_its_prediction_tim
     assert estimate(job, tmp_path) == (980.0, "same budget")
 
 
+def test_estimates_parse_each_record_once_and_again_when_it_is_rewritten(tmp_path, monkeypatch):
+    """A sweep's plan estimates thousands of jobs from the same records: each file is parsed once
+    per version, and a record rewritten (atomically, as records are) is read again."""
+    import importlib
+    import os
+
+    evaluate_module = importlib.import_module("egotraj_bench.evaluate")  # the module, not the function
+    folder = tmp_path / "EgoSim-Crowd-v1" / "tutr"
+    folder.mkdir(parents=True)
+    path = folder / "a.json"
+    path.write_text(json.dumps({"budget": "cpu", "elapsed_s": 5.0}))
+    reads = []
+    real = evaluate_module.read_json
+    monkeypatch.setattr(evaluate_module, "read_json", lambda p: reads.append(p) or real(p))
+    job = Job("tutr", "EgoSim-Crowd-v1", budget="cpu")
+    assert [evaluate_module.estimate(job, tmp_path)[0] for _ in range(3)] == [5.0, 5.0, 5.0]
+    assert reads == [path]
+    (folder / "b.tmp").write_text(json.dumps({"budget": "cpu", "elapsed_s": 7.0}))
+    os.replace(folder / "b.tmp", path)
+    assert evaluate_module.estimate(job, tmp_path)[0] == 7.0 and len(reads) == 2
+
+
 def test_predicting_only_finds_the_jobs_whose_model_is_trained_first():
     """One fit per (predictor, config, training benchmark, seed, budget): the val job after its
     test job, a second seed-0 job of the same fit, and a job whose fit a finished job trained
