@@ -675,15 +675,15 @@ def readme_view(run_file: RunFile, docs: list[Document]) -> ReadmeView:
     live = docs[0]
     history = next((document for document in docs if not document.live), None)
     first = next((entry for entry in run_file.entries if not entry.frozen), None)
-    started = first is not None and not live.long.empty and bool(
-        progress(run_file, {first.results_dir: live.long}, [first]).eval("`started cells` == cells").all())
+    counts = progress(run_file, {first.results_dir: live.long}, [first]).iloc[0] if first is not None else None
+    started = counts is not None and not live.long.empty and counts["started cells"] == counts["cells"]
     shown = live if started or history is None or history.long.empty else history
     status = rebase_links(live.status, live.path.parent, here)
     board = Path(os.path.relpath(shown.path, here)).as_posix()
     if shown is not live:
         current = Path(os.path.relpath(live.path, here)).as_posix()
-        what = "has no records yet" if live.long.empty else \
-            f"has not yet a record in every cell of `{first.name}`" if first is not None else "has no records yet"
+        what = "has no records yet" if live.long.empty or counts is None else \
+            f"has a record in {counts['started cells']} of the {counts['cells']} cells of `{first.name}` so far"
         status += (f"\n\n**The current run {what}** ([{current}]({current}) fills in as it runs), so "
                    f"this section shows the earlier run, from [{board}]({board}). "
                    + rebase_links(history.status, history.path.parent, here))

@@ -255,7 +255,7 @@ seeds = [7]
     cv.rename(tmp_path / "cv-seed7.json")
     view = runfile.readme_view(run, runfile.documents(run))
     assert view.board == "../history/BOARD.md"
-    assert "**The current run has not yet a record in every cell of `next`**" in view.status
+    assert "**The current run has a record in 1 of the 2 cells of `next` so far**" in view.status
 
 
 def test_rebased_links_resolve_from_the_new_folder_and_leave_urls_and_anchors():
