@@ -794,14 +794,15 @@ def test_an_entry_with_sweeps_adds_every_severity_level_after_each_benchmark(tmp
                                          'sweeps = ["occlusion", "miss"]\n')
     entry = runfile.load(path).entries[0]
     assert entry.benchmarks == ["EgoSim-Crowd-v2"] + [sweep_id("EgoSim-Crowd-v2", stage, level)
-                                                      for stage in ("occlusion", "miss") for level in LEVELS]
+                                                      for stage in ("occlusion", "miss") for level in LEVELS
+                                                      if level != 1.0]  # level 1 is the base's own record
     bad = write(tmp_path / "bad.toml", '[[entry]]\nbenchmarks = ["EgoSim-Crowd-v2"]\npredictors = ["cv"]\n'
                                        'sweeps = ["blur"]\n')
     with pytest.raises(runfile.RunFileError, match="entry 1.*unknown sweep stage blur"):
         runfile.load(bad)
     committed = runfile.load(Path(__file__).parents[1] / "leaderboard" / "studies" / "sweeps" / "runs.toml")
     # the crowd (6 stages: its preset has no range noise), Zara2 and Hotel (7 each), each after its base
-    assert len(committed.entries[0].benchmarks) == 3 + 6 * len(LEVELS) + 2 * 7 * len(LEVELS)
+    assert len(committed.entries[0].benchmarks) == 3 + 6 * (len(LEVELS) - 1) + 2 * 7 * (len(LEVELS) - 1)
     learned = next(e for e in committed.entries if e.name == "learned-sweeps")  # the crowd and Hotel
     assert len(learned.benchmarks) == 2 + 13 * (len(LEVELS) - 1) and learned.seeds == [0, 1, 2]  # no level 1
     assert learned.budget == "cpu-v2" and "biflow" in learned.predictors
