@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import replace
 from datetime import datetime, timezone
 from functools import lru_cache
@@ -35,7 +35,7 @@ from egotraj_bench.data.scenes import SceneSet
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
 from egotraj_bench.fileio import atomic_write_text
-from egotraj_bench.jobs import Job, PlanError, PredictorBuildError, plan_jobs, resolve
+from egotraj_bench.jobs import Job, PlanError, PredictorBuildError, fixed_epochs, plan_jobs, resolve
 from egotraj_bench.metrics import DEFAULT_K, MetricAccumulator, row_kinds
 from egotraj_bench.records import (
     FAILED_DIR,
@@ -379,13 +379,13 @@ def estimate(job: Job, folder: Path | None, fitted: bool = False) -> tuple[float
         record = _timing_fields(path)
         if record is None:
             continue
-        value = record.get("elapsed_s") if isinstance(record, dict) else None
-        trained = (record.get("training") or {}).get("seconds") if isinstance(record, dict) else None
+        value = record["elapsed_s"]
+        trained = (record["training"] or {}).get("seconds")
         if fitted and isinstance(value, (int, float)) and isinstance(trained, (int, float)):
             value = value if trained > value else value - trained  # its prediction only
         elif isinstance(value, (int, float)) and isinstance(trained, (int, float)) and trained > value:
             value = trained + value  # a cache hit: the training ran in an earlier job
-        ran = (record.get("training") or {}).get("epochs_run") if isinstance(record, dict) else None
+        ran = (record["training"] or {}).get("epochs_run")
         if (not fitted and isinstance(value, (int, float)) and isinstance(trained, (int, float)) and planned
                 and isinstance(ran, int) and ran > 0 and record.get("budget") != job.budget):
             value = value - trained + trained * planned / ran  # another length: its training scaled
@@ -422,18 +422,16 @@ def _timing_fields(path: Path) -> dict[str, Any] | None:
         record = None
     fields = {key: record.get(key) for key in ("elapsed_s", "training", "budget", "suite")} \
         if isinstance(record, dict) else None
-    if fields is not None and isinstance(fields["training"], dict):
-        fields["training"] = {key: fields["training"].get(key) for key in ("seconds", "epochs_run")}
+    if fields is not None:
+        training = fields["training"] if isinstance(fields["training"], dict) else {}
+        fields["training"] = {key: training.get(key) for key in ("seconds", "epochs_run")}
     _TIMINGS[path] = (stamp, fields)
     return fields
 
 
 def planned_epochs(job: Job) -> int | None:
-    """The epochs a job trains when its budget fixes them: a table budget without early stopping
-    (its settings are in the job's identity); None otherwise (a module budget, early stopping)."""
-    settings = ((job.identity or {}).get("budget_settings") or {}).get("settings") or {}
-    epochs = settings.get("epochs")
-    return int(epochs) if isinstance(epochs, int) and epochs > 0 and not settings.get("patience") else None
+    """`jobs.fixed_epochs` of a job's identity."""
+    return fixed_epochs(job.identity or {})
 
 
 def estimate_seconds(job: Job, folder: Path | None, fitted: bool = False) -> float | None:
@@ -455,18 +453,19 @@ def fit_of(job: Job, memo: dict[tuple[str, str], str] | None = None) -> tuple[An
 
 
 def predicting_only(jobs: Sequence[Job], trained: Iterable[Job] = ()) -> set[int]:
-    """Positions in `jobs` of the learned jobs whose model is trained before them, by one of
-    `trained` (jobs whose records exist) or by an earlier job of `jobs`: they cost prediction
-    time only (the trainer's cache, and its folder lock when two start together)."""
+    """The `id`s of the jobs in `jobs` whose model is trained before them, by one of `trained`
+    (jobs whose records exist) or by an earlier job of `jobs`: they cost prediction time only
+    (the trainer's cache, and its folder lock when two start together). Ids, not keys: a dry
+    run's jobs on data not generated yet have no key."""
     memo: dict[tuple[str, str], str] = {}
     seen = {fit_of(job, memo) for job in trained if job.learned}
     out = set()
-    for position, job in enumerate(jobs):
+    for job in jobs:
         if not job.learned:
             continue
         fit = fit_of(job, memo)
         if fit in seen:
-            out.add(position)
+            out.add(id(job))
         seen.add(fit)
     return out
 
@@ -499,7 +498,7 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
     done = [not job.pending and folder is not None and not force and job.record_path(folder).exists()
             for job in jobs]
     todo = [job for job, finished in zip(jobs, done, strict=True) if not finished]
-    fitted = {id(todo[i]) for i in predicting_only(todo, [j for j, d in zip(jobs, done, strict=True) if d])}
+    fitted = predicting_only(todo, [j for j, d in zip(jobs, done, strict=True) if d])
     for job, finished in zip(jobs, done, strict=True):
         seconds, source = None, None
         for candidate in [] if finished else sources:
@@ -515,17 +514,15 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
                                        "estimate_s", "estimate from"])
 
 
-def cost_order(jobs: Sequence[Job], folder: Path | None, fitted: Iterable[int] = ()) -> list[Job]:
+def cost_order(jobs: Sequence[Job], folder: Path | None, reusing: Collection[int] = ()) -> list[Job]:
     """Classical jobs first, cheapest first (seconds each: their records land at once), then
     learned ones longest first, so a pool of workers ends on short jobs instead of one
     worker waiting alone on the longest (the LPT rule); a job without an estimate counts as
-    longest. A stopped run loses little by it: training resumes from its checkpoints. The
-    jobs at the positions `fitted` (`predicting_only`) are estimated by their prediction time,
-    so the job that trains a shared model comes before those that reuse it."""
-    shared = {id(jobs[i]) for i in fitted}
-
+    longest. A stopped run loses little by it: training resumes from its checkpoints. Jobs
+    whose `id` is in `reusing` (`predicting_only`) are estimated by their prediction time, so
+    the job that trains a shared model comes before those that reuse it."""
     def cost(job: Job) -> tuple[int, float]:
-        estimate = estimate_seconds(job, folder, id(job) in shared)
+        estimate = estimate_seconds(job, folder, id(job) in reusing)
         seconds = estimate if estimate is not None else float("inf")
         return int(job.learned), -seconds if job.learned else seconds
 
@@ -691,9 +688,8 @@ def evaluate(
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
     check_training(todo, folder, max_training_jobs)
-    fitted = predicting_only(todo, have)
-    reusing = {id(todo[i]) for i in fitted}
-    todo = cost_order(todo, folder, fitted)
+    reusing = predicting_only(todo, have)
+    todo = cost_order(todo, folder, reusing)
     failures: dict[str, JobFailure] = {}
     finished = saved = 0
     bar = tqdm(total=len(todo), desc="evaluate", unit="job", disable=not progress or not todo)
@@ -785,12 +781,11 @@ def check_training(todo: Sequence[Job], folder: Path | None, max_training_jobs: 
 
 
 def _ending_by(jobs: Sequence[Job], stop_by: float, folder: Path | None, not_started: list[Job],
-               reusing: Iterable[int] = ()) -> Iterator[Job]:
+               reusing: Collection[int] = ()) -> Iterator[Job]:
     """The jobs, each decided only when a worker asks for it: started if its estimate ends by
     `stop_by` (or it has none and time is left), else put in `not_started`. Deciding late lets
     short jobs fill the last minutes that a long one no longer fits. Jobs whose `id` is in
     `reusing` predict from a model another job trains (`predicting_only`)."""
-    reusing = set(reusing)
     for job in jobs:
         if not ends_in_time(now(), estimate_seconds(job, folder, id(job) in reusing), stop_by):
             not_started.append(job)

@@ -296,6 +296,16 @@ def resolve(job: Job, memo: dict | None = None, facts: dict[str, Any] | None = N
                    budget=job.budget if learned else None)
 
 
+def fixed_epochs(identity: dict[str, Any]) -> int | None:
+    """The epochs a job trains when its budget fixes them: a table budget without early stopping
+    (its settings are in the identity, `budget_settings`); None otherwise (a module budget,
+    early stopping). Plans scale estimates by it; the leaderboard's training note tells such
+    records from those that stop by patience."""
+    settings = ((identity or {}).get("budget_settings") or {}).get("settings") or {}
+    epochs = settings.get("epochs")
+    return int(epochs) if isinstance(epochs, int) and epochs > 0 and not settings.get("patience") else None
+
+
 def _names(value: Any, kind: str) -> Any:
     """`"all"`, the builtin `all` (as in `evaluate(all)`), one id or a list of ids."""
     if value is builtins.all or value == "all":

@@ -39,6 +39,7 @@ from typing import Any
 
 import pandas as pd
 
+from egotraj_bench.jobs import fixed_epochs
 from egotraj_bench.records import RecordError, read_record, record_files, require_results_folder
 from egotraj_bench.rows import digest
 
@@ -175,13 +176,6 @@ def _of_split(file: str, split: str) -> bool:
 
 # ------------------------------------------------------------------------- long frame
 
-def fixed_length(job: dict[str, Any]) -> bool:
-    """Whether the record's budget trains a fixed number of epochs (a table budget such as
-    cpu-v2, `patience` unset), so it never stops early: its training note says so instead of
-    counting patience stops. Module budgets (cpu-converged) carry no settings here: False."""
-    settings = ((job.get("budget_settings") or {}).get("settings")) if isinstance(job, dict) else None
-    return isinstance(settings, dict) and "patience" in settings and not settings["patience"]
-
 def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
     """One row per record: identity columns, the row label, and one column per metric.
 
@@ -219,7 +213,7 @@ def long_frame(results: Results, smoke_runs: bool = False) -> pd.DataFrame:
             "best_epoch": (record.get("training") or {}).get("best_epoch"),
             "val_curve": (record.get("training") or {}).get("val_curve"),
             "checkpoint": (record.get("training") or {}).get("checkpoint"),
-            "fixed_length": fixed_length(job),
+            "fixed_length": fixed_epochs(job) is not None,  # cpu-v2: never stops early
         }
         for name, value in (record.get("metrics") or {}).items():
             row[name] = math.nan if value is None else value

@@ -332,17 +332,12 @@ def job_estimate(item: PlannedJob, run_file: RunFile | None = None,
     return next((hit for hit in found if hit[1] == "same budget"), found[0] if found else (None, None))
 
 
-def reusing_fits(planned: list[PlannedJob], run_file: RunFile) -> set[str]:
-    """Keys of the jobs left whose model a finished job, or one earlier in run order, trains
+def reusing_fits(planned: list[PlannedJob], run_file: RunFile) -> set[int]:
+    """The `id`s of the jobs left whose model a finished job, or one earlier in run order, trains
     (`evaluate.predicting_only`): a val-split entry after its test one, every sweep level after
     its base. They are estimated at their prediction time."""
     order = [p.job for _, _, batch in batches(planned, run_file) for p in batch.values()]
-    done = [p.job for p in planned if p.status == "done"]
-    return {order[i].key for i in predicting_only(order, done)}
-
-
-def _positions(jobs: list[Job], keys: set[str]) -> list[int]:
-    return [i for i, job in enumerate(jobs) if job.key in keys]
+    return predicting_only(order, [p.job for p in planned if p.status == "done"])
 
 
 def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:
@@ -354,7 +349,7 @@ def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd
     for name in dict.fromkeys(p.entry.name for p in planned):
         items = [p for p in planned if p.entry.name == name]
         todo = [p for p in items if p.status != "done"]
-        estimates = [job_estimate(p, run_file, p.job.key in fitted) for p in todo]
+        estimates = [job_estimate(p, run_file, id(p.job) in fitted) for p in todo]
         known = [seconds for seconds, _ in estimates if seconds is not None]
         rows.append({"entry": name, "jobs": len(items), "done": len(items) - len(todo),
                      "stale": sum(p.status == "stale" for p in items), "to run": len(todo),
@@ -374,10 +369,9 @@ def todo_table(planned: list[PlannedJob], run_file: RunFile) -> pd.DataFrame:
     rows = []
     fitted = reusing_fits(planned, run_file)
     for _, entry, batch in batches(planned, run_file):
-        jobs = [p.job for p in batch.values()]
-        for job in cost_order(jobs, entry.results_dir, _positions(jobs, fitted)):
+        for job in cost_order([p.job for p in batch.values()], entry.results_dir, fitted):
             item = batch[job.key]
-            seconds, source = job_estimate(item, run_file, job.key in fitted)
+            seconds, source = job_estimate(item, run_file, id(job) in fitted)
             why = "new" if not item.stale else "stale: other data" if item.other_data else "stale: older code"
             rows.append({"entry": item.entry.name, "seed": job.seed, "predictor": job.predictor,
                          "benchmark": job.benchmark, "why": why,
@@ -398,9 +392,8 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
     fitted = reusing_fits(planned, run_file)
     for _, entry, batch in batches(planned, run_file):
         free = [clock] * max(1, workers)  # when each worker is next free
-        jobs = [p.job for p in batch.values()]
-        for job in cost_order(jobs, entry.results_dir, _positions(jobs, fitted)):
-            seconds, _ = job_estimate(batch[job.key], run_file, job.key in fitted)
+        for job in cost_order([p.job for p in batch.values()], entry.results_dir, fitted):
+            seconds, _ = job_estimate(batch[job.key], run_file, id(job) in fitted)
             unestimated += seconds is None
             worker = min(range(len(free)), key=free.__getitem__)
             if time_limit is not None and not ends_in_time(free[worker], seconds, time_limit):

@@ -502,12 +502,12 @@ def test_predicting_only_finds_the_jobs_whose_model_is_trained_first():
             Job("sgnet", bench, seed=1, learned=True), Job("sgnet", bench, budget="cpu-v2", learned=True),
             Job("sgnet", bench, predictor_config={"hidden": 8}, learned=True), Job("vrnn", bench, learned=True),
             Job("cv", bench), Job("cv", bench, split="val"), Job("vrnn", bench, split="val", learned=True)]
-    assert predicting_only(jobs) == {1, 8}
-    assert predicting_only(jobs, trained=[Job("sgnet", bench, seed=1, learned=True)]) == {1, 2, 8}
-    assert predicting_only(jobs[1:2], trained=[jobs[0]]) == {0}
+    assert predicting_only(jobs) == {id(jobs[1]), id(jobs[8])}
+    assert predicting_only(jobs, trained=[Job("sgnet", bench, seed=1, learned=True)]) == {id(jobs[i]) for i in (1, 2, 8)}
+    assert predicting_only(jobs[1:2], trained=[jobs[0]]) == {id(jobs[1])}
     sweep = [Job("sgnet", "EgoSim-Crowd-v2", learned=True), Job("sgnet", "EgoSim-Crowd-v2.miss.x0.5-v0", learned=True),
              Job("sgnet", "EgoSim-ETH-Hotel-v2.miss.x0.5-v0", learned=True)]
-    assert predicting_only(sweep) == {1}  # a level is fitted on its base; another base's level is not
+    assert predicting_only(sweep) == {id(sweep[1])}  # a level is fitted on its base; another base's level is not
 
 
 def test_a_fixed_length_job_scales_another_budgets_training_by_its_epochs(tmp_path):

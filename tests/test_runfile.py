@@ -459,7 +459,7 @@ seeds = [0, 1]
         return runfile.PlannedJob(entry, made, status)
 
     planned = [job(test, 0), job(test, 1, "done"), job(val, 0), job(val, 1)]
-    assert runfile.reusing_fits(planned, run) == {planned[2].job.key, planned[3].job.key}
+    assert runfile.reusing_fits(planned, run) == {id(planned[2].job), id(planned[3].job)}
     assert runfile.reusing_fits(planned[2:], run) == set()  # without the test jobs each val job trains
     folder = tmp_path / "out" / "EgoSim-Crowd-v1" / "sgnet"
     folder.mkdir(parents=True)
