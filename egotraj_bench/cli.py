@@ -265,7 +265,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet,
-                          stop_by=_stop_by(args.time_limit), isolate=args.isolate)
+                          stop_by=_stop_by(args.time_limit), isolate=args.isolate, only=args.entry)
     plan = summary["plan"]
     if not args.dry_run:  # printed after the run: the left-to-run counts are those it started from
         print("\nthe plan this run started from:")
@@ -876,6 +876,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how jobs run (as for evaluate)")
     p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes or Ray tasks at a time")
     p.add_argument("--threads-per-worker", type=int, default=None, metavar="T", help="torch/BLAS threads per worker")
+    p.add_argument("--entry", action="append", default=None, metavar="NAME",
+                   help="plan and run only this entry (repeatable), e.g. the main table before a study "
+                        "that reuses its models; the leaderboard is still rendered whole")
     p.add_argument("--shard", default=None, metavar="I/N", help="run only slice I of N of every entry")
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")

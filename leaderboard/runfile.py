@@ -263,13 +263,16 @@ class PlannedJob:
     other_data: list[Path] = field(default_factory=list)  # the stale ones made on other data files
 
 
-def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool = False) -> list[PlannedJob]:
-    """Every job of every entry that is not frozen (the first entry wins a duplicate), with its status."""
+def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool = False,
+         only: list[str] | None = None) -> list[PlannedJob]:
+    """Every job of every entry that is not frozen (the first entry wins a duplicate), with its
+    status; `only`: of the entries so named (`selected`)."""
     register_variants(run)
+    chosen = selected(run, only)
     planned: list[PlannedJob] = []
     seen: set[str] = set()
     for entry in run.entries:
-        if entry.frozen:
+        if entry.frozen or entry not in chosen:
             continue
         try:
             jobs = plan_jobs(entry.benchmarks, entry.predictors, entry.seeds, split=entry.split,
@@ -286,6 +289,23 @@ def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool
             seen.add(job.key)
             planned.append(_with_status(PlannedJob(entry, job)))
     return planned
+
+
+def selected(run: RunFile, only: list[str] | None) -> list[Entry]:
+    """The entries `only` names (all when None), so that one part of a file (the main table
+    before a study that reuses its models) can run first; a frozen or unknown name is an error."""
+    if only is None:
+        return list(run.entries)
+    names = {entry.name: entry for entry in run.entries}
+    unknown = [name for name in only if name not in names]
+    if unknown:
+        raise RunFileError(f"{run.path} has no entry {', '.join(map(repr, unknown))}: its entries are "
+                           f"{', '.join(repr(e.name) for e in run.entries if not e.frozen)}")
+    frozen = [name for name in only if names[name].frozen]
+    if frozen:
+        raise RunFileError(f"{run.path} entry {', '.join(map(repr, frozen))} is frozen (history: rendered, "
+                           "never run); name a live entry")
+    return [entry for entry in run.entries if entry.name in only]
 
 
 def _with_status(item: PlannedJob) -> PlannedJob:
@@ -409,12 +429,13 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
         timeout: float | None = None, progress: bool = True, render: bool = True,
-        stop_by: float | None = None, isolate: bool | None = None) -> dict[str, Any]:
-    """Plan the run file; unless `dry_run`, run what is not done seed by seed (`run_order`), move the
-    records it supersedes aside and regenerate the leaderboard. `stop_by` (a `time.time()`
-    value) starts only jobs whose estimate ends by then (`evaluate`). Returns a summary."""
+        stop_by: float | None = None, isolate: bool | None = None, only: list[str] | None = None) -> dict[str, Any]:
+    """Plan the run file (`only`: the entries so named); unless `dry_run`, run what is not done seed
+    by seed (`run_order`), move the records it supersedes aside and regenerate the whole leaderboard.
+    `stop_by` (a `time.time()` value) starts only jobs whose estimate ends by then (`evaluate`).
+    Returns a summary."""
     isolate = executor == "ray" if isolate is None else isolate  # as evaluate's default
-    planned = plan(run_file, shard, isolate)  # isolated: the predictors are built in a worker here too
+    planned = plan(run_file, shard, isolate, only)  # isolated: the predictors are built in a worker here too
     table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": [],
                                "frozen": [entry.name for entry in run_file.entries if entry.frozen]}

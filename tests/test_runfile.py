@@ -713,6 +713,26 @@ def test_the_cli_list_names_every_job_left_in_the_order_a_run_starts_them(run_to
     assert [seed for seed, _ in started] == [seed for seed, _ in listed] and sorted(started) == sorted(listed)
 
 
+def test_entry_runs_only_the_named_entries_and_still_renders_the_whole_board(run_toml, tmp_path, capsys):
+    """`--entry NAME`: the main table first, a study reusing its models later; a name that is not a
+    live entry is one error line naming the live ones."""
+    assert main(["run", str(run_toml), "--entry", "more-k", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("| more-k ") == 2 and "| main " not in out  # its plan row and its one job
+    runfile.run(runfile.load(run_toml), progress=False, only=["more-k"])
+    records = sorted(p.name.split("-")[1] for p in (tmp_path / "out").rglob("*.json"))
+    assert records == ["seed0"]  # cv seed 0 with k 1 and 10, nothing of `main`
+    assert (tmp_path / "BOARD.md").exists()
+    plan = runfile.plan_table(runfile.plan(runfile.load(run_toml)))
+    assert plan.set_index("entry")["done"].to_dict() == {"main": 0, "more-k": 1}
+    write(run_toml, run_toml.read_text().replace('name = "more-k"', 'name = "more-k"\nfrozen = true'))
+    capsys.readouterr()
+    for name, says in (("nope", "has no entry 'nope': its entries are 'main'"), ("more-k", "is frozen")):
+        assert main(["run", str(run_toml), "--entry", name, "--dry-run"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ") and says in err[0], err
+
+
 def test_the_committed_run_file_reads_and_names_real_predictors():
     """leaderboard/runs.toml: every entry plans (ids exist, settings are known) without data."""
     run = runfile.load(REPO / "leaderboard" / "runs.toml")
