@@ -179,9 +179,21 @@ def grid_notes(grid: Grid, long: pd.DataFrame) -> list[str]:
     shown = long[long["row"].isin(grid.ade.index) & long["benchmark"].isin(grid.ade.columns)]
     budgets = sorted({str(b) for b in shown["budget"].dropna()})
     if budgets:
-        notes.append(f"Learned predictors: {'/'.join(budgets)} training budget (cpu = a short schedule for "
-                     "2 CPU cores, paper = the published one) unless the row says otherwise.")
+        meanings = "; ".join(f"{b} = {BUDGET_MEANINGS[b]}" for b in budgets if b in BUDGET_MEANINGS)
+        notes.append(f"Learned predictors: {'/'.join(budgets)} training budget"
+                     + (f" ({meanings})" if meanings else "") + " unless the row says otherwise; "
+                     "`egotraj-bench budgets` lists every budget's settings.")
     return notes
+
+
+# What each committed budget is, for the table notes (their settings: `egotraj-bench budgets`).
+BUDGET_MEANINGS = {
+    "paper": "the published schedule",
+    "cpu": "a short schedule for 2 CPU cores",
+    "cpu-converged": "trained until validation stops improving (patience)",
+    "cpu-v2": "a fixed-length cosine schedule without early stopping, chosen by the schedule study "
+              "(experiments/schedule-study.md)",
+}
 
 
 def pooled_table(long: pd.DataFrame, suite: str, ade: str, fde: str) -> str:

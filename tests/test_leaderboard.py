@@ -93,6 +93,17 @@ def test_best_and_second_are_marked_per_metric_and_empty_rows_and_columns_are_dr
     assert rows == [["cv", "0.30/*0.90*"], ["kalman", "**0.20**/1.00"], ["biflow", "*0.25*/**0.80**"]]
 
 
+def test_the_budget_note_explains_the_budgets_the_table_shows_and_only_those():
+    records = [make_record("cv", "EgoTraj-TBD-v0", 0.3), make_record("biflow", "EgoTraj-TBD-v0", 0.2, budget="cpu-v2")]
+    note = next(line for line in main_table(records).splitlines() if line.startswith("Learned predictors:"))
+    assert note.startswith("Learned predictors: cpu-v2 training budget (cpu-v2 = a fixed-length cosine schedule")
+    assert "cpu =" not in note and "paper =" not in note and "`egotraj-bench budgets`" in note
+    records.append(make_record("vrnn", "EgoTraj-TBD-v0", 0.4, budget="cpu"))
+    note = next(line for line in main_table(records).splitlines() if line.startswith("Learned predictors:"))
+    assert note.startswith("Learned predictors: cpu/cpu-v2 training budget (cpu = a short schedule for 2 CPU cores; "
+                           "cpu-v2 = ")
+
+
 def test_two_settings_of_one_predictor_are_two_labelled_rows_never_blended():
     records = [make_record("biflow", "EgoTraj-TBD-v0", 0.5, budget="cpu"),
                make_record("biflow", "EgoTraj-TBD-v0", 0.2, budget="paper"),
