@@ -233,13 +233,15 @@ def _draw_bars(long: pd.DataFrame, name: str, suite: str | None, columns: list[s
             errors = spread[metric].reindex(rows).to_numpy(float)
         else:
             errors = np.where(chosen["seeds"].fillna(0) > 1, chosen[f"{metric}_std"], np.nan)
-        top = max(top, float(np.nanmax(means + np.nan_to_num(errors))))
+        if np.isfinite(means).any():  # a column no row has a record in yet (a suite's AVG) sets no scale
+            top = max(top, float(np.nanmax(means + np.nan_to_num(errors))))
         for i, row in enumerate(rows):
             if np.isnan(means[i]):
                 why = "no record"
                 if column == suite:
                     have = long[(long["row"] == row) & (long["suite"] == suite)]["benchmark"].nunique()
-                    why = f"no AVG: {have}/{len(columns) - 1} folds" if have else "no record"
+                    needs = len(suite_members(suite, columns[:-1]))  # the suite's folds, not those drawn
+                    why = f"no AVG: {have}/{needs} folds" if have else "no record"
                 ax.text(0.01, i, why, transform=ax.get_yaxis_transform(), va="center", fontsize=7,
                         color="#888888", style="italic")
                 continue

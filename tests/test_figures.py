@@ -4,6 +4,7 @@ suite and lone benchmark, missing cells said, seed spread drawn, small bins mark
 from __future__ import annotations
 
 import colorsys
+import warnings
 
 import pytest
 from egotraj_bench.leaderboard import figures, long_frame
@@ -92,6 +93,19 @@ def test_a_missing_cell_says_no_record_and_panels_share_one_x_scale(monkeypatch,
     spread = figures.avg_spread(long, SUITE, ["minADE@20"])
     assert spread.loc["tutr", "minADE@20"] == pytest.approx(0.1)
     assert spread["minADE@20"].isna().loc["cv"]  # one seed: no bar
+
+
+def test_a_suite_no_row_has_every_fold_of_draws_its_avg_panel_empty_without_a_warning(monkeypatch, tmp_path):
+    """A run part-way (the v2 clean suite, one fold per predictor so far): every AVG cell is missing."""
+    records = [make_record("cv", fold, 1.0 + i / 10) for i, fold in enumerate(FOLDS[:2])]
+    kept = captured(monkeypatch)
+    bars = next(p for p in figures.catalog(frame_with(records)) if p.key == f"bars_{SUITE}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "All-NaN slice" on the empty AVG column
+        bars.draw(tmp_path)
+    avg = [ax for ax in kept[0].axes if ax.get_visible()][-1]
+    assert [t.get_text() for t in avg.texts] == ["no AVG: 2/5 folds"]
+    assert avg.get_xlim()[1] >= 1.1  # the scale is the folds' (cv's 1.1 on Hotel)
 
 
 def test_small_bins_are_marked_and_seed_bands_drawn(monkeypatch, tmp_path):
