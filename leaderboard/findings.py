@@ -372,7 +372,10 @@ def both_metrics(verdicts: Sequence[str]) -> str:
 
 
 def p_cells(texts) -> str:
-    """`p 0.016/0.038` for the table (one p per metric)."""
+    """`p 0.016/0.038` for the table (one p per metric); a seed count that gives no p is said once."""
+    texts = list(texts)
+    if len(set(texts)) == 1 and not texts[0].startswith("p "):
+        return texts[0]  # "1 seed", not "p 1 seed/1 seed"
     return "p " + "/".join(t.removeprefix("p ").replace("< 0.001", "<.001") for t in texts)
 
 

@@ -408,6 +408,11 @@ def test_the_k_table_shows_the_best_classical_predictor_at_k_1(tmp_path):
                          "below it: tutr 1.70.")
 
 
+def test_the_seed_cell_gives_one_p_per_metric_and_says_a_seed_count_once():
+    assert findings.p_cells(["p 0.016", "p < 0.001"]) == "p 0.016/<.001"
+    assert findings.p_cells(["1 seed", "1 seed"]) == "1 seed"  # one training run a side: no p to give
+
+
 def test_the_committed_findings_table_fits_140_characters():
     """Issue 43: the committed Findings section is a narrow verdict table, the evidence a list."""
     from pathlib import Path
