@@ -226,6 +226,7 @@ def _draw_bars(long: pd.DataFrame, name: str, suite: str | None, columns: list[s
         fig.set_size_inches(WIDTH_IN * 0.62, 0.16 * len(rows) + 1.9)
     top = 0.0
     y = np.arange(len(rows))
+    needs = len(suite_members(suite, columns[:-1])) if suite else 0  # the suite's folds, not those drawn
     for ax, column in zip(axes, columns, strict=False):
         chosen = cells[cells["column"] == column].set_index("row").reindex(rows)
         means = chosen[metric].to_numpy(float)
@@ -240,7 +241,6 @@ def _draw_bars(long: pd.DataFrame, name: str, suite: str | None, columns: list[s
                 why = "no record"
                 if column == suite:
                     have = long[(long["row"] == row) & (long["suite"] == suite)]["benchmark"].nunique()
-                    needs = len(suite_members(suite, columns[:-1]))  # the suite's folds, not those drawn
                     why = f"no AVG: {have}/{needs} folds" if have else "no record"
                 ax.text(0.01, i, why, transform=ax.get_yaxis_transform(), va="center", fontsize=7,
                         color="#888888", style="italic")

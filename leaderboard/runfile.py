@@ -272,7 +272,7 @@ def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool
     planned: list[PlannedJob] = []
     seen: set[str] = set()
     for entry in run.entries:
-        if entry.frozen or entry not in chosen:
+        if entry.frozen or entry.name not in chosen:
             continue
         try:
             jobs = plan_jobs(entry.benchmarks, entry.predictors, entry.seeds, split=entry.split,
@@ -291,11 +291,11 @@ def plan(run: RunFile, shard: tuple[int, int] | str | None = None, isolate: bool
     return planned
 
 
-def selected(run: RunFile, only: list[str] | None) -> list[Entry]:
-    """The entries `only` names (all when None), so that one part of a file (the main table
-    before a study that reuses its models) can run first; a frozen or unknown name is an error."""
+def selected(run: RunFile, only: list[str] | None) -> set[str]:
+    """The names of the entries `only` names (all when None), so that one part of a file (the main
+    table before a study that reuses its models) can run first; a frozen or unknown name is an error."""
     if only is None:
-        return list(run.entries)
+        return {entry.name for entry in run.entries}
     names = {entry.name: entry for entry in run.entries}
     unknown = [name for name in only if name not in names]
     if unknown:
@@ -305,7 +305,7 @@ def selected(run: RunFile, only: list[str] | None) -> list[Entry]:
     if frozen:
         raise RunFileError(f"{run.path} entry {', '.join(map(repr, frozen))} is frozen (history: rendered, "
                            "never run); name a live entry")
-    return [entry for entry in run.entries if entry.name in only]
+    return set(only)
 
 
 def _with_status(item: PlannedJob) -> PlannedJob:
