@@ -31,6 +31,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from egotraj_bench import benchmarks as bench_mod
+from egotraj_bench import settings
 from egotraj_bench.data.scenes import SceneSet
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.executors import JOB_BARS_ENV, Executor, JobFailure, RayExecutor, get_executor
@@ -452,11 +453,36 @@ def fit_of(job: Job, memo: dict[tuple[str, str], str] | None = None) -> tuple[An
             memo[job.benchmark, options], options, job.seed, job.budget)
 
 
+def fit_kept(record: dict[str, Any]) -> bool:
+    """Whether the model a learned record scored is still in this machine's cache (a finished run
+    in the checkpoint folder the record names): only then does a job sharing its fit cost
+    prediction only. A record made on another machine, or before the cache was cleared, is not
+    a trainer: its fit is trained again."""
+    name = (record.get("training") or {}).get("checkpoint")
+    return bool(name) and (settings.cache_root() / "checkpoints" / name / "best.pt").is_file()
+
+
+def kept_fits(jobs: Iterable[Job], folder: Path) -> list[Job]:
+    """The learned jobs of `jobs` whose record in `folder` exists and whose fit is kept (`fit_kept`)."""
+    out = []
+    for job in jobs:
+        if not job.learned or job.pending or not job.record_path(folder).exists():
+            continue
+        try:  # only its training block matters here; whether the record is valid is evaluate's to say
+            record = json.loads(job.record_path(folder).read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(record, dict) and fit_kept(record):
+            out.append(job)
+    return out
+
+
 def predicting_only(jobs: Sequence[Job], trained: Iterable[Job] = ()) -> set[int]:
     """The `id`s of the jobs in `jobs` whose model is trained before them, by one of `trained`
-    (jobs whose records exist) or by an earlier job of `jobs`: they cost prediction time only
-    (the trainer's cache, and its folder lock when two start together). Ids, not keys: a dry
-    run's jobs on data not generated yet have no key."""
+    (jobs whose records exist and whose fits are still in the cache: `kept_fits`) or by an
+    earlier job of `jobs`: they cost prediction time only (the trainer's cache, and its folder
+    lock when two start together). Ids, not keys: a dry run's jobs on data not generated yet
+    have no key."""
     memo: dict[tuple[str, str], str] = {}
     seen = {fit_of(job, memo) for job in trained if job.learned}
     out = set()
@@ -498,7 +524,8 @@ def plan_frame(jobs: Sequence[Job], results_dir: str | os.PathLike | None = None
     done = [not job.pending and folder is not None and not force and job.record_path(folder).exists()
             for job in jobs]
     todo = [job for job, finished in zip(jobs, done, strict=True) if not finished]
-    fitted = predicting_only(todo, [j for j, d in zip(jobs, done, strict=True) if d])
+    fitted = predicting_only(todo, kept_fits([j for j, d in zip(jobs, done, strict=True) if d], folder)
+                             if folder is not None else [])
     for job, finished in zip(jobs, done, strict=True):
         seconds, source = None, None
         for candidate in [] if finished else sources:
@@ -688,7 +715,7 @@ def evaluate(
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
     check_training(todo, folder, max_training_jobs)
-    reusing = predicting_only(todo, have)
+    reusing = predicting_only(todo, kept_fits(have, folder) if folder is not None else [])
     todo = cost_order(todo, folder, reusing)
     failures: dict[str, JobFailure] = {}
     finished = saved = 0

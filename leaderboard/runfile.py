@@ -52,6 +52,7 @@ from egotraj_bench.evaluate import (
     ends_in_time,
     estimate,
     evaluate,
+    kept_fits,
     log_build_failure,
     predicting_only,
 )
@@ -355,9 +356,11 @@ def job_estimate(item: PlannedJob, run_file: RunFile | None = None,
 def reusing_fits(planned: list[PlannedJob], run_file: RunFile) -> set[int]:
     """The `id`s of the jobs left whose model a finished job, or one earlier in run order, trains
     (`evaluate.predicting_only`): a val-split entry after its test one, every sweep level after
-    its base. They are estimated at their prediction time."""
+    its base; a done job counts only while its fit is in this machine's cache: `kept_fits`). They
+    are estimated at their prediction time."""
     order = [p.job for _, _, batch in batches(planned, run_file) for p in batch.values()]
-    return predicting_only(order, [p.job for p in planned if p.status == "done"])
+    done = [job for p in planned if p.status == "done" for job in kept_fits([p.job], p.entry.results_dir)]
+    return predicting_only(order, done)
 
 
 def plan_table(planned: list[PlannedJob], run_file: RunFile | None = None) -> pd.DataFrame:

@@ -13,6 +13,7 @@ import pytest
 from egotraj_bench.leaderboard import runfile
 
 import egotraj_bench as eb
+from egotraj_bench import settings
 from egotraj_bench.cli import main
 from egotraj_bench.records import SUPERSEDED_DIR, read_record
 from egotraj_bench.registry import predictor_registry
@@ -431,8 +432,9 @@ def test_a_new_variant_in_its_own_folder_is_estimated_from_its_base_in_the_main_
 
 def test_jobs_whose_model_an_earlier_or_finished_job_trains_are_estimated_by_their_prediction(tmp_path):
     """A val entry after its test entry (the schedule study's layout): in run order the test job
-    trains, the val job of the same fit predicts only; a finished test job's fit counts too, and
-    another seed trains its own. Its estimate is then the records' prediction time."""
+    trains, the val job of the same fit predicts only; a finished test job's fit counts too while
+    its checkpoint is in this machine's cache (a record made elsewhere retrains), and another seed
+    trains its own. Its estimate is then the records' prediction time."""
     from egotraj_bench.jobs import Job
 
     run = runfile.load(write(tmp_path / "runs.toml", """
@@ -459,10 +461,17 @@ seeds = [0, 1]
         return runfile.PlannedJob(entry, made, status)
 
     planned = [job(test, 0), job(test, 1, "done"), job(val, 0), job(val, 1)]
+    finished = planned[1].job.record_path(test.results_dir)
+    finished.parent.mkdir(parents=True)
+    finished.write_text(json.dumps({"training": {"checkpoint": "sgnet/EgoSim-Crowd-v1/cpu-v2-seed1-abc"}}))
+    kept = settings.cache_root() / "checkpoints" / "sgnet" / "EgoSim-Crowd-v1" / "cpu-v2-seed1-abc"
+    assert runfile.reusing_fits(planned, run) == {id(planned[2].job)}  # that fit's checkpoint is not here
+    kept.mkdir(parents=True)
+    (kept / "best.pt").write_bytes(b"weights")
     assert runfile.reusing_fits(planned, run) == {id(planned[2].job), id(planned[3].job)}
     assert runfile.reusing_fits(planned[2:], run) == set()  # without the test jobs each val job trains
     folder = tmp_path / "out" / "EgoSim-Crowd-v1" / "sgnet"
-    folder.mkdir(parents=True)
+    finished.unlink()  # the estimates below read the folder's records
     (folder / "a.json").write_text(json.dumps({"budget": "cpu-v2", "suite": "EgoSim-Crowd-v1", "elapsed_s": 700.0,
                                                "training": {"seconds": 650.0}}))
     assert runfile.job_estimate(planned[2], run, fitted=True) == (50.0, "same budget")
