@@ -265,15 +265,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = runfile.run(run_file, dry_run=args.dry_run, executor=args.executor, shard=args.shard,
                           workers=args.workers, threads_per_worker=args.threads_per_worker,
                           keep_going=args.keep_going, timeout=args.timeout, progress=not args.quiet,
-                          stop_by=_stop_by(args.time_limit), isolate=args.isolate, only=args.entry)
-    plan = summary["plan"]
+                          stop_by=_stop_by(args.time_limit), isolate=args.isolate, only=args.entry,
+                          benchmarks=args.benchmark, predictors=args.predictor, seeds=args.seed)
+    plan, planned_file = summary["plan"], summary["run_file"]  # the slice planned (--benchmark/--predictor/--seed)
     if not args.dry_run:  # printed after the run: the left-to-run counts are those it started from
         print("\nthe plan this run started from:")
     print(tabulate(plan, headers="keys", tablefmt="github", showindex=False, missingval="-"))
     total = plan["estimate_h"].dropna().sum()
     # estimates are the job times of earlier records, each measured beside its parallel peers
     workers = (args.workers or os.cpu_count() or 1) if args.executor in ("process", "ray") else 1
-    replay = runfile.simulate(summary["planned"], run_file, workers) if args.dry_run else None
+    replay = runfile.simulate(summary["planned"], planned_file, workers) if args.dry_run else None
     wall = f"{total / workers:.1f}" if replay is None else f"{replay['wall_s'] / 3600:.1f}"
     wall = f" (about {wall} h on {workers} workers{', batch after batch' if replay else ''})" if workers > 1 else ""
     print(f"\n{int(plan['jobs'].sum())} job(s) planned, {int(plan['done'].sum())} done, "
@@ -282,11 +283,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if summary["frozen"]:
         print(f"frozen (history: rendered, never run): {', '.join(summary['frozen'])}")
     if replay is not None and args.time_limit is not None:
-        within = runfile.simulate(summary["planned"], run_file, workers, args.time_limit)
+        within = runfile.simulate(summary["planned"], planned_file, workers, args.time_limit)
         print(f"within --time-limit ({args.time_limit / 3600:.2f} h): {within['started']} job(s) would start, "
               f"{within['not_started']} would be left for a rerun (by the estimates)")
     if args.list:
-        todo = runfile.todo_table(summary["planned"], run_file)
+        todo = runfile.todo_table(summary["planned"], planned_file)
         print("\n" + (tabulate(todo, headers="keys", tablefmt="github", showindex=False, missingval="-")
                       if len(todo) else "nothing left to run"))
     if args.dry_run:
@@ -879,6 +880,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--entry", action="append", default=None, metavar="NAME",
                    help="plan and run only this entry (repeatable), e.g. the main table before a study "
                         "that reuses its models; the leaderboard is still rendered whole")
+    p.add_argument("--benchmark", action="append", default=None, metavar="ID",
+                   help="plan and run only this benchmark of the entries (repeatable): a member, a suite or a "
+                        "sweep base with its levels, e.g. the fits a sweep reuses in the session that runs it")
+    p.add_argument("--predictor", action="append", default=None, metavar="NAME",
+                   help="plan and run only this predictor of the entries (repeatable)")
+    p.add_argument("--seed", action="append", type=int, default=None, metavar="N",
+                   help="plan and run only this seed of the entries (repeatable)")
     p.add_argument("--shard", default=None, metavar="I/N", help="run only slice I of N of every entry")
     p.add_argument("--keep-going", action="store_true", help="run the other jobs after a failure")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS", help="stop a job that runs longer")

@@ -45,6 +45,7 @@ except ModuleNotFoundError:  # Python 3.10
 from egotraj_bench.leaderboard.aggregate import read_folder, setting_of
 
 from egotraj_bench.benchmarks import expand
+from egotraj_bench.egosim.sweeps import is_sweep, parse_sweep_id
 from egotraj_bench.errors import EgoTrajError
 from egotraj_bench.evaluate import (
     committed_results,
@@ -309,6 +310,49 @@ def selected(run: RunFile, only: list[str] | None) -> set[str]:
     return set(only)
 
 
+def narrowed(run: RunFile, benchmarks: list[str] | None = None, predictors: list[str] | None = None,
+             seeds: list[int] | None = None) -> RunFile:
+    """The run file with each live entry cut to these benchmarks, predictors and seeds (None: all),
+    entries left empty dropped: a slice of the matrix, such as the fits a sweep reuses, run in the
+    same session as the sweep. A benchmark names a member, a suite (its folds) or a sweep base (its
+    levels too). A name no live entry has is an error that lists what they have."""
+    if benchmarks is None and predictors is None and seeds is None:
+        return run
+    live = [entry for entry in run.entries if not entry.frozen]
+    for name in benchmarks or []:
+        if not any(_cut_benchmarks(entry.benchmarks, [name]) for entry in live):
+            raise RunFileError(f"no live entry of {run.path} has benchmark {name}: theirs are "
+                               f"{', '.join(dict.fromkeys(b for e in live for b in e.benchmarks if not is_sweep(b)))}")
+    for kind, asked, have in (("predictor", predictors, [p for e in live for p in e.predictors]),
+                              ("seed", seeds, sorted({seed for e in live for seed in e.seeds}))):
+        missing = [str(name) for name in asked or [] if name not in have]
+        if missing:
+            raise RunFileError(f"no live entry of {run.path} has {kind} {', '.join(missing)}: theirs are "
+                               f"{', '.join(map(str, dict.fromkeys(have)))}")
+    entries = []
+    for entry in run.entries:
+        cut = replace(entry, benchmarks=entry.benchmarks if benchmarks is None else _cut_benchmarks(entry.benchmarks, benchmarks),
+                      predictors=[p for p in entry.predictors if predictors is None or p in predictors],
+                      seeds=[seed for seed in entry.seeds if seeds is None or seed in seeds])
+        if entry.frozen or (cut.benchmarks and cut.predictors and cut.seeds):
+            entries.append(entry if entry.frozen else cut)
+    return replace(run, entries=entries)
+
+
+def _cut_benchmarks(names: list[str], wanted: list[str]) -> list[str]:
+    """The benchmarks of `names` (suites as their folds) that `wanted` names: a member, its suite,
+    or for a sweep level, its base."""
+    ids = {bench.id for name in wanted for bench in expand([name])}
+    out: list[str] = []
+    for name in names:
+        sweep = parse_sweep_id(name)
+        if sweep:
+            out += [name] if name in ids or sweep[0] in ids else []
+        else:
+            out += [bench.id for bench in expand([name]) if bench.id in ids]
+    return out
+
+
 def _with_status(item: PlannedJob) -> PlannedJob:
     """done (its record exists) or run; either way, the records it makes stale."""
     job, folder = item.job, item.entry.results_dir
@@ -432,16 +476,21 @@ def simulate(planned: list[PlannedJob], run_file: RunFile, workers: int = 1,
 def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential", shard: Any = None,
         workers: int | None = None, threads_per_worker: int | None = None, keep_going: bool = False,
         timeout: float | None = None, progress: bool = True, render: bool = True,
-        stop_by: float | None = None, isolate: bool | None = None, only: list[str] | None = None) -> dict[str, Any]:
-    """Plan the run file (`only`: the entries so named); unless `dry_run`, run what is not done seed
-    by seed (`run_order`), move the records it supersedes aside and regenerate the whole leaderboard.
-    `stop_by` (a `time.time()` value) starts only jobs whose estimate ends by then (`evaluate`).
-    Returns a summary."""
+        stop_by: float | None = None, isolate: bool | None = None, only: list[str] | None = None,
+        benchmarks: list[str] | None = None, predictors: list[str] | None = None,
+        seeds: list[int] | None = None) -> dict[str, Any]:
+    """Plan the run file (`only`: the entries so named; `benchmarks`, `predictors`, `seeds`: that
+    slice of them, `narrowed`); unless `dry_run`, run what is not done seed by seed (`run_order`),
+    move the records it supersedes aside and regenerate the whole leaderboard. `stop_by` (a
+    `time.time()` value) starts only jobs whose estimate ends by then (`evaluate`). Returns a
+    summary; its `run_file` is the slice that was planned."""
     isolate = executor == "ray" if isolate is None else isolate  # as evaluate's default
+    whole, run_file = run_file, narrowed(run_file, benchmarks, predictors, seeds)
     planned = plan(run_file, shard, isolate, only)  # isolated: the predictors are built in a worker here too
     table = plan_table(planned, run_file)
     summary: dict[str, Any] = {"plan": table, "failures": {}, "superseded": [], "not_started": [],
-                               "frozen": [entry.name for entry in run_file.entries if entry.frozen]}
+                               "frozen": [entry.name for entry in run_file.entries if entry.frozen],
+                               "run_file": run_file}
     if dry_run:
         summary["planned"] = planned  # for `todo_table`
         return summary
@@ -473,8 +522,8 @@ def run(run_file: RunFile, *, dry_run: bool = False, executor: str = "sequential
             summary["not_started"] += frame.attrs.get("not_started") or []
     finally:  # a record saved while a signal hit, or written by another shard: move its stale twin too
         summary["superseded"] += supersede([p for p in planned if p.stale])
-    if render and run_file.leaderboard is not None:
-        summary["leaderboard"] = write_leaderboard(run_file)
+    if render and whole.leaderboard is not None:
+        summary["leaderboard"] = write_leaderboard(whole)
     return summary
 
 

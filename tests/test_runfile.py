@@ -742,6 +742,74 @@ def test_entry_runs_only_the_named_entries_and_still_renders_the_whole_board(run
         assert len(err) == 1 and err[0].startswith("error: ") and says in err[0], err
 
 
+def test_a_slice_of_the_matrix_keeps_the_entries_benchmarks_predictors_and_seeds_named(tmp_path):
+    """`narrowed` (`run --benchmark/--predictor/--seed`): a member is cut out of its suite, a sweep
+    base brings its levels, a suite brings its members' sweeps, entries left empty drop out and a
+    frozen one stays as it was; a name no live entry has is an error naming what they have."""
+    from egotraj_bench.egosim.sweeps import with_sweeps
+
+    run = runfile.load(write(tmp_path / "runs.toml", """
+[defaults]
+results_dir = "out"
+seeds = [0, 1, 2]
+[[entry]]
+name = "main"
+benchmarks = ["EgoSim-ETH-v2", "EgoSim-Crowd-v2"]
+predictors = ["cv", "kalman"]
+[[entry]]
+name = "sweeps"
+benchmarks = ["EgoSim-ETH-Hotel-v2"]
+predictors = ["cv"]
+seeds = [0]
+sweeps = ["miss"]
+[[entry]]
+name = "old"
+frozen = true
+benchmarks = ["EgoSim-Crowd-v1"]
+predictors = ["interp-cv"]
+"""))
+    hotel = "EgoSim-ETH-Hotel-v2"
+    levels = with_sweeps([hotel], ["miss"])
+    assert len(levels) > 3 and levels[0] == hotel
+
+    def shape(cut):
+        return {e.name: (e.benchmarks, e.predictors, e.seeds) for e in cut.entries}
+
+    assert runfile.narrowed(run) is run
+    assert shape(runfile.narrowed(run, benchmarks=[hotel], seeds=[1])) == {
+        "main": ([hotel], ["cv", "kalman"], [1]), "old": (["EgoSim-Crowd-v1"], ["interp-cv"], [0, 1, 2])}
+    assert shape(runfile.narrowed(run, benchmarks=[hotel]))["sweeps"] == (levels, ["cv"], [0])
+    suite = shape(runfile.narrowed(run, benchmarks=["EgoSim-ETH-v2"], predictors=["cv"]))
+    assert len(suite["main"][0]) == 5 and "EgoSim-Crowd-v2" not in suite["main"][0] and suite["sweeps"][0] == levels
+    assert set(shape(runfile.narrowed(run, predictors=["kalman"]))) == {"main", "old"}
+    assert shape(runfile.narrowed(run, benchmarks=[levels[2]]))["sweeps"][0] == [levels[2]]
+    for kind, name, says in (("benchmarks", ["EgoSim-Crowd-v1"], "has benchmark EgoSim-Crowd-v1: theirs are "
+                              "EgoSim-ETH-v2, EgoSim-Crowd-v2, EgoSim-ETH-Hotel-v2"),
+                             ("predictors", ["interp-cv"], "has predictor interp-cv: theirs are cv, kalman"),
+                             ("seeds", [3], "has seed 3: theirs are 0, 1, 2")):
+        with pytest.raises(runfile.RunFileError, match=says):
+            runfile.narrowed(run, **{kind: name})
+
+
+def test_run_benchmark_predictor_seed_plan_and_run_only_that_slice_and_render_the_whole_board(run_toml, tmp_path,
+                                                                                              capsys):
+    """The CLI options: `--list` shows only the slice, a run writes only its records and the board is
+    still rendered from every record; an unknown name is one `error:` line."""
+    assert main(["run", str(run_toml), "--predictor", "cv", "--seed", "1", "--list"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| main ") and "| cv " in line]
+    jobs = out.split("estimate from")[-1]  # the one-row-per-job table
+    assert len(rows) == 1 and "| more-k " not in jobs and "still" not in jobs
+    assert main(["run", str(run_toml), "--predictor", "cv", "--seed", "1", "--quiet"]) == 0
+    made = sorted((p.parent.name, p.name.split("-")[1]) for p in (tmp_path / "out").rglob("*.json"))
+    assert made == [("cv", "seed1")]
+    assert "main 1 of 6 records" in (tmp_path / "BOARD.md").read_text()  # the whole file's progress, not the slice's
+    capsys.readouterr()
+    assert main(["run", str(run_toml), "--seed", "5", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "has seed 5: theirs are 0, 1" in err[0]
+
+
 def test_the_committed_run_file_reads_and_names_real_predictors():
     """leaderboard/runs.toml: every entry plans (ids exist, settings are known) without data."""
     run = runfile.load(REPO / "leaderboard" / "runs.toml")
