@@ -192,7 +192,7 @@ BUDGET_MEANINGS = {
     "cpu": "a short schedule for 2 CPU cores",
     "cpu-converged": "trained until validation stops improving (patience)",
     "cpu-v2": "a fixed-length cosine schedule without early stopping, chosen by the schedule study "
-              "(experiments/schedule-study.md)",
+              "in experiments/schedule-study.md",
 }
 
 
