@@ -375,7 +375,7 @@ def aggregate(long: pd.DataFrame, values: Sequence[str], keys: Sequence[str] = (
     cells = cells.rename(columns={"benchmark": "column"})
     cells["suite"] = _suites(cells["suite"])
     cells["kind"] = "fold"
-    suites = [_suite_cells(cells, values, keys, how) for how in ("avg", "pooled")]
+    suites = [_suite_cells(cells, values, keys, how, data) for how in ("avg", "pooled")]
     return pd.concat([cells, *suites], ignore_index=True)[out_columns]
 
 
@@ -388,7 +388,11 @@ def suite_avg_per_seed(rows: pd.DataFrame, folds: Sequence[str], values: Sequenc
     return complete.groupby("seed")[list(values)].mean()
 
 
-def _suite_cells(cells: pd.DataFrame, values: Sequence[str], keys: Sequence[str], how: str) -> pd.DataFrame:
+def _suite_cells(cells: pd.DataFrame, values: Sequence[str], keys: Sequence[str], how: str,
+                 data: pd.DataFrame) -> pd.DataFrame:
+    """An `avg` cell is the mean over the seeds that have every fold of their fold means
+    (`suite_avg_per_seed`), so a row whose folds have different seed counts (a run part-way)
+    averages one set of training runs, as the README and the site do."""
     rows = []
     in_suite = cells[cells["suite"].notna()]
     seen = in_suite.groupby("suite")["column"].agg(list).to_dict()
@@ -402,12 +406,19 @@ def _suite_cells(cells: pd.DataFrame, values: Sequence[str], keys: Sequence[str]
         agents = folds["agents"].reindex(list(members)) if complete else None
         row["agents"] = float(agents.sum()) if complete and agents.notna().all() else math.nan
         row["seeds"] = int(folds["seeds"].min())
+        per_seed = None
+        if how == "avg" and complete:
+            mine = data[(data["row"] == group[0]) & data["benchmark"].isin(list(members))]
+            for key, wanted in zip(keys, group[2:], strict=True):
+                mine = mine[mine[key].isna()] if pd.isna(wanted) else mine[mine[key] == wanted]
+            per_seed = suite_avg_per_seed(mine, list(members), values)
         for value in values:
             means = folds[value].reindex(list(members)) if complete else None
             if means is None or (how == "pooled" and (agents.isna().any() or agents.sum() == 0)):
                 row[value] = math.nan
             elif how == "avg":
-                row[value] = math.nan if means.isna().any() else float(means.mean())
+                row[value] = math.nan if means.isna().any() or per_seed is None or per_seed.empty \
+                    else float(per_seed[value].mean())
             else:  # folds without agents (a noise bin absent there) add nothing to the pool
                 used = agents > 0
                 row[value] = math.nan if means[used].isna().any() else \

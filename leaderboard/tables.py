@@ -172,8 +172,9 @@ def grid_notes(grid: Grid, long: pd.DataFrame) -> list[str]:
     notes = []
     if grid.suite:
         folds = ", ".join(fold_name(m, grid.suite) for m in grid.members)
-        notes.append(f"AVG: the mean of the {len(grid.members)} fold means ({folds}), shown only for rows "
-                     "with every fold; the agent-pooled mean is in the next table.")
+        notes.append(f"AVG: the mean of the {len(grid.members)} fold means ({folds}) of each seed that has every "
+                     "fold, averaged over those seeds, shown only for rows with every fold; the agent-pooled mean "
+                     "is in the next table.")
     if (grid.seeds.fillna(0) > 1).any().any():
         notes.append("Cells with several seeds show the mean; the spread is under *Seeds and spread*.")
     shown = long[long["row"].isin(grid.ade.index) & long["benchmark"].isin(grid.ade.columns)]

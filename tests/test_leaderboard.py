@@ -84,6 +84,17 @@ def test_a_partial_suite_has_no_avg_and_a_full_one_is_the_mean_of_fold_means():
     assert suite_members(SUITE, []) == tuple(FOLDS)  # from the registry, not from the records
 
 
+def test_a_suite_avg_averages_only_the_seeds_that_have_every_fold():
+    """A run part-way: seed 0 on every fold, seed 1 on all but Zara2. The AVG is seed 0's mean of
+    fold means (0.30), as the README and the site compute it, not the mean of per-fold seed means
+    (0.34), which would mix two training runs on four folds with one on the fifth."""
+    records = [make_record("cv", fold, 0.1 * (i + 1)) for i, fold in enumerate(FOLDS)]
+    records += [make_record("cv", fold, 0.1 * (i + 1) + 0.1, seed=1) for i, fold in enumerate(FOLDS[:-1])]
+    cells = body(parse_tables(main_table(records))[0])
+    assert unmarked(cells["cv"][-1]) == "0.30/0.60"
+    assert unmarked(cells["cv"][0]) == "0.15/0.30"  # a fold cell still means over its seeds
+
+
 def test_best_and_second_are_marked_per_metric_and_empty_rows_and_columns_are_dropped():
     records = [make_record("cv", "EgoTraj-TBD-v0", 0.30, 0.90), make_record("kalman", "EgoTraj-TBD-v0", 0.20, 1.00),
                make_record("biflow", "EgoTraj-TBD-v0", 0.25, 0.80, budget="cpu"),
