@@ -715,7 +715,7 @@ def evaluate(
         _say(f"{beside} job(s) have records with other settings or code; new records are written beside "
              "them, none is replaced", progress)
     check_training(todo, folder, max_training_jobs)
-    reusing = predicting_only(todo, kept_fits(have, folder) if folder is not None else [])
+    reusing = predicting_only(todo, [job for job, record in zip(have, records, strict=True) if fit_kept(record)])
     todo = cost_order(todo, folder, reusing)
     failures: dict[str, JobFailure] = {}
     finished = saved = 0
